@@ -1,0 +1,3 @@
+"""Datasets of logged arm motion: collection through the dm-control tasks, storage and caching."""
+
+from linn_bench.data.dataset import Dataset  # noqa: F401

@@ -1,0 +1,122 @@
+"""The logged-arm dataset: typed arrays, the train/test split, and safe ``.npz`` + JSON storage.
+
+Each sample ``i`` is one control interval of length ``dt`` with a zero-order-hold torque ``tau[i]``.
+The learning arrays pair that torque with the interval's midpoint state and mean acceleration
+(DESIGN §3), which is second-order accurate:
+``q = (q0 + q1) / 2``, ``qd = (qd0 + qd1) / 2``, ``qdd = (qd1 - qd0) / dt``.
+The interval's start and end states (``q0``, ``qd0``, ``q1``, ``qd1``) are kept too, for simulating a
+learned forward model along the logged trajectory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ARRAY_FIELDS = ("t", "q", "qd", "qdd", "tau", "q0", "qd0", "q1", "qd1", "segment")
+
+
+@dataclasses.dataclass
+class Dataset:
+    """Samples of one arm, with their split and metadata.
+
+    Attributes:
+        t: start time of each interval within its episode (N,).
+        q, qd, qdd: midpoint position, velocity and mean acceleration (N, n).
+        tau: the held (applied) torque (N, n).
+        q0, qd0, q1, qd1: the interval's start and end states (N, n).
+        segment: id of the contiguous stretch the sample belongs to (N,); it changes at an episode
+            boundary or a restart, so that ``q1[i] == q0[i + 1]`` within a segment.
+        split: ``{"train": [start, stop], "test": [start, stop]}`` row ranges.
+        meta: JSON metadata (task, seed, configuration, versions, ranges spanned, ...).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    q0: np.ndarray
+    qd0: np.ndarray
+    q1: np.ndarray
+    qd1: np.ndarray
+    segment: np.ndarray
+    split: dict[str, list[int]]
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples."""
+        return int(self.q.shape[0])
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints."""
+        return int(self.q.shape[1])
+
+    @property
+    def dt(self) -> float:
+        """Sampling period (s)."""
+        return float(self.meta.get("dt", 0.01))
+
+    def part(self, name: str) -> "Dataset":
+        """The rows of the ``"train"`` or ``"test"`` part, as a dataset of their own."""
+        if name not in self.split:
+            raise KeyError(f"no split part {name!r}; have: {', '.join(self.split)}")
+        start, stop = self.split[name]
+        rows = slice(start, stop)
+        arrays = {f: getattr(self, f)[rows] for f in ARRAY_FIELDS}
+        return Dataset(**arrays, split={"all": [0, stop - start]}, meta=dict(self.meta, part=name))
+
+    def segments(self) -> list[slice]:
+        """Row slices of the contiguous stretches, in order."""
+        if self.n_samples == 0:
+            return []
+        breaks = np.flatnonzero(np.diff(self.segment) != 0) + 1
+        edges = [0, *breaks.tolist(), self.n_samples]
+        return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+    def save(self, path: str | Path) -> None:
+        """Write ``path`` (.npz, no pickles) and ``path`` with suffix .json, each atomically."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {f: np.asarray(getattr(self, f)) for f in ARRAY_FIELDS}
+        _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
+        meta = dict(self.meta, split=self.split)
+        _atomic_write(path.with_suffix(".json"), lambda fh: fh.write(json.dumps(meta, indent=2, sort_keys=True).encode()))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Dataset":
+        """Read a dataset written by :meth:`save`.
+
+        Raises:
+            ValueError: when the file is not a linn-bench dataset or is damaged.
+        """
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                arrays = {f: npz[f] for f in ARRAY_FIELDS}
+            meta = json.loads(path.with_suffix(".json").read_text())
+        except (OSError, KeyError, ValueError, json.JSONDecodeError) as err:
+            raise ValueError(f"cannot read dataset {path}: {err}") from err
+        split = meta.pop("split")
+        return cls(**arrays, split=split, meta=meta)
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write through a temporary file in the same folder, then rename over ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -1,0 +1,274 @@
+"""Pieces shared by the arm domains: named physics readers, the sinusoidal reference, plant
+perturbations, and the two task kinds (PRBS excitation and reference tracking).
+
+This package is physics only: it never imports torch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+from dm_control import mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import rewards
+
+CONTROL_PERIOD = 0.01  # s, the sampling time of the paper
+PHYSICS_TIMESTEP = 0.001  # s, set in the MJCF
+DEFAULT_DURATION = 20.0  # s, tracking episode length (DESIGN §5)
+
+
+class ArmPhysics(mujoco.Physics):
+    """MuJoCo physics of an arm, with named readers for what the controllers and tests need."""
+
+    @property
+    def n_joints(self) -> int:
+        """Number of actuated hinge joints."""
+        return int(self.model.nv)
+
+    def q(self) -> np.ndarray:
+        """Joint positions (rad)."""
+        return self.data.qpos.copy()
+
+    def qd(self) -> np.ndarray:
+        """Joint velocities (rad/s)."""
+        return self.data.qvel.copy()
+
+    def mass_matrix(self) -> np.ndarray:
+        """Joint-space inertia matrix H(q) at the current state."""
+        out = np.zeros((self.n_joints, self.n_joints))
+        import mujoco as _mj  # the raw bindings; dm_control's wrapper exposes .ptr
+
+        _mj.mj_fullM(self.model.ptr, self.data.ptr, out)
+        return out
+
+    def bias(self) -> np.ndarray:
+        """Coriolis, centrifugal and gravity torques C(q, qd) qd + G(q)."""
+        return self.data.qfrc_bias.copy()
+
+    def friction_torque(self) -> np.ndarray:
+        """Joint friction torque the plant applied during the last step (negative of its loss)."""
+        return self.data.qfrc_constraint.copy()
+
+    def frictionloss(self) -> np.ndarray:
+        """Coulomb friction magnitude of each joint (N m)."""
+        return self.model.dof_frictionloss.copy()
+
+    def tip_position(self) -> np.ndarray:
+        """World position of the end effector site."""
+        return self.named.data.site_xpos["tip"].copy()
+
+    def set_state_qqd(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Set positions and velocities and recompute derived quantities."""
+        with self.reset_context():
+            self.data.qpos[:] = q
+            self.data.qvel[:] = qd
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantPerturbation:
+    """Changes to the nominal plant for robustness studies.
+
+    Attributes:
+        payload_kg: point mass added at the tip site.
+        mass_scale: factor on every moving link's mass and inertia.
+        friction_scale: factor on every joint's Coulomb friction.
+    """
+
+    payload_kg: float = 0.0
+    mass_scale: float = 1.0
+    friction_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.payload_kg) or self.payload_kg < 0:
+            raise ValueError(f"plant.payload_kg must be a finite number >= 0, got {self.payload_kg}")
+        if not np.isfinite(self.mass_scale) or self.mass_scale <= 0:
+            raise ValueError(f"plant.mass_scale must be a finite number > 0, got {self.mass_scale}")
+        if not np.isfinite(self.friction_scale) or self.friction_scale < 0:
+            raise ValueError(f"plant.friction_scale must be a finite number >= 0, got {self.friction_scale}")
+
+    @property
+    def is_nominal(self) -> bool:
+        """True when the perturbation changes nothing."""
+        return self.payload_kg == 0.0 and self.mass_scale == 1.0 and self.friction_scale == 1.0
+
+    def apply(self, physics: ArmPhysics) -> None:
+        """Modify the MuJoCo model in place."""
+        if self.is_nominal:
+            return
+        import mujoco as _mj
+
+        model = physics.model.ptr
+        moving = np.arange(1, model.nbody)
+        model.body_mass[moving] *= self.mass_scale
+        model.body_inertia[moving] *= self.mass_scale
+        model.dof_frictionloss[:] *= self.friction_scale
+        if self.payload_kg > 0:
+            _add_point_mass(model, site_name="tip", mass=self.payload_kg)
+        _mj.mj_setConst(model, physics.data.ptr)
+        physics.forward()
+
+
+def _add_point_mass(model, site_name: str, mass: float) -> None:
+    """Lump a point mass at a site into the inertia of the site's body (parallel-axis theorem)."""
+    import mujoco as _mj
+
+    site = _mj.mj_name2id(model, _mj.mjtObj.mjOBJ_SITE, site_name)
+    body = int(model.site_bodyid[site])
+    m0 = float(model.body_mass[body])
+    c0 = model.body_ipos[body].copy()
+    rot = np.zeros(9)
+    _mj.mju_quat2Mat(rot, model.body_iquat[body])
+    rot = rot.reshape(3, 3)
+    inertia0 = rot @ np.diag(model.body_inertia[body]) @ rot.T  # about c0, in the body frame
+    p = model.site_pos[site].copy()
+    m = m0 + mass
+    c = (m0 * c0 + mass * p) / m
+
+    def shift(inertia: np.ndarray, mass_: float, d: np.ndarray) -> np.ndarray:
+        return inertia + mass_ * (float(d @ d) * np.eye(3) - np.outer(d, d))
+
+    inertia = shift(inertia0, m0, c0 - c) + shift(np.zeros((3, 3)), mass, p - c)
+    eigval, eigvec = np.linalg.eigh(inertia)
+    if np.linalg.det(eigvec) < 0:
+        eigvec[:, 0] *= -1
+    quat = np.zeros(4)
+    _mj.mju_mat2Quat(quat, eigvec.reshape(-1))
+    model.body_mass[body] = m
+    model.body_ipos[body] = c
+    model.body_iquat[body] = quat
+    model.body_inertia[body] = np.maximum(eigval, 1e-12)
+
+
+@dataclasses.dataclass(frozen=True)
+class SinusoidReference:
+    """Per-joint sinusoids ``q_d,j(t) = offset_j + amplitude_j sin(omega_j t + phase_j)`` (rad, s)."""
+
+    offset: tuple[float, ...]
+    amplitude: tuple[float, ...]
+    omega: tuple[float, ...]
+    phase: tuple[float, ...]
+
+    @classmethod
+    def build(cls, n: int, offset, amplitude, omega, phase) -> "SinusoidReference":
+        """Broadcast scalars or per-joint sequences to ``n`` joints, with validation."""
+
+        def vec(name: str, value) -> tuple[float, ...]:
+            arr = np.atleast_1d(np.asarray(value, dtype=float))
+            if arr.ndim != 1 or arr.size not in (1, n):
+                raise ValueError(f"reference.{name} must be one number or a list of {n}, got {value!r}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"reference.{name} must be finite, got {value!r}")
+            return tuple(float(x) for x in np.broadcast_to(arr, (n,)))
+
+        return cls(vec("offset", offset), vec("amplitude", amplitude), vec("omega", omega), vec("phase", phase))
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``(q_d, qd_d, qdd_d)`` at time ``t``."""
+        a = np.asarray(self.amplitude)
+        w = np.asarray(self.omega)
+        arg = w * t + np.asarray(self.phase)
+        s, c = np.sin(arg), np.cos(arg)
+        return np.asarray(self.offset) + a * s, a * w * c, -a * w * w * s
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vectorised ``__call__`` over an array of times; each output has shape (T, n)."""
+        t = np.asarray(times, dtype=float)[:, None]
+        a = np.asarray(self.amplitude)
+        w = np.asarray(self.omega)
+        arg = w * t + np.asarray(self.phase)
+        return np.asarray(self.offset) + a * np.sin(arg), a * w * np.cos(arg), -a * w * w * np.sin(arg)
+
+
+def _as_state(value: Sequence[float] | np.ndarray, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != n or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be {n} finite numbers, got {list(np.ravel(value))}")
+    return arr
+
+
+class TrackTask(base.Task):
+    """Follow a sinusoidal reference from a given initial state.
+
+    The observation holds the measured ``q``, ``qd`` and the reference ``q_ref``, ``qd_ref``,
+    ``qdd_ref`` at the current time; the reward is a tolerance on the position error, in [0, 1].
+    """
+
+    def __init__(self, reference: SinusoidReference, q0: np.ndarray, qd0: np.ndarray,
+                 perturbation: PlantPerturbation, random=None, tolerance_rad: float = 0.01):
+        super().__init__(random=random)
+        self.reference = reference
+        self.q0 = np.asarray(q0, dtype=float)
+        self.qd0 = np.asarray(qd0, dtype=float)
+        self.perturbation = perturbation
+        self.tolerance_rad = tolerance_rad
+
+    def initialize_episode(self, physics: ArmPhysics) -> None:
+        physics.set_state_qqd(self.q0, self.qd0)
+        super().initialize_episode(physics)
+
+    def get_observation(self, physics: ArmPhysics) -> dict[str, np.ndarray]:
+        q_ref, qd_ref, qdd_ref = self.reference(physics.data.time)
+        return {"q": physics.q(), "qd": physics.qd(), "q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref}
+
+    def get_reward(self, physics: ArmPhysics) -> float:
+        q_ref, _, _ = self.reference(physics.data.time)
+        err = float(np.linalg.norm(q_ref - physics.q()))
+        return float(rewards.tolerance(err, bounds=(0.0, self.tolerance_rad), margin=10 * self.tolerance_rad))
+
+
+class ExciteTask(base.Task):
+    """Open-loop excitation: the agent's action is applied as joint torque.
+
+    When ``qd_bound`` is set and any |qd| exceeds it (or the state stops being finite), the arm is
+    restarted at rest from a pose drawn uniformly in ``restart_range``; the observation's
+    ``restarted`` flag is 1 after such a step, so that a logger can drop the straddling sample.
+    """
+
+    def __init__(self, q0: np.ndarray, qd0: np.ndarray, perturbation: PlantPerturbation,
+                 qd_bound: float | None = None, restart_range: float = np.pi, random=None):
+        super().__init__(random=random)
+        self.q0 = np.asarray(q0, dtype=float)
+        self.qd0 = np.asarray(qd0, dtype=float)
+        self.perturbation = perturbation
+        self.qd_bound = qd_bound
+        self.restart_range = restart_range
+        self.restarts = 0
+        self._restarted = False
+
+    def initialize_episode(self, physics: ArmPhysics) -> None:
+        physics.set_state_qqd(self.q0, self.qd0)
+        self.restarts = 0
+        self._restarted = False
+        super().initialize_episode(physics)
+
+    def after_step(self, physics: ArmPhysics) -> None:
+        qd = physics.data.qvel
+        self._restarted = False
+        if self.qd_bound is not None and (not np.all(np.isfinite(qd)) or np.max(np.abs(qd)) > self.qd_bound):
+            q = self.random.uniform(-self.restart_range, self.restart_range, size=physics.n_joints)
+            physics.set_state_qqd(q, np.zeros(physics.n_joints))
+            self.restarts += 1
+            self._restarted = True
+
+    def get_observation(self, physics: ArmPhysics) -> dict[str, np.ndarray]:
+        return {"q": physics.q(), "qd": physics.qd(), "restarted": np.array([float(self._restarted)])}
+
+    def get_reward(self, physics: ArmPhysics) -> float:
+        return 0.0
+
+
+def make_physics(xml_path: str, perturbation: PlantPerturbation) -> ArmPhysics:
+    """Load an arm's MJCF and apply a plant perturbation."""
+    physics = ArmPhysics.from_xml_path(str(xml_path))
+    perturbation.apply(physics)
+    return physics
+
+
+def make_environment(physics: ArmPhysics, task: base.Task, duration: float | None) -> control.Environment:
+    """Wrap physics and task in a dm-control environment stepping at the control period."""
+    n_sub_steps = int(round(CONTROL_PERIOD / physics.model.opt.timestep))
+    time_limit = float("inf") if duration is None else duration
+    return control.Environment(physics, task, time_limit=time_limit, n_sub_steps=n_sub_steps)

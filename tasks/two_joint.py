@@ -1,0 +1,44 @@
+"""Two-joint arm of eq. (20) of the paper, in the vertical plane, with Coulomb joint friction."""
+
+from __future__ import annotations
+
+import numpy as np
+from dm_control.utils import containers
+
+from linn_bench.assets import mjcf_path
+from tasks import common
+
+SUITE = containers.TaggedTasks()
+
+N_JOINTS = 2
+#: The paper's initial state x0 = [0.09, 0, -0.09, 0] (q1, qd1, q2, qd2) and reference 0.1 sin t.
+DEFAULT_Q0 = (0.09, -0.09)
+DEFAULT_REFERENCE = {"offset": 0.0, "amplitude": 0.1, "omega": 1.0, "phase": 0.0}
+
+
+def xml_path():
+    """Path of this domain's MJCF."""
+    return mjcf_path("two_joint")
+
+
+@SUITE.add("benchmarking")
+def track(reference: dict | None = None, q0=DEFAULT_Q0, qd0=(0.0, 0.0), perturbation=None,
+          duration: float | None = common.DEFAULT_DURATION, random=None, **_unused):
+    """Track the paper's sinusoid (or an overridden one) from the paper's initial state."""
+    ref = common.SinusoidReference.build(N_JOINTS, **{**DEFAULT_REFERENCE, **(reference or {})})
+    perturbation = perturbation or common.PlantPerturbation()
+    physics = common.make_physics(xml_path(), perturbation)
+    task = common.TrackTask(ref, common._as_state(q0, N_JOINTS, "q0"), common._as_state(qd0, N_JOINTS, "qd0"),
+                            perturbation, random=random)
+    return common.make_environment(physics, task, duration)
+
+
+@SUITE.add("data")
+def excite(q0=(0.0, 0.0), qd0=(0.0, 0.0), perturbation=None, qd_bound: float | None = None,
+           duration: float | None = None, random=None, **_unused):
+    """Open-loop torque excitation, optionally restarting the arm when |qd| passes ``qd_bound``."""
+    perturbation = perturbation or common.PlantPerturbation()
+    physics = common.make_physics(xml_path(), perturbation)
+    task = common.ExciteTask(common._as_state(q0, N_JOINTS, "q0"), common._as_state(qd0, N_JOINTS, "qd0"),
+                             perturbation, qd_bound=qd_bound, random=random)
+    return common.make_environment(physics, task, duration)

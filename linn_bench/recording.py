@@ -1,0 +1,361 @@
+"""Episode recording to MCAP, and reading an episode back as arrays.
+
+An episode file holds JSON messages on a few channels (``/joint_state``, ``/reference``, ``/command``,
+...; DESIGN §6). Each channel's ``jsonschema`` is derived from its first payload: an object whose
+properties are number arrays or numbers. Log time is simulation time in nanoseconds. Chunks are
+zstd-compressed and closed every ``flush_every`` messages, so a run that is killed leaves a file whose
+complete chunks are readable. The run configuration goes into an MCAP metadata record named ``"run"``;
+an ``"end"`` record written on close says whether the episode ended cleanly.
+
+File life cycle: the recorder writes to ``<path>.tmp`` and renames it to ``path`` when closed. When the
+``with`` block ends in an exception the file is still finished (summary, footer, an ``"end"`` record
+with ``status = "exception"``) and renamed, because a partial episode is still a result; the runner
+decides what to make of it. A process that is killed leaves ``<path>.tmp`` behind, which
+:func:`read_episode` reads with a warning.
+
+Values are JSON numbers. Non-finite values (a diverged run) are written as ``null`` so that every
+message is strict JSON; the reader turns ``null`` back into NaN (the sign of an infinity is lost).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import json
+import os
+import platform
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from mcap.records import Channel, Footer, Message, Metadata
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from linn_bench.errors import UsageError
+
+RUN_METADATA = "run"
+END_METADATA = "end"
+TMP_SUFFIX = ".tmp"
+
+_PACKAGES = ("numpy", "torch", "mujoco", "dm-control", "mcap", "rerun-sdk")
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+Payload = Mapping[str, "np.ndarray | float | int | Sequence[float]"]
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of Python and the packages a result depends on, for provenance.
+
+    Returns:
+        ``{"python": "3.11.x", "numpy": ..., "torch": ..., "mujoco": ..., "dm-control": ...,
+        "mcap": ..., "rerun-sdk": ...}``; a package that is not installed maps to ``"not installed"``.
+    """
+    versions = {"python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def _schema_for(payload: Payload) -> dict[str, Any]:
+    """A JSON schema describing ``payload``: numbers stay numbers, everything else a number array."""
+    properties: dict[str, Any] = {}
+    for key, value in payload.items():
+        if np.ndim(value) == 0:
+            properties[key] = {"type": ["number", "null"]}
+        else:
+            properties[key] = {"type": "array", "items": {"type": ["number", "null"]}}
+    return {"type": "object", "properties": properties, "required": list(payload)}
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as JSON-ready Python numbers or (nested) lists."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _nulls_for_nonfinite(value: Any) -> Any:
+    """Replace NaN and infinities by ``None`` (JSON ``null``), recursively."""
+    if isinstance(value, list):
+        return [_nulls_for_nonfinite(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+_JSON = json.JSONEncoder(allow_nan=False, separators=(",", ":"))
+
+
+def _encode(payload: Mapping[str, Any]) -> bytes:
+    """Serialise a payload of plain values to strict JSON bytes."""
+    try:
+        return _JSON.encode(payload).encode()
+    except ValueError:  # a NaN or an infinity somewhere: rare, so the check is not paid per call
+        return _JSON.encode({k: _nulls_for_nonfinite(v) for k, v in payload.items()}).encode()
+
+
+class EpisodeRecorder:
+    """Writes one episode to an MCAP file; a context manager.
+
+    Example::
+
+        with EpisodeRecorder(run_dir / "episode.mcap", {"task": "two_joint", "method": "linn"}) as rec:
+            for k in range(steps):
+                rec.record("/joint_state", t, {"q": q, "qd": qd})
+
+    Args:
+        path: the final file name; the file is written to ``<path>.tmp`` and renamed on close.
+        metadata: the run configuration (task, method, seed, resolved config, ...). Each value is
+            stored JSON-encoded in the ``"run"`` metadata record; ``"versions"`` is filled in from
+            :func:`package_versions` unless given.
+        flush_every: close the current chunk after this many messages, so that at most this many
+            messages are lost when the process is killed.
+    """
+
+    def __init__(self, path: Path, metadata: Mapping[str, Any], flush_every: int = 100) -> None:
+        if flush_every < 1:
+            raise UsageError(f"flush_every must be a positive number of messages, got {flush_every}")
+        self.path = Path(path)
+        self.tmp_path = self.path.with_name(self.path.name + TMP_SUFFIX)
+        self.flush_every = int(flush_every)
+        self._file = open(self.tmp_path, "wb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="linn-bench")
+        run = dict(metadata)
+        run.setdefault("versions", package_versions())
+        self._writer.add_metadata(RUN_METADATA, {k: json.dumps(v, default=_plain) for k, v in run.items()})
+        self._file.flush()
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._unflushed = 0
+        self.message_count = 0
+        self._closed = False
+
+    def __enter__(self) -> "EpisodeRecorder":
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc is None:
+            self.close()
+        else:
+            self.close(status="exception", error=f"{exc_type.__name__}: {exc}" if exc_type else str(exc))
+
+    def _channel(self, topic: str, payload: Mapping[str, Any]) -> int:
+        """The channel id of ``topic``, registering its schema and channel on first use."""
+        schema = json.dumps(_schema_for(payload)).encode()
+        schema_id = self._writer.register_schema(topic.strip("/").replace("/", ".") or "root", "jsonschema", schema)
+        channel_id = self._writer.register_channel(topic, "json", schema_id)
+        self._channels[topic] = channel_id
+        self._sequence[channel_id] = 0
+        return channel_id
+
+    def record(self, topic: str, t: float, payload: Payload) -> None:
+        """Log one message; called at every control step, so it is kept cheap.
+
+        Args:
+            topic: the channel, e.g. ``"/joint_state"``; created on first use with a schema derived
+                from this payload.
+            t: simulation time in seconds; the log time is ``round(t * 1e9)`` ns.
+            payload: field name → number array (any fixed shape, read back as (T, *shape)) or number.
+        """
+        plain = {k: v.tolist() if isinstance(v, np.ndarray) else _plain(v) for k, v in payload.items()}
+        self._write(topic, t, plain)
+
+    def _write(self, topic: str, t: float, plain: Mapping[str, Any]) -> None:
+        if self._closed:
+            raise RuntimeError(f"recorder for {self.path} is closed")
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
+            channel_id = self._channel(topic, plain)
+        ns = int(round(t * 1e9))
+        seq = self._sequence[channel_id]
+        self._sequence[channel_id] = seq + 1
+        self._writer.add_message(channel_id, ns, _encode(plain), ns, seq)
+        self.message_count += 1
+        self._unflushed += 1
+        if self._unflushed >= self.flush_every:
+            self.flush()
+
+    def record_columns(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
+        """Log a whole series at once, one message per time (e.g. the post-episode ``/simulation``).
+
+        Args:
+            topic: the channel.
+            times: (T,) simulation times in seconds.
+            payload: field name → array whose first axis has length T (row ``i`` goes with
+                ``times[i]``), or a (T,) array for a scalar field.
+
+        Raises:
+            UsageError: when a field's first axis does not match ``times``.
+        """
+        times = np.asarray(times, dtype=float).reshape(-1)
+        columns: dict[str, list[Any]] = {}
+        for key, value in payload.items():
+            array = np.asarray(value, dtype=float)
+            if array.ndim == 0 or array.shape[0] != times.shape[0]:
+                raise UsageError(
+                    f"record_columns({topic!r}): field {key!r} has shape {array.shape}, "
+                    f"expected a first axis of length {times.shape[0]} (one row per time)"
+                )
+            columns[key] = array.tolist()
+        for i, t in enumerate(times.tolist()):
+            self._write(topic, t, {k: col[i] for k, col in columns.items()})
+
+    def flush(self) -> None:
+        """Close the current chunk and push it to the operating system (readable after a kill)."""
+        self._writer.flush()
+        self._unflushed = 0
+
+    def close(self, status: str = "complete", error: str | None = None) -> Path:
+        """Finish the file (``"end"`` record, summary, footer) and rename it to :attr:`path`.
+
+        Args:
+            status: ``"complete"`` for a clean end, ``"exception"`` when the episode was cut short.
+            error: what cut it short, if anything.
+
+        Returns:
+            The final path. Closing twice is harmless.
+        """
+        if self._closed:
+            return self.path
+        self._closed = True
+        try:
+            self._writer.flush()
+            end = {"status": status, "messages": str(self.message_count)}
+            if error is not None:
+                end["error"] = error
+            self._writer.add_metadata(END_METADATA, end)
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+        os.replace(self.tmp_path, self.path)
+        return self.path
+
+
+@dataclasses.dataclass
+class Episode:
+    """One recorded episode, as arrays.
+
+    Attributes:
+        path: the file it was read from.
+        metadata: the ``"run"`` record, values JSON-decoded (task, method, seed, config, versions).
+        channels: topic → {"t": (T,) seconds, field: (T, n) float array, or (T,) for a number field};
+            messages sorted by log time.
+        end: the ``"end"`` record (``status``, ``messages``, maybe ``error``), or None when the
+            writer never closed the file.
+        complete: False when the file was truncated (no footer) and only its complete chunks were read.
+    """
+
+    path: Path
+    metadata: dict[str, Any]
+    channels: dict[str, dict[str, np.ndarray]]
+    end: dict[str, str] | None = None
+    complete: bool = True
+
+    def channel(self, topic: str) -> dict[str, np.ndarray]:
+        """The arrays of ``topic``.
+
+        Raises:
+            UsageError: when the episode has no such channel.
+        """
+        if topic not in self.channels:
+            raise UsageError(f"{self.path} has no channel {topic}; it has: {', '.join(sorted(self.channels)) or 'none'}")
+        return self.channels[topic]
+
+
+def _decode_value(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except json.JSONDecodeError:
+        return value  # written by another tool as a plain string
+
+
+def _as_array(rows: list[Any], topic: str, field: str, path: Path) -> np.ndarray:
+    """Stack one field's values; JSON ``null`` becomes NaN (numpy does that for float arrays)."""
+    try:
+        return np.array(rows, dtype=float)
+    except (ValueError, TypeError) as err:
+        raise UsageError(f"{path}: channel {topic} field {field!r} does not hold numbers of a fixed size") from err
+
+
+def read_episode(path: Path) -> Episode:
+    """Read an episode file written by :class:`EpisodeRecorder`.
+
+    The file is read sequentially, so a file whose writer died (no summary, no footer, maybe a torn
+    last chunk) still yields every complete chunk; a warning then names the file and the number of
+    messages recovered.
+
+    Args:
+        path: an ``episode.mcap`` (or a leftover ``episode.mcap.tmp``).
+
+    Returns:
+        The episode's metadata and channels.
+
+    Raises:
+        UsageError: when the file is missing or is not MCAP.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"no episode file at {path}")
+    with open(path, "rb") as fh:
+        if fh.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+            raise UsageError(f"{path} is not an MCAP file (expected an episode.mcap written by linn-bench)")
+        fh.seek(0)
+        topics: dict[int, str] = {}
+        messages: dict[str, list[tuple[int, bytes]]] = {}
+        metadata: dict[str, dict[str, str]] = {}
+        footer = False
+        problem = ""
+        try:
+            for record in StreamReader(fh).records:
+                if isinstance(record, Message):
+                    topic = topics.get(record.channel_id)
+                    if topic is not None:
+                        messages[topic].append((record.log_time, record.data))
+                elif isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                    messages.setdefault(record.topic, [])
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Footer):
+                    footer = True
+        except Exception as err:  # any damage past the magic: keep the complete chunks read so far
+            problem = type(err).__name__
+    complete = footer
+
+    channels: dict[str, dict[str, np.ndarray]] = {}
+    total = 0
+    for topic, items in messages.items():
+        items.sort(key=lambda item: item[0])
+        total += len(items)
+        decoded = [json.loads(data) for _, data in items]
+        arrays: dict[str, np.ndarray] = {"t": np.array([ns for ns, _ in items], dtype=np.int64) / 1e9}
+        fields = list(decoded[0]) if decoded else []
+        for field in fields:
+            arrays[field] = _as_array([d.get(field) for d in decoded], topic, field, path)
+        channels[topic] = arrays
+
+    if not complete:
+        detail = f" ({problem})" if problem else ""
+        warnings.warn(
+            f"{path} is truncated{detail}: recovered {total} messages from its complete chunks",
+            stacklevel=2,
+        )
+    run = {k: _decode_value(v) for k, v in metadata.get(RUN_METADATA, {}).items()}
+    return Episode(path=path, metadata=run, channels=channels, end=metadata.get(END_METADATA), complete=complete)

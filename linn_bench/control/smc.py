@@ -1,0 +1,123 @@
+"""The sliding-mode controller of eq. (15) with the online update laws (18) and (19).
+
+With ``e = q_d − q``, ``s = ė + Λ e``, ``ς1 = q̈_d + Λ ė`` and ``ς2 = q̇_d + Λ e``:
+``p̂ = Ĥ ς1 + Ĉ ς2 + Ĝ + F̂`` (eq. (17)) and ``τ = p̂ + K_v s − v`` with ``v = −ε_N sat(s)`` or 0.
+The update laws act on the last-layer weights in the index form of
+:class:`~linn_bench.models.base.AdaptiveControlModel`, integrated by explicit Euler at the control
+period:
+``Ẇ_H[a,k,b] = f φ_H,k ς1_b s_a − κ f ‖s‖ (W_H − W⁰_H)[a,k,b]`` (C likewise with ς2),
+``Ẇ_G[a,k] = f φ_G,k s_a − κ f ‖s‖ (W_G − W⁰_G)[a,k]`` (F likewise), and for a convex model (19)
+``ẇ_v = f ς1ᵀ H_v s − κ f ‖s‖ (w_v − w⁰_v)``; ``W⁰ = 0`` is the paper's e-modification
+(``leak = "zero"``), ``W⁰`` = the offline weights is the ``"offline"`` option.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from linn_bench.models.base import AdaptiveControlModel, ControlModel
+
+
+def sat(s: np.ndarray, gamma: float) -> np.ndarray:
+    """The paper's continuous switching function: ``1 − exp(−s/γ)`` for s ≥ 0, odd in s."""
+    return np.sign(s) * (1.0 - np.exp(-np.abs(s) / gamma))
+
+
+@dataclasses.dataclass
+class StepInfo:
+    """What one control step computed, for recording and metrics."""
+
+    e: np.ndarray
+    de: np.ndarray
+    s: np.ndarray
+    s1: np.ndarray
+    s2: np.ndarray
+    p_hat: np.ndarray
+    tau: np.ndarray
+    H_hat: np.ndarray | None
+
+
+class SlidingModeController:
+    """Eq. (15) around a control model (learned, the true plant's, or none for PD).
+
+    Args:
+        control: the resolved ``control`` section (Lambda, Kv, robust, eps_N, gamma, f, kappa, leak,
+            adapt).
+        model: the model giving ``p̂``; None means ``p̂ = 0`` (the PD lower bound).
+        dt: control period (s), the step of the update-law integration.
+    """
+
+    def __init__(self, control: dict, model: ControlModel | None, dt: float):
+        self.model = model
+        self.dt = float(dt)
+        self.Lambda = np.asarray(control["Lambda"], dtype=float)
+        self.Kv = np.asarray(control["Kv"], dtype=float)
+        self.eps_N = np.asarray(control["eps_N"], dtype=float) if control["robust"] else None
+        self.gamma = float(control["gamma"])
+        self.f = float(control["f"])
+        self.kappa = float(control["kappa"])
+        self.adaptive = bool(control["adapt"]) and isinstance(model, AdaptiveControlModel)
+        self._anchor = None
+        if self.adaptive and control["leak"] == "offline":
+            self._anchor = model.offline_weights()
+        self._basis: dict[str, np.ndarray] | None = None
+        self._info: StepInfo | None = None
+
+    def compute(self, q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray,
+                qdd_ref: np.ndarray) -> StepInfo:
+        """The torque for the measured state and the reference at this instant."""
+        e = q_ref - q
+        de = qd_ref - qd
+        s = de + self.Lambda * e
+        s1 = qdd_ref + self.Lambda * de
+        s2 = qd_ref + self.Lambda * e
+        H = None
+        model = self.model
+        if model is None:
+            p_hat = np.zeros_like(q)
+        elif isinstance(model, AdaptiveControlModel):
+            self._basis = model.basis(q, qd)
+            H, C, G, F = model.matrices(self._basis)
+            p_hat = H @ s1 + C @ s2 + G + F
+        else:
+            p_hat = model.torque(q, qd, s1, s2)
+        tau = p_hat + self.Kv * s
+        if self.eps_N is not None:
+            tau = tau + self.eps_N * sat(s, self.gamma)  # − v with v = −ε_N sat(s)
+        self._info = StepInfo(e, de, s, s1, s2, p_hat, tau, H)
+        return self._info
+
+    def adapt(self) -> None:
+        """Advance the last-layer weights by one control period with the update laws."""
+        if not self.adaptive or self._info is None:
+            return
+        info, phi, w = self._info, self._basis, self.model.weights
+        s, f, dt = info.s, self.f, self.dt
+        leak = self.kappa * f * float(np.sqrt(s @ s))
+        anchor = self._anchor
+        if self.model.convex:
+            grad = np.einsum("a,vab,b->v", info.s1, phi["H_v"], s)
+            self._step("w_H", f * grad, leak, anchor)
+        else:
+            self._step("H", f * s[:, None, None] * phi["H"][None, :, None] * info.s1[None, None, :], leak, anchor)
+        self._step("C", f * s[:, None, None] * phi["C"][None, :, None] * info.s2[None, None, :], leak, anchor)
+        self._step("G", f * np.outer(s, phi["G"]), leak, anchor)
+        self._step("F", f * np.outer(s, phi["F"]), leak, anchor)
+
+    def _step(self, part: str, drive: np.ndarray, leak: float, anchor: dict | None) -> None:
+        W = self.model.weights[part]
+        pull = W if anchor is None else W - anchor[part]
+        W += self.dt * (drive - leak * pull)
+
+    def weight_norms(self) -> dict[str, float]:
+        """Frobenius norms of the adapted weights by part (and α for a convex model)."""
+        if not isinstance(self.model, AdaptiveControlModel):
+            return {}
+        out = {f"norm_{k}": float(np.linalg.norm(v)) for k, v in self.model.weights.items()}
+        if self.model.convex:
+            w = self.model.weights["w_H"]
+            z = np.exp(w - w.max())
+            out["alpha"] = (z / z.sum()).tolist()
+        return out

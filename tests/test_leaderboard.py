@@ -1,0 +1,101 @@
+"""Leaderboard aggregation on synthetic result files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from linn_bench.errors import UsageError
+from linn_bench.leaderboard import write_leaderboard
+
+
+def _result(task: str, method: str, seed: int, status: str = "ok", rmse: list | None = None,
+            bfr: list | None = None, train_s: float | None = 1.0, us: float = 10.0) -> dict:
+    return {
+        "task": task, "method": method, "seed": seed, "status": status,
+        "diverged_at_s": 3.2 if status == "diverged" else None, "config": {},
+        "metrics": {"tracking_rmse": rmse, "tracking_rmse_final": rmse, "eps_max": [40.0, 5.0],
+                    "bfr_qd_sim": bfr, "bfr_q_sim": bfr},
+        "timing": {"train_s": train_s, "episode_wall_s": 2.0, "control_step_us_median": us,
+                   "control_step_us_p99": 2 * us},
+        "files": {},
+    }
+
+
+def _put(root: Path, result: dict) -> None:
+    folder = root / "runs" / result["task"] / result["method"] / f"seed{result['seed']}"
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(json.dumps(result))
+
+
+def _sample_std(xs: list[float]) -> float:
+    mean = sum(xs) / len(xs)
+    return math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
+
+
+@pytest.fixture
+def results(tmp_path: Path) -> Path:
+    _put(tmp_path, _result("two_joint", "linn", 0, rmse=[0.001, 0.004], bfr=[90.0, 80.0], us=10.0))
+    _put(tmp_path, _result("two_joint", "linn", 1, rmse=[0.002, 0.006], bfr=[92.0, 70.0], us=14.0))
+    _put(tmp_path, _result("two_joint", "linn", 2, rmse=[0.006, 0.008], bfr=[94.0, 60.0], us=30.0))
+    _put(tmp_path, _result("two_joint", "linn", 3, status="diverged", rmse=[9e9, 9e9], bfr=[0.0, 0.0], us=1e6))
+    _put(tmp_path, _result("two_joint", "pd", 0, rmse=[0.05, 0.07], bfr=None, train_s=None, us=2.0))
+    _put(tmp_path, _result("three_joint", "linn", 0, rmse=[0.01, 0.02, 0.03], bfr=[50.0, 91.4, 89.4]))
+    return tmp_path
+
+
+def _rows(csv_path: Path) -> dict[tuple[str, str], dict[str, str]]:
+    with open(csv_path, newline="") as fh:
+        return {(r["task"], r["method"]): r for r in csv.DictReader(fh)}
+
+
+def test_mean_std_exclude_diverged(results: Path) -> None:
+    md, table = write_leaderboard(results, "linn-bench leaderboard")
+    assert md == results / "LEADERBOARD.md" and table == results / "leaderboard.csv"
+    rows = _rows(table)
+    linn = rows[("two_joint", "linn")]
+    assert linn["n_seeds"] == "4" and linn["n_diverged"] == "1"
+    j1 = [0.001, 0.002, 0.006]
+    assert float(linn["tracking_rmse_final_j1_mean"]) == pytest.approx(sum(j1) / 3)
+    assert float(linn["tracking_rmse_final_j1_std"]) == pytest.approx(_sample_std(j1))
+    assert float(linn["tracking_rmse_final_j2_mean"]) == pytest.approx(0.006)
+    assert float(linn["tracking_rmse_final_j2_std"]) == pytest.approx(0.002)
+    assert float(linn["bfr_qd_sim_j2_mean"]) == pytest.approx(70.0)
+    assert float(linn["control_step_us_median_mean"]) == pytest.approx(18.0)  # the 1e6 µs diverged run is out
+    assert float(linn["control_step_us_median_std"]) == pytest.approx(_sample_std([10.0, 14.0, 30.0]))
+
+
+def test_nulls_and_single_seeds(results: Path) -> None:
+    md, table = write_leaderboard(results, "linn-bench leaderboard")
+    rows = _rows(table)
+    pd = rows[("two_joint", "pd")]
+    assert pd["bfr_qd_sim_j1_mean"] == "" and pd["train_s_mean"] == "" and pd["train_s_n"] == "0"
+    assert pd["tracking_rmse_final_j1_std"] == ""  # one seed: no sample std
+    three = rows[("three_joint", "linn")]
+    assert float(three["bfr_qd_sim_j3_mean"]) == pytest.approx(89.4)
+    assert rows[("two_joint", "pd")]["tracking_rmse_final_j3_mean"] == ""
+
+    text = md.read_text()
+    assert "linn-bench leaderboard" in text and "cores" in text and "excluded" in text
+    line = next(l for l in text.splitlines() if l.startswith("| two_joint | pd "))
+    assert "—" in line and "0.05 / 0.07" in line
+    line = next(l for l in text.splitlines() if l.startswith("| two_joint | linn "))
+    assert "0.003 ± 0.002646 / 0.006 ± 0.002" in line
+    assert "| 4 | 1 |" in line
+
+
+def test_no_results_is_usage_error(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match="no result files"):
+        write_leaderboard(tmp_path, "linn-bench leaderboard")
+
+
+def test_broken_result_is_usage_error(tmp_path: Path) -> None:
+    folder = tmp_path / "runs" / "two_joint" / "linn" / "seed0"
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text("{not json")
+    with pytest.raises(UsageError, match="result.json"):
+        write_leaderboard(tmp_path, "linn-bench leaderboard")

@@ -23,9 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from linn_bench.data.dataset import _atomic_write
 from linn_bench.errors import UsageError
-from linn_bench.recording import package_versions
+from linn_bench.recording import package_versions, write_bytes_atomically
 
 DASH = "—"
 
@@ -265,6 +264,6 @@ def write_leaderboard(results_dir: Path, command: str) -> tuple[Path, Path]:
     when = datetime.datetime.now(datetime.timezone.utc)
     md_path, csv_path = results_dir / "LEADERBOARD.md", results_dir / "leaderboard.csv"
     md, table = render_markdown(rows, command, when), render_csv(rows)
-    _atomic_write(md_path, lambda fh: fh.write(md.encode()))
-    _atomic_write(csv_path, lambda fh: fh.write(table.encode()))
+    write_bytes_atomically(md_path, md.encode())
+    write_bytes_atomically(csv_path, table.encode())
     return md_path, csv_path

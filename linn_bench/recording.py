@@ -24,6 +24,7 @@ import importlib.metadata
 import json
 import os
 import platform
+import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -45,6 +46,28 @@ _PACKAGES = ("numpy", "torch", "mujoco", "dm-control", "mcap", "rerun-sdk")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 Payload = Mapping[str, "np.ndarray | float | int | Sequence[float]"]
+
+
+def write_bytes_atomically(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file beside it and a rename.
+
+    Readers never see a half-written file and an existing file is replaced only once the new one is
+    complete. The file gets the usual permissions (0666 less the umask), unlike a bare ``mkstemp``.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TMP_SUFFIX)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
 
 
 def package_versions() -> dict[str, str]:
@@ -125,6 +148,7 @@ class EpisodeRecorder:
         if flush_every < 1:
             raise UsageError(f"flush_every must be a positive number of messages, got {flush_every}")
         self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp_path = self.path.with_name(self.path.name + TMP_SUFFIX)
         self.flush_every = int(flush_every)
         self._file = open(self.tmp_path, "wb")
@@ -277,6 +301,30 @@ class Episode:
         if topic not in self.channels:
             raise UsageError(f"{self.path} has no channel {topic}; it has: {', '.join(sorted(self.channels)) or 'none'}")
         return self.channels[topic]
+
+
+EPISODE_FILE = "episode.mcap"
+
+
+def find_episode(path: Path) -> Path:
+    """Resolve PATH given on the command line to an episode file.
+
+    Args:
+        path: an ``episode.mcap`` (any ``.mcap`` file, or a leftover ``.mcap.tmp``), or a run
+            directory holding ``episode.mcap`` (or, after a killed run, only ``episode.mcap.tmp``).
+
+    Raises:
+        UsageError: when ``path`` is neither.
+    """
+    path = Path(path)
+    if path.is_dir():
+        for name in (EPISODE_FILE, EPISODE_FILE + TMP_SUFFIX):
+            if (path / name).is_file():
+                return path / name
+        raise UsageError(f"{path} holds no {EPISODE_FILE}; pass an episode.mcap or a run directory holding one")
+    if path.is_file() and (path.suffix == ".mcap" or path.name.endswith(".mcap" + TMP_SUFFIX)):
+        return path
+    raise UsageError(f"{path} is not an episode.mcap or a run directory holding one")
 
 
 def _decode_value(value: str) -> Any:

@@ -1,0 +1,138 @@
+"""Small MLPs shared by the baselines, with input derivatives in torch and in NumPy.
+
+The torch side propagates the Jacobian with respect to the network input alongside the forward
+pass (forward mode by hand), so that a model's training graph holds no autograd-of-autograd. The
+NumPy side evaluates an exported MLP at one input for the control loop, with derivatives up to third
+order (what LNN's Christoffel term needs), which costs microseconds where torch costs tens.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+ACTIVATIONS = ("tanh", "softplus", "relu")
+
+
+def make_mlp(d_in: int, d_out: int, width: int, depth: int, dtype: torch.dtype) -> nn.ModuleList:
+    """``depth`` hidden layers of ``width`` units and a linear output layer.
+
+    Weights are drawn from a truncated normal with variance ``1 / fan_in`` and biases are zero, as
+    haiku's default initialiser (which the DeLaN reference implementation uses).
+    """
+    sizes = [d_in] + [width] * depth + [d_out]
+    layers = nn.ModuleList()
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        lin = nn.Linear(a, b, dtype=dtype)
+        std = 1.0 / math.sqrt(a)
+        nn.init.trunc_normal_(lin.weight, std=std, a=-2 * std, b=2 * std)
+        nn.init.zeros_(lin.bias)
+        layers.append(lin)
+    return layers
+
+
+def torch_act(name: str, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Activation and its first derivative at ``z``."""
+    if name == "tanh":
+        t = torch.tanh(z)
+        return t, 1.0 - t * t
+    if name == "softplus":
+        return nn.functional.softplus(z), torch.sigmoid(z)
+    if name == "relu":
+        return torch.relu(z), (z > 0).to(z.dtype)
+    raise ValueError(f"unknown activation {name!r}; choose from: {', '.join(ACTIVATIONS)}")
+
+
+def mlp(layers: nn.ModuleList, act: str, x: torch.Tensor) -> torch.Tensor:
+    """Plain forward pass, (B, d_in) -> (B, d_out)."""
+    for lin in layers[:-1]:
+        x = torch_act(act, lin(x))[0]
+    return layers[-1](x)
+
+
+def mlp_with_jacobian(layers: nn.ModuleList, act: str, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Output (B, d_out) and its Jacobian with respect to the input, (B, d_out, d_in)."""
+    h, J = x, None
+    for lin in layers[:-1]:
+        z = lin(h)
+        h, d = torch_act(act, z)
+        Jz = lin.weight.expand(x.shape[0], -1, -1) if J is None else lin.weight @ J
+        J = d.unsqueeze(-1) * Jz
+    out = layers[-1]
+    return out(h), out.weight @ J
+
+
+def export(layers: nn.ModuleList) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The layers' weights and biases as float64 NumPy arrays."""
+    return [(lin.weight.detach().cpu().double().numpy().copy(), lin.bias.detach().cpu().double().numpy().copy())
+            for lin in layers]
+
+
+def np_act(name: str, z: np.ndarray, order: int) -> list[np.ndarray]:
+    """Activation and its derivatives up to ``order`` at ``z``: ``[s, s', s'', s''']`` truncated."""
+    if name == "tanh":
+        t = np.tanh(z)
+        d1 = 1.0 - t * t
+        d2 = -2.0 * t * d1
+        d3 = -2.0 * d1 * d1 - 2.0 * t * d2
+        out = [t, d1, d2, d3]
+    elif name == "softplus":
+        s = 0.5 * (1.0 + np.tanh(0.5 * z))  # the logistic function, without overflow
+        d2 = s * (1.0 - s)
+        out = [np.logaddexp(0.0, z), s, d2, d2 * (1.0 - 2.0 * s)]
+    elif name == "relu":
+        zero = np.zeros_like(z)
+        out = [np.maximum(z, 0.0), (z > 0).astype(float), zero, zero]
+    else:
+        raise ValueError(f"unknown activation {name!r}; choose from: {', '.join(ACTIVATIONS)}")
+    return out[: order + 1]
+
+
+def np_mlp_jacobian(params: list[tuple[np.ndarray, np.ndarray]], act: str,
+                    x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Output (d_out,) and Jacobian (d_out, d_in) of an exported MLP at one input."""
+    W, b = params[0]
+    h, d = np_act(act, W @ x + b, 1)
+    J = d[:, None] * W
+    for W, b in params[1:-1]:
+        h, d = np_act(act, W @ h + b, 1)
+        J = d[:, None] * (W @ J)
+    W, b = params[-1]
+    return W @ h + b, W @ J
+
+
+def np_mlp_taylor3(params: list[tuple[np.ndarray, np.ndarray]], act: str,
+                   x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Value, gradient (d,), Hessian (d, d) and third derivatives (d, d, d) of a scalar MLP at ``x``.
+
+    Forward-mode propagation of the pre-activations' derivatives ``Jz, Hz, Tz`` through each layer:
+    ``a = s(z)`` has ``Ja = s' Jz``, ``Ha_ij = s'' Jz_i Jz_j + s' Hz_ij`` and
+    ``Ta_ijk = s''' Jz_i Jz_j Jz_k + s'' (Hz_ij Jz_k + Hz_ik Jz_j + Hz_jk Jz_i) + s' Tz_ijk``.
+    """
+    W, b = params[0]
+    s, d1, d2, d3 = np_act(act, W @ x + b, 3)
+    WW = W[:, :, None] * W[:, None, :]
+    J = d1[:, None] * W
+    H = d2[:, None, None] * WW
+    T = d3[:, None, None, None] * (WW[:, :, :, None] * W[:, None, None, :])
+    h = s
+    for W, b in params[1:-1]:
+        z = W @ h + b
+        Jz = W @ J
+        Hz = np.tensordot(W, H, axes=1)
+        Tz = np.tensordot(W, T, axes=1)
+        s, d1, d2, d3 = np_act(act, z, 3)
+        JJ = Jz[:, :, None] * Jz[:, None, :]
+        HJ = Hz[:, :, :, None] * Jz[:, None, None, :]
+        T = (d3[:, None, None, None] * (JJ[:, :, :, None] * Jz[:, None, None, :])
+             + d2[:, None, None, None] * (HJ + HJ.transpose(0, 1, 3, 2) + HJ.transpose(0, 3, 1, 2))
+             + d1[:, None, None, None] * Tz)
+        H = d2[:, None, None] * JJ + d1[:, None, None] * Hz
+        J = d1[:, None] * Jz
+        h = s
+    W, b = params[-1]
+    w = W[0]
+    return float(w @ h + b[0]), w @ J, np.tensordot(w, H, axes=1), np.tensordot(w, T, axes=1)

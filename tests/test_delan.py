@@ -1,0 +1,137 @@
+"""DeLaN: its structure against autograd of its own Lagrangian, SPD H, the NumPy fast path, learning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from torch.func import grad, jacfwd, vmap
+
+from baselines.delan import DeLaN, build
+from linn_bench import analytic
+from linn_bench.errors import UsageError
+
+torch.set_num_threads(1)
+F64 = torch.float64
+
+
+def _model(seed: int, n: int = 2, scale: float = 1.0, **kw) -> DeLaN:
+    torch.manual_seed(seed)
+    m = DeLaN(n, **kw)
+    if scale != 1.0:
+        with torch.no_grad():
+            for p in m.parameters():
+                p.mul_(scale)
+    return m
+
+
+def _states(seed: int, B: int, n: int = 2) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return tuple(torch.randn(B, n, generator=g, dtype=F64) * s for s in (2.0, 3.0, 5.0))
+
+
+def _autograd_terms(m: DeLaN, q: torch.Tensor, qd: torch.Tensor):
+    """Euler–Lagrange of ``L = ½ qdᵀ H qd − V`` by autograd; only the nets' forward values are used."""
+    def H_of(q1):
+        L, _ = m.lower(q1[None])
+        return (L @ L.transpose(-1, -2))[0]
+
+    def lagrangian(q1, qd1):
+        V, _ = m.potential(q1[None])
+        return 0.5 * qd1 @ H_of(q1) @ qd1 - V[0]
+
+    dL_dq = vmap(grad(lagrangian, 0))(q, qd)
+    A = vmap(jacfwd(grad(lagrangian, 1), 0))(q, qd)  # A[i, j] = ∂²L / ∂qd_i ∂q_j
+    dH = vmap(jacfwd(H_of))(q)  # dH[..., i, j, k] = ∂H_ij / ∂q_k
+    V_grad = vmap(grad(lambda q1: m.potential(q1[None])[0][0]))(q)
+    return dL_dq, A, dH, V_grad
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_c_and_g_equal_euler_lagrange_of_its_lagrangian(n):
+    m = _model(0, n, scale=1.5)
+    q, qd, _ = _states(1, 16, n)
+    comp = m.components(q, qd)
+    dL_dq, A, dH, V_grad = _autograd_terms(m, q, qd)
+    V_only = -V_grad  # ∂L/∂q at qd = 0
+    coriolis = (A @ qd.unsqueeze(-1)).squeeze(-1) - (dL_dq - V_only)
+    torch.testing.assert_close(comp.c, coriolis, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(comp.G, V_grad, rtol=1e-10, atol=1e-10)
+    C_ref = analytic.christoffel_C(dH.detach().numpy(), qd.numpy())
+    np.testing.assert_allclose(comp.C.detach().numpy(), C_ref, rtol=1e-10, atol=1e-10)
+
+
+def test_Hdot_minus_2C_is_skew():
+    m = _model(2, 3)
+    q, qd, _ = _states(3, 8, 3)
+    comp = m.components(q, qd)
+    _, _, dH, _ = _autograd_terms(m, q, qd)
+    Hdot = torch.einsum("bijk,bk->bij", dH, qd)
+    N = Hdot - 2 * comp.C
+    torch.testing.assert_close(N, -N.transpose(-1, -2), rtol=0, atol=1e-10)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.floats(0.1, 5.0), n=st.integers(1, 4))
+def test_H_is_symmetric_positive_definite(seed, scale, n):
+    m = _model(seed, n, scale=scale)
+    q, _, _ = _states(seed + 1, 32, n)
+    q = q * scale
+    H = m.components(q, torch.zeros_like(q)).H.detach()
+    torch.testing.assert_close(H, H.transpose(-1, -2), rtol=0, atol=0)
+    eig = torch.linalg.eigvalsh(H)
+    # diag(L) >= epsilon, so det H >= epsilon^(2n) and H is positive definite.
+    assert bool((eig > 0).all())
+    assert bool((torch.linalg.det(H) >= 0.1 ** (2 * n) * (1 - 1e-9)).all())
+
+
+@pytest.mark.parametrize("friction", [False, True])
+def test_numpy_fast_path_matches_torch(friction):
+    m = _model(4, 2, scale=1.3, friction=friction)
+    cm = m.control_model()
+    q, qd, a = _states(5, 10)
+    _, v, _ = _states(6, 10)
+    comp = m.components(q, qd)
+    tau = ((comp.H @ a.unsqueeze(-1)) + comp.C @ v.unsqueeze(-1)).squeeze(-1) + comp.G + comp.F
+    for i in range(10):
+        x = [t[i].numpy() for t in (q, qd, a, v)]
+        np.testing.assert_allclose(cm.torque(*x), tau[i].detach().numpy(), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cm.mass_matrix(x[0], x[1]), comp.H[i].detach().numpy(), rtol=1e-12, atol=1e-12)
+    ref = m.inverse_dynamics(q, qd, a).detach().numpy()
+    np.testing.assert_allclose(cm.inverse(q[0].numpy(), qd[0].numpy(), a[0].numpy()), ref[0], rtol=1e-12, atol=1e-12)
+
+
+def test_build_defaults_are_the_reference_and_reject_unknown_keys():
+    m = build("two_joint", 2, {})
+    cfg = m.config()
+    assert (cfg["width"], cfg["depth"], cfg["activation"], cfg["friction"]) == (64, 2, "tanh", False)
+    assert len(m.mass_net) == 3 and m.mass_net[0].out_features == 64
+    with pytest.raises(UsageError):
+        build("two_joint", 2, {"widht": 3})
+
+
+def _two_joint_samples(seed: int, B: int):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-np.pi, np.pi, (B, 2))
+    qd = rng.uniform(-3, 3, (B, 2))
+    qdd = rng.uniform(-10, 10, (B, 2))
+    tau = analytic.inverse_dynamics("two_joint", q, qd, qdd, with_friction=False)
+    return [torch.as_tensor(x) for x in (q, qd, qdd, tau)]
+
+
+def test_trained_briefly_beats_a_constant_predictor():
+    train, test = _two_joint_samples(0, 300), _two_joint_samples(1, 100)
+    torch.manual_seed(0)
+    m = DeLaN(2)
+    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+    for _ in range(250):
+        opt.zero_grad()
+        loss = m.training_loss(*train)
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        mse = torch.mean((m.inverse_dynamics(*test[:3]) - test[3]) ** 2).item()
+    const = torch.mean((train[3].mean(0) - test[3]) ** 2).item()
+    assert mse < 0.2 * const, (mse, const)

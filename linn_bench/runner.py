@@ -79,3 +79,189 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
 def _observe(env):
     """A TimeStep-like holder of the current observation, after the state was set by hand."""
     return dataclasses.make_dataclass("Obs", ["observation"])(env.task.get_observation(env.physics))
+
+
+@dataclasses.dataclass
+class TrackingLog:
+    """Arrays of one tracking episode, one row per control step (only the steps that ran)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    qdd_ref: np.ndarray
+    tau: np.ndarray
+    e: np.ndarray
+    s: np.ndarray
+    p_hat: np.ndarray
+    p: np.ndarray
+    q_next: np.ndarray
+    qd_next: np.ndarray
+    q_pred: np.ndarray
+    qd_pred: np.ndarray
+    step_ns: np.ndarray
+    lyapunov: np.ndarray
+    status: str
+    diverged_at_s: float | None
+    reason: str | None
+    wall_s: float
+
+
+def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Recorder | None = None,
+                 predictor=None) -> TrackingLog:
+    """Run the tracking episode of ``cfg`` with ``controller`` in the dm-control task.
+
+    MuJoCo is the plant; the controller sees only q, qd and the reference. The true plant's ``p``
+    (for the mismatch ``ε = p − p̂``) and, when ``predictor`` is given, the model's one-step
+    prediction with the weights of that moment are computed beside the controller and are not part
+    of its timed work. The episode ends early, with status ``diverged``, at a non-finite or
+    out-of-bound state, a non-finite torque, a singular ``Ĥ``, or an unstable simulation.
+    """
+    import time
+
+    from linn_bench.control.plant import MujocoPlantModel
+    from linn_bench.models.base import SingularModelError
+
+    episode = cfg["episode"]
+    env = tasks.load(domain, "track", seed=seed, reference=cfg["reference"], q0=cfg["initial"]["q"],
+                     qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),
+                     duration=episode["duration"])
+    ts = env.reset()
+    plant = MujocoPlantModel(env.physics.model.ptr)
+    dt = tasks.CONTROL_PERIOD
+    n_steps = int(round(episode["duration"] / dt))
+    n = env.physics.n_joints
+    buf = {k: np.full((n_steps, n), np.nan) for k in
+           ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau", "e", "s", "p_hat", "p", "q_next", "qd_next", "q_pred", "qd_pred")}
+    t_arr = np.zeros(n_steps)
+    step_ns = np.zeros(n_steps, dtype=np.int64)
+    lyap = np.full(n_steps, np.nan)
+    q_bound = float(episode["q_bound"])
+    status, diverged_at, reason = "ok", None, None
+    perf = time.perf_counter_ns
+    wall0 = time.perf_counter()
+    k = 0
+    for k in range(n_steps):
+        obs = ts.observation
+        t = k * dt
+        q, qd = obs["q"], obs["qd"]
+        t0 = perf()
+        info = ctrl_info = controller.compute(q, qd, obs["q_ref"], obs["qd_ref"], obs["qdd_ref"])
+        t1 = perf()
+        if predictor is not None:
+            try:
+                q_pred, qd_pred = predict_one_step(predictor, q, qd, info.tau, dt)
+            except SingularModelError:
+                q_pred = qd_pred = np.full(n, np.nan)
+        t2 = perf()
+        controller.adapt()
+        step_ns[k] = (t1 - t0) + (perf() - t2)
+        t_arr[k] = t
+        p = plant.torque(q, qd, info.s1, info.s2)
+        H_true = plant.mass_matrix(q, qd)
+        lyap[k] = 0.5 * info.s @ H_true @ info.s
+        for key, value in (("q", q), ("qd", qd), ("q_ref", obs["q_ref"]), ("qd_ref", obs["qd_ref"]),
+                           ("qdd_ref", obs["qdd_ref"]), ("tau", info.tau), ("e", info.e), ("s", info.s),
+                           ("p_hat", info.p_hat), ("p", p)):
+            buf[key][k] = value
+        if predictor is not None:
+            buf["q_pred"][k], buf["qd_pred"][k] = q_pred, qd_pred
+        if recorder is not None:
+            recorder.record("/joint_state", t, {"q": q, "qd": qd})
+            recorder.record("/reference", t, {"q": obs["q_ref"], "qd": obs["qd_ref"], "qdd": obs["qdd_ref"]})
+            recorder.record("/command", t, {"tau": info.tau})
+            recorder.record("/sliding", t, {"e": info.e, "s": info.s})
+            recorder.record("/model", t, {"p_hat": info.p_hat, "p": p, "eps": p - info.p_hat})
+            norms = controller.weight_norms()
+            if norms:
+                recorder.record("/adaptation", t, norms)
+        reason = _check_control(info, ctrl_info.H_hat)
+        if reason is None:
+            try:
+                ts = env.step(info.tau)
+            except PhysicsError as err:
+                reason = f"unstable simulation ({err})"
+        if reason is None:
+            q1, qd1 = ts.observation["q"], ts.observation["qd"]
+            buf["q_next"][k], buf["qd_next"][k] = q1, qd1
+            if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(qd1))):
+                reason = "non-finite state"
+            elif np.max(np.abs(q1)) > q_bound:
+                reason = f"|q| passed the bound {q_bound:.3g} rad"
+        if reason is not None:
+            status, diverged_at = "diverged", round(t, 6)
+            break
+    ran = k + 1 if status == "ok" else k + 1
+    wall = time.perf_counter() - wall0
+    cut = {key: v[:ran] for key, v in buf.items()}
+    return TrackingLog(t=t_arr[:ran], **cut, step_ns=step_ns[:ran], lyapunov=lyap[:ran], status=status,
+                       diverged_at_s=diverged_at, reason=reason, wall_s=wall)
+
+
+def _check_control(info, H_hat) -> str | None:
+    """Why the controller's output cannot be applied, or None."""
+    if not np.all(np.isfinite(info.tau)):
+        return "non-finite torque"
+    if H_hat is not None:
+        if not np.all(np.isfinite(H_hat)):
+            return "non-finite H_hat"
+        scale = float(np.max(np.abs(H_hat)))
+        if scale == 0.0 or abs(np.linalg.det(H_hat)) <= 1e-12 * scale ** H_hat.shape[0]:
+            return "singular H_hat"
+    return None
+
+
+def predict_one_step(model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The model's state after ``dt`` under a held torque: one classical RK4 step of ODE (2)."""
+    def f(qq, vv):
+        return vv, model.forward(qq, vv, tau)
+
+    k1q, k1v = f(q, qd)
+    k2q, k2v = f(q + 0.5 * dt * k1q, qd + 0.5 * dt * k1v)
+    k3q, k3v = f(q + 0.5 * dt * k2q, qd + 0.5 * dt * k2v)
+    k4q, k4v = f(q + dt * k3q, qd + dt * k3v)
+    return (q + dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q), qd + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
+
+
+def simulate_zoh(model, q0: np.ndarray, qd0: np.ndarray, taus: np.ndarray, dt: float,
+                 q_bound: float = 1e3) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """Simulate a model's ODE (2) from one state under zero-order-hold torques.
+
+    Returns the states after each held torque, (T, n) each, and the time at which the simulation
+    could not go on (a singular ``Ĥ``, a non-finite or runaway state), or None. Rows after a failure
+    hold the last good state, so a failed simulation scores a low, not an undefined, BFR.
+    """
+    from linn_bench.models.base import SingularModelError
+
+    T, n = taus.shape
+    q_out, qd_out = np.empty((T, n)), np.empty((T, n))
+    q, qd = np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float)
+    failed_at = None
+    for k in range(T):
+        if failed_at is None:
+            try:
+                q_new, qd_new = predict_one_step(model, q, qd, taus[k], dt)
+            except (SingularModelError, FloatingPointError, np.linalg.LinAlgError):
+                q_new = None
+            if q_new is None or not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(qd_new))) \
+                    or np.max(np.abs(q_new)) > q_bound or np.max(np.abs(qd_new)) > 1e3 * q_bound:
+                failed_at = round(k * dt, 6)
+            else:
+                q, qd = q_new, qd_new
+        q_out[k], qd_out[k] = q, qd
+    return q_out, qd_out, failed_at
+
+
+def bfr(x: np.ndarray, x_hat: np.ndarray) -> list[float]:
+    """Best fit ratio per column, ``100 % · max(1 − ‖x − x̂‖ / ‖x − mean(x)‖, 0)`` (the paper's)."""
+    x, x_hat = np.asarray(x, dtype=float), np.asarray(x_hat, dtype=float)
+    ok = np.all(np.isfinite(x_hat), axis=1) & np.all(np.isfinite(x), axis=1)
+    x, x_hat = x[ok], x_hat[ok]
+    if len(x) == 0:
+        return [0.0] * x.shape[1]
+    den = np.linalg.norm(x - x.mean(axis=0), axis=0)
+    num = np.linalg.norm(x - x_hat, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fit = np.where(den > 0, 1.0 - num / den, np.where(num == 0, 1.0, 0.0))
+    return [float(100.0 * max(v, 0.0)) for v in fit]

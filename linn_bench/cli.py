@@ -1,0 +1,212 @@
+"""The ``linn-bench`` command line.
+
+Every sub-command reports bad input as one line naming what was wrong and what is allowed, exits
+with code 2, and prints no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from linn_bench.errors import UsageError
+
+TASKS = ("two_joint", "three_joint")
+IDENTIFY_DATASETS = ("delan_character",)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # noqa: D401 - argparse's signature
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed takes a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed takes a whole number >= 0, got {text!r}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes a positive number of seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"takes a positive number of seconds, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every sub-command."""
+    from linn_bench.methods import METHODS, dynamics_methods
+
+    parser = _Parser(prog="linn-bench", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+
+    def common(p: argparse.ArgumentParser, seed: bool = True) -> None:
+        if seed:
+            p.add_argument("--seed", type=_seed, default=0, help="seed of every random draw (default 0)")
+        p.add_argument("--results-dir", type=Path, default=Path("results"), help="root of the results tree")
+
+    sub.add_parser("list", help="tasks and methods")
+    p = sub.add_parser("collect", help="collect (or reuse) a task's dataset")
+    p.add_argument("task", choices=TASKS)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="data.* overrides")
+    common(p)
+    p = sub.add_parser("train", help="train (or reuse) a method's model on a task's dataset")
+    p.add_argument("task", choices=TASKS)
+    p.add_argument("--method", required=True, choices=dynamics_methods())
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    common(p)
+    p = sub.add_parser("config", help="print the resolved configuration as JSON")
+    p.add_argument("task", choices=TASKS)
+    p.add_argument("--method", required=True, choices=list(METHODS))
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p = sub.add_parser("run", help="run a tracking episode (collects and trains when needed)")
+    p.add_argument("task", choices=TASKS)
+    p.add_argument("--method", required=True, choices=list(METHODS))
+    p.add_argument("--duration", type=_positive, default=None, help="episode length in seconds (default 20)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config key, VALUE as JSON (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    common(p)
+    p = sub.add_parser("identify", help="system identification on an external dataset")
+    p.add_argument("dataset", choices=IDENTIFY_DATASETS)
+    p.add_argument("--method", required=True, choices=dynamics_methods())
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    common(p)
+    p = sub.add_parser("replay", help="build a Rerun recording of an episode")
+    p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
+    p.add_argument("--save", type=Path, default=None, metavar="FILE.rrd")
+    p.add_argument("--web", action="store_true", help="serve the web viewer")
+    p = sub.add_parser("leaderboard", help="aggregate every result.json into LEADERBOARD.md and leaderboard.csv")
+    common(p, seed=False)
+    p = sub.add_parser("plot", help="PNG figures of a run in the paper's style")
+    p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
+    p.add_argument("--out-dir", type=Path, default=None)
+    return parser
+
+
+def _cmd_list(args: argparse.Namespace) -> None:
+    import tasks
+    from linn_bench.methods import METHODS
+
+    print("tasks:")
+    for domain in tasks.DOMAINS:
+        print(f"  {domain:<14} {', '.join(tasks.task_names(domain))}")
+    print("methods:")
+    for m in METHODS.values():
+        print(f"  {m.name:<14} {m.description}")
+    print("identification datasets:")
+    for name in IDENTIFY_DATASETS:
+        print(f"  {name}")
+
+
+def _cmd_collect(args: argparse.Namespace) -> None:
+    from linn_bench import config
+    from linn_bench.data import get_dataset, resolve_data_config
+    from linn_bench.data.collect import dataset_path
+
+    overrides = config.parse_set(args.set)
+    data = {}
+    for key, value in overrides.items():
+        if not key.startswith("data."):
+            raise UsageError(f"collect takes only data.* keys in --set, got {key!r}")
+        data[key[len("data."):]] = value
+    cfg = resolve_data_config(args.task, data)
+    ds = get_dataset(args.task, cfg, args.seed, args.results_dir)
+    path = dataset_path(args.task, cfg, args.seed, args.results_dir)
+    r = ds.meta["ranges"]
+    print(f"dataset   {path}")
+    print(f"samples   {ds.n_samples} (train {ds.split['train'][1] - ds.split['train'][0]}, "
+          f"test {ds.split['test'][1] - ds.split['test'][0]}), restarts {ds.meta['restarts']}")
+    print(f"q range   {[round(v, 3) for v in r['q_min']]} .. {[round(v, 3) for v in r['q_max']]} rad")
+    print(f"qd range  {[round(v, 3) for v in r['qd_min']]} .. {[round(v, 3) for v in r['qd_max']]} rad/s")
+    print(f"collected in {ds.meta['collect_s']:.2f} s")
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    from linn_bench import config, training
+
+    cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
+    cached = training.load_trained(args.task, args.method, args.seed, cfg, args.results_dir)
+    _, train_json = cached if cached is not None else training.train_and_save(
+        args.task, args.method, args.seed, cfg, args.results_dir)
+    print(training.format_train_table(train_json))
+
+
+def _cmd_config(args: argparse.Namespace) -> None:
+    from linn_bench import config
+
+    print(json.dumps(config.resolve(args.task, args.method, config.parse_set(args.set)), indent=2))
+
+
+def _cmd_run(args: argparse.Namespace) -> None:
+    from linn_bench import config, experiment
+
+    result = experiment.run(args.task, args.method, args.seed, config.parse_set(args.set), args.duration,
+                            args.results_dir, progress=not args.quiet)
+    print(experiment.format_summary(result))
+    print(f"wrote {experiment.run_dir(args.results_dir, args.task, args.method, args.seed)}/")
+
+
+def _cmd_identify(args: argparse.Namespace) -> None:
+    from linn_bench import config, identify
+
+    result = identify.identify(args.dataset, args.method, args.seed, args.results_dir, config.parse_set(args.set))
+    print(identify.format_identify_table(result))
+
+
+def _cmd_replay(args: argparse.Namespace) -> None:
+    from linn_bench import replay
+
+    out = replay.replay(args.path, save=args.save, web=args.web)
+    if out is not None:
+        print(f"wrote {out}")
+
+
+def _cmd_leaderboard(args: argparse.Namespace) -> None:
+    from linn_bench import leaderboard
+
+    md, csv = leaderboard.write_leaderboard(args.results_dir, " ".join(["linn-bench", *sys.argv[1:]]))
+    print(f"wrote {md} and {csv}")
+
+
+def _cmd_plot(args: argparse.Namespace) -> None:
+    from linn_bench import plots
+
+    for path in plots.plot(args.path, args.out_dir):
+        print(f"wrote {path}")
+
+
+COMMANDS = {
+    "list": _cmd_list, "collect": _cmd_collect, "train": _cmd_train, "config": _cmd_config, "run": _cmd_run,
+    "identify": _cmd_identify, "replay": _cmd_replay, "leaderboard": _cmd_leaderboard, "plot": _cmd_plot,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``linn-bench`` console script; returns the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+        COMMANDS[args.command](args)
+    except UsageError as err:
+        message = str(err)
+        print(message if message.startswith("linn-bench") else f"linn-bench: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("linn-bench: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -223,3 +223,25 @@ class AnalyticControlModel(ControlModel):
             return forward_dynamics(self.task, q, qd, tau, self.with_friction)
         except np.linalg.LinAlgError as err:  # cannot happen for the true arms; kept for the interface
             raise SingularModelError(str(err)) from err
+
+
+def random_dataset(task: str, n_samples: int, seed: int, q_range: float = np.pi, qd_range: float = 5.0,
+                   qdd_range: float = 10.0, train_fraction: float = 0.8, with_friction: bool = True):
+    """A clean dataset of independent random states, torques from the true inverse dynamics.
+
+    For tests and sanity checks of identification: ``q``, ``qd``, ``qdd`` uniform in the given ranges,
+    ``tau`` exact (with the ``sgn`` friction). The interval fields ``q0``/``q1`` repeat ``q`` (every sample
+    is its own segment), so it is not meant for the simulation metrics.
+    """
+    from linn_bench.data.dataset import Dataset
+
+    n = n_joints(task)
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-q_range, q_range, (n_samples, n))
+    qd = rng.uniform(-qd_range, qd_range, (n_samples, n))
+    qdd = rng.uniform(-qdd_range, qdd_range, (n_samples, n))
+    tau = inverse_dynamics(task, q, qd, qdd, with_friction)
+    n_train = int(round(train_fraction * n_samples))
+    return Dataset(t=np.zeros(n_samples), q=q, qd=qd, qdd=qdd, tau=tau, q0=q.copy(), qd0=qd.copy(), q1=q.copy(),
+                   qd1=qd.copy(), segment=np.arange(n_samples), split={"train": [0, n_train], "test": [n_train, n_samples]},
+                   meta={"task": task, "dt": 0.01, "source": "analytic.random_dataset", "seed": seed})

@@ -106,6 +106,13 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _jsonable(value: Any) -> Any:
+    """``json.dumps`` fallback for metadata: arrays and numpy numbers as numbers, anything else as text."""
+    if isinstance(value, (np.ndarray, np.generic)):
+        return _plain(value)
+    return str(value)
+
+
 def _nulls_for_nonfinite(value: Any) -> Any:
     """Replace NaN and infinities by ``None`` (JSON ``null``), recursively."""
     if isinstance(value, list):
@@ -156,7 +163,7 @@ class EpisodeRecorder:
         self._writer.start(profile="", library="linn-bench")
         run = dict(metadata)
         run.setdefault("versions", package_versions())
-        self._writer.add_metadata(RUN_METADATA, {k: json.dumps(v, default=_plain) for k, v in run.items()})
+        self._writer.add_metadata(RUN_METADATA, {k: json.dumps(v, default=_jsonable) for k, v in run.items()})
         self._file.flush()
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
@@ -385,7 +392,7 @@ def read_episode(path: Path) -> Episode:
                     footer = True
         except Exception as err:  # any damage past the magic: keep the complete chunks read so far
             problem = type(err).__name__
-    complete = footer
+    complete = footer and not problem
 
     channels: dict[str, dict[str, np.ndarray]] = {}
     total = 0

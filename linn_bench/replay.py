@@ -249,9 +249,10 @@ def replay(path: Path, save: Path | None = None, web: bool = False) -> Path | No
         raise UsageError("replay: choose one of --save FILE.rrd and --web")
     if save is not None and Path(save).suffix != ".rrd":
         raise UsageError(f"replay --save: {save} must end in .rrd")
+    episode_path = find_episode(path)
     if save is None and not web and not _viewer_available():
         raise UsageError("replay: no display or rerun viewer here to spawn; use --save FILE.rrd or --web")
-    episode = read_episode(find_episode(path))
+    episode = read_episode(episode_path)
     episode.channel("/joint_state")
     meta = episode.metadata
     rec = rr.RecordingStream("linn_bench", recording_id=str(uuid.uuid4()))

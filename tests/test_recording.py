@@ -169,3 +169,20 @@ def test_record_cost_is_small(tmp_path: Path) -> None:
         per_call = (time.perf_counter() - start) / 2000
     assert per_call < 200e-6  # measured ~8 µs here; a loose bound for a shared CI machine
 
+
+
+def test_any_cut_point_reads_with_warning(tmp_path: Path) -> None:
+    full = tmp_path / "episode.mcap"
+    _write(full, steps=100, flush_every=25)
+    data = full.read_bytes()
+    total = sum(len(ch["t"]) for ch in read_episode(full).channels.values())
+    previous = -1
+    for cut in (40, len(data) // 10, len(data) // 2, len(data) - 200, len(data) - 5):
+        part = tmp_path / f"cut{cut}.mcap"
+        part.write_bytes(data[:cut])
+        with pytest.warns(UserWarning, match="truncated"):
+            ep = read_episode(part)
+        recovered = sum(len(ch["t"]) for ch in ep.channels.values())
+        assert previous <= recovered <= total
+        previous = recovered
+    assert previous == total  # a cut inside the summary loses no message

@@ -1,0 +1,325 @@
+"""Offline training of a dynamics model (eq. (9) by default), its cache under results/models, and a
+summary table.
+
+Solvers (``train.solver``):
+
+* ``"lstsq"`` — the exact minimiser of eq. (9) over the whole training part, for models linear in their
+  weights (``model.linear_in_weights`` and ``model.fit_least_squares``: the LINN linear variant, i.e.
+  methods ``linn`` and ``linn-aug``). It is their default because eq. (9) is then a convex quadratic
+  with a closed-form minimum: Adam could only approach it, more slowly and depending on lr and epochs.
+* ``"adam"`` — mini-batch Adam on ``model.training_loss`` (eq. (9) for LINN; baselines may override
+  the loss, e.g. LNN's loss on qdd), with early stopping on a validation set. The validation set is
+  the **contiguous tail** (``val_fraction``) of the training part: the samples form a time series, and
+  a random split would put near-duplicates of validation samples (their neighbours 0.01 s away) in
+  the training set. The best-validation weights are kept.
+
+Every random draw comes from ``seed``: parameters are re-initialised under ``torch.manual_seed(seed)``
+inside ``torch.random.fork_rng`` (the global RNG is left untouched) and batches are shuffled by a
+``torch.Generator`` seeded with it, so the same seed gives identical weights.
+
+Cache: :func:`train_and_save` writes ``<results>/models/<task>/<method>/seed<k>/`` (checkpoint plus
+``train.json``) and reuses it only when the stored ``model``, ``train`` and ``data`` config sections
+equal the requested ones. Otherwise it retrains and replaces the folder's files, each atomically
+(temporary file + ``os.replace``; ``train.json`` is written last, so a folder without it is
+incomplete and is retrained). The previous ``train.json`` is kept as ``train.previous.json``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from linn_bench import checkpoint
+from linn_bench.data.dataset import Dataset
+from linn_bench.errors import UsageError
+from linn_bench.models.base import DynamicsModel
+
+SOLVERS = ("lstsq", "adam")
+TRAIN_DEFAULTS: dict[str, Any] = {
+    "solver": "adam",
+    "epochs": 300,
+    "lr": 3e-3,
+    "batch_size": 256,
+    "weight_decay": 0.0,
+    "patience": 40,
+    "val_fraction": 0.1,
+    "threads": 1,
+}
+
+
+def resolve_train_config(train_config: dict | None) -> dict[str, Any]:
+    """Train config with defaults filled in, validated.
+
+    Raises:
+        UsageError: on an unknown key or a bad value.
+    """
+    train_config = dict(train_config or {})
+    unknown = sorted(set(train_config) - set(TRAIN_DEFAULTS))
+    if unknown:
+        raise UsageError(f"unknown train option(s) {', '.join(unknown)}; allowed: {', '.join(TRAIN_DEFAULTS)}")
+    cfg = {**TRAIN_DEFAULTS, **train_config}
+    if cfg["solver"] not in SOLVERS:
+        raise UsageError(f"unknown train.solver {cfg['solver']!r}; choose from: {', '.join(SOLVERS)}")
+    for key in ("epochs", "batch_size", "patience", "threads"):
+        if not isinstance(cfg[key], int) or cfg[key] < 1:
+            raise UsageError(f"train.{key} must be a positive integer, got {cfg[key]!r}")
+    if not (isinstance(cfg["lr"], (int, float)) and cfg["lr"] > 0):
+        raise UsageError(f"train.lr must be a number > 0, got {cfg['lr']!r}")
+    if not (isinstance(cfg["weight_decay"], (int, float)) and cfg["weight_decay"] >= 0):
+        raise UsageError(f"train.weight_decay must be a number >= 0, got {cfg['weight_decay']!r}")
+    if not (isinstance(cfg["val_fraction"], (int, float)) and 0 < cfg["val_fraction"] < 1):
+        raise UsageError(f"train.val_fraction must be in (0, 1), got {cfg['val_fraction']!r}")
+    return cfg
+
+
+def _tensors(data: Dataset) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(np.asarray(getattr(data, k)), dtype=torch.float64) for k in ("q", "qd", "qdd", "tau")}
+
+
+def _training_part(dataset: Dataset) -> Dataset:
+    return dataset.part("train") if "train" in dataset.split else dataset
+
+
+def _reset_parameters(model: DynamicsModel, seed: int) -> None:
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for module in model.modules():
+            if module is not model and hasattr(module, "reset_parameters"):
+                module.reset_parameters()
+
+
+def _loss(model: DynamicsModel, t: dict[str, torch.Tensor], rows: slice | torch.Tensor | None = None) -> torch.Tensor:
+    if rows is None:
+        return model.training_loss(t["q"], t["qd"], t["qdd"], t["tau"])
+    return model.training_loss(t["q"][rows], t["qd"][rows], t["qdd"][rows], t["tau"][rows])
+
+
+def fit(model: DynamicsModel, dataset: Dataset, train_config: dict | None, seed: int,
+        progress: bool = True) -> dict[str, Any]:
+    """Train ``model`` in place on the training part of ``dataset`` (or all of it when it has no split).
+
+    Args:
+        model: any :class:`DynamicsModel`; ``solver = "lstsq"`` needs ``fit_least_squares``.
+        dataset: the data; its ``"train"`` part is used.
+        train_config: see :data:`TRAIN_DEFAULTS` and the module docstring.
+        seed: seed of every random draw.
+        progress: show a tqdm bar on stderr.
+
+    Returns:
+        ``solver``, ``epochs``, ``train_loss`` (eq. (9) / the model's loss on the whole training part,
+        final weights), ``best_val_loss`` (None for lstsq), ``train_s``, ``seconds_per_epoch``,
+        ``n_train``, ``n_val``, ``stopped_early``.
+    """
+    cfg = resolve_train_config(train_config)
+    train = _training_part(dataset)
+    if train.n_samples < 2:
+        raise UsageError(f"training needs at least 2 samples, the training part has {train.n_samples}")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg["threads"])
+    try:
+        t0 = time.perf_counter()
+        _reset_parameters(model, seed)
+        data = _tensors(train)
+        if cfg["solver"] == "lstsq":
+            if not getattr(model, "linear_in_weights", False) or not hasattr(model, "fit_least_squares"):
+                raise UsageError(f"train.solver 'lstsq' needs a model linear in its weights; "
+                                 f"{type(model).__name__} {getattr(model, 'method', '')!r} is not (use 'adam')")
+            model.fit_least_squares(data["q"], data["qd"], data["qdd"], data["tau"])
+            out = {"epochs": 0, "best_val_loss": None, "n_val": 0, "stopped_early": False, "seconds_per_epoch": None}
+        else:
+            out = _fit_adam(model, data, cfg, seed, progress)
+        model.eval()
+        out["train_loss"] = float(_loss(model, data).detach())
+        out["train_s"] = time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(threads)
+    return {"solver": cfg["solver"], "n_train": train.n_samples, **out}
+
+
+def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, seed: int,
+              progress: bool) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    n = data["q"].shape[0]
+    n_val = max(1, int(round(cfg["val_fraction"] * n)))
+    n_fit = n - n_val
+    fit_rows, val_rows = slice(0, n_fit), slice(n_fit, n)
+    fit_data = {k: v[fit_rows] for k, v in data.items()}
+    gen = torch.Generator().manual_seed(seed)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    best, best_state, since_best, epoch = math.inf, copy.deepcopy(model.state_dict()), 0, 0
+    t0 = time.perf_counter()
+    bar = tqdm(range(cfg["epochs"]), desc=f"train {getattr(model, 'method', '')}", file=sys.stderr,
+               disable=not progress, leave=False)
+    for epoch in bar:
+        model.train()
+        order = torch.randperm(n_fit, generator=gen)
+        for start in range(0, n_fit, cfg["batch_size"]):
+            rows = order[start:start + cfg["batch_size"]]
+            opt.zero_grad(set_to_none=True)
+            loss = _loss(model, fit_data, rows)
+            if not torch.isfinite(loss):
+                break
+            loss.backward()
+            opt.step()
+        model.eval()
+        val = float(_loss(model, data, val_rows).detach())
+        if math.isfinite(val) and val < best:
+            best, best_state, since_best = val, copy.deepcopy(model.state_dict()), 0
+        else:
+            since_best += 1
+        bar.set_postfix(val=f"{val:.4g}", best=f"{best:.4g}")
+        if since_best >= cfg["patience"]:
+            break
+    bar.close()
+    model.load_state_dict(best_state)
+    epochs = epoch + 1
+    elapsed = time.perf_counter() - t0
+    return {"epochs": epochs, "best_val_loss": best if math.isfinite(best) else None, "n_val": n_val,
+            "stopped_early": epochs < cfg["epochs"], "seconds_per_epoch": elapsed / epochs}
+
+
+# ---------------------------------------------------------------------------------------------
+# The cache under results/models
+
+
+def model_dir(task: str, method: str, seed: int, results_dir: str | Path) -> Path:
+    """``<results_dir>/models/<task>/<method>/seed<k>``."""
+    return Path(results_dir) / "models" / task / method / f"seed{int(seed)}"
+
+
+def _sections(config: dict) -> dict[str, Any]:
+    """The config sections a trained model depends on, normalised through JSON."""
+    missing = [k for k in ("model", "train", "data") if k not in config]
+    if missing:
+        raise UsageError(f"run config lacks section(s) {', '.join(missing)} needed for training")
+    return json.loads(json.dumps({k: config[k] for k in ("model", "train", "data")}, sort_keys=True))
+
+
+def load_trained(task: str, method: str, seed: int, config: dict,
+                 results_dir: str | Path) -> tuple[DynamicsModel, dict] | None:
+    """The cached model of ``method`` for this run, or None when there is none for this config.
+
+    ``method`` may be one that reuses another's model (``linn-offline`` -> ``linn``).
+
+    Raises:
+        UsageError: when the cached files match the config but the checkpoint is damaged.
+    """
+    from linn_bench.methods import get_method
+
+    model_method = get_method(method).model_method
+    folder = model_dir(task, model_method, seed, results_dir)
+    try:
+        train_json = json.loads((folder / "train.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if train_json.get("config") != _sections(config):
+        return None
+    model = checkpoint.load(folder, method=model_method, task=task)
+    return model, train_json
+
+
+def train_and_save(task: str, method: str, seed: int, config: dict, results_dir: str | Path,
+                   progress: bool = True) -> tuple[DynamicsModel, dict]:
+    """Train ``method``'s model for ``task`` (or reuse the cached one) and save it with train.json.
+
+    Args:
+        task: the arm.
+        method: a learned method (``linn-offline`` trains / reuses ``linn``).
+        seed: run seed (dataset and training).
+        config: the run's resolved config; ``config["model"]``, ``["train"]`` and ``["data"]`` are used.
+        results_dir: root of the results tree.
+        progress: progress bars on stderr.
+
+    Returns:
+        The model (eval mode) and the train.json dict: ``task``, ``method``, ``seed``, ``config``
+        (model / train / data), ``timing`` (``train_s``, ``seconds_per_epoch``, ``metrics_s``),
+        ``training`` (solver, epochs, losses) and ``metrics`` (:mod:`linn_bench.metrics` on the test part).
+    """
+    from linn_bench import metrics
+    from linn_bench.data import get_dataset
+    from linn_bench.methods import get_method
+
+    m = get_method(method)
+    if not m.learned:
+        raise UsageError(f"method {method!r} has no learned model to train")
+    cached = load_trained(task, method, seed, config, results_dir)
+    if cached is not None:
+        return cached
+    sections = _sections(config)
+    dataset = get_dataset(task, config["data"], seed, Path(results_dir), progress=progress)
+    model = m.build_model(task, dataset.n_joints, config["model"])
+    fit_info = fit(model, dataset, config["train"], seed, progress=progress)
+    t0 = time.perf_counter()
+    test = dataset.part("test")
+    id_metrics = metrics.identification_metrics(model, test, task)
+    id_metrics["train_tau_mse"] = fit_info["train_loss"]
+    metrics_s = time.perf_counter() - t0
+    train_json = {
+        "task": task, "method": m.model_method, "seed": int(seed), "config": sections,
+        "n_joints": dataset.n_joints, "n_test": test.n_samples,
+        "training": {k: fit_info[k] for k in ("solver", "epochs", "n_train", "n_val", "train_loss",
+                                              "best_val_loss", "stopped_early")},
+        "timing": {"train_s": fit_info["train_s"], "seconds_per_epoch": fit_info["seconds_per_epoch"],
+                   "metrics_s": metrics_s},
+        "metrics": id_metrics,
+        "versions": checkpoint.versions(),
+    }
+    folder = model_dir(task, m.model_method, seed, results_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    previous = folder / "train.json"
+    if previous.exists():
+        os.replace(previous, folder / "train.previous.json")
+    checkpoint.save(model, folder, method=m.model_method, task=task, extra={"seed": int(seed)})
+    checkpoint.write_json(folder / "train.json", _jsonable(train_json))
+    return model, train_json
+
+
+def _jsonable(obj: Any) -> Any:
+    """Replace non-finite floats by None so that train.json is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def format_train_table(train_json: dict) -> str:
+    """A plain-text table of a train.json: identification metrics per joint, then training and timing."""
+    met, n = train_json.get("metrics", {}), int(train_json.get("n_joints", 0))
+    head = f"{train_json.get('method', '?')} on {train_json.get('task', '?')}, seed {train_json.get('seed', '?')}"
+    rows: list[tuple[str, list[str]]] = []
+    for key, value in met.items():
+        if isinstance(value, list):
+            n = max(n, len(value))
+            rows.append((key, [_fmt(v) for v in value]))
+    scalars = [(k, _fmt(v)) for k, v in met.items() if not isinstance(v, list)]
+    scalars += [(f"training.{k}", _fmt(v)) for k, v in train_json.get("training", {}).items()]
+    scalars += [(f"timing.{k}", _fmt(v)) for k, v in train_json.get("timing", {}).items()]
+    width = max([len(k) for k, _ in rows + scalars] + [6])
+    cols = [f"joint {j + 1}" for j in range(n)]
+    lines = [head, f"{'metric':<{width}}  " + "  ".join(f"{c:>11}" for c in cols)]
+    lines += [f"{k:<{width}}  " + "  ".join(f"{v:>11}" for v in vals) for k, vals in rows]
+    lines += [f"{k:<{width}}  {v:>11}" for k, v in scalars]
+    return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool) or v is None or isinstance(v, str):
+        return str(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)

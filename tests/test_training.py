@@ -1,0 +1,112 @@
+"""Offline training: lstsq and Adam, seeded determinism, early stopping, the results/models cache."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from linn_bench import analytic, training
+from linn_bench.errors import UsageError
+from linn_bench.models.linn import build
+
+SMALL_MLP = {"variant": "mlp", "features": "eq21", "hidden": [16, 16]}
+FAST_ADAM = {"solver": "adam", "epochs": 15, "lr": 1e-2, "batch_size": 128, "patience": 5}
+
+
+def test_lstsq_fit_recovers_eq20_through_fit() -> None:
+    data = analytic.random_dataset("two_joint", 1000, seed=0)
+    model = build("two_joint", 2, {"variant": "linear", "features": "augmented"})
+    info = training.fit(model, data, {"solver": "lstsq"}, seed=0, progress=False)
+    assert info["solver"] == "lstsq" and info["train_loss"] < 1e-16 and info["n_train"] == 800
+    test = data.part("test")
+    with torch.no_grad():
+        G = model.components(torch.as_tensor(test.q), torch.as_tensor(test.qd)).G.numpy()
+    np.testing.assert_allclose(G, analytic.two_joint_G(test.q), rtol=1e-6, atol=1e-6)
+
+
+def test_lstsq_refuses_nonlinear_model() -> None:
+    data = analytic.random_dataset("two_joint", 50, seed=0)
+    with pytest.raises(UsageError, match="linear in its weights"):
+        training.fit(build("two_joint", 2, SMALL_MLP), data, {"solver": "lstsq"}, seed=0, progress=False)
+
+
+def test_adam_reduces_loss_and_reports_timing() -> None:
+    data = analytic.random_dataset("two_joint", 600, seed=1)
+    model = build("two_joint", 2, {"variant": "linear", "features": "augmented"})
+    t = {k: torch.as_tensor(getattr(data.part("train"), k)) for k in ("q", "qd", "qdd", "tau")}
+    torch.manual_seed(0)
+    start = float(model.training_loss(t["q"], t["qd"], t["qdd"], t["tau"]).detach())
+    info = training.fit(model, data, {**FAST_ADAM, "epochs": 60, "patience": 60, "lr": 0.05}, seed=0, progress=False)
+    assert info["train_loss"] < 0.2 * start
+    assert info["n_val"] == 48 and info["epochs"] >= 1 and info["train_s"] > 0 and info["seconds_per_epoch"] > 0
+
+
+def test_same_seed_same_weights() -> None:
+    data = analytic.random_dataset("two_joint", 300, seed=2)
+    states = []
+    for seed in (7, 7, 8):
+        model = build("two_joint", 2, SMALL_MLP)
+        training.fit(model, data, FAST_ADAM, seed=seed, progress=False)
+        states.append(model.state_dict())
+    for key in states[0]:
+        assert torch.equal(states[0][key], states[1][key])
+    assert any(not torch.equal(states[0][k], states[2][k]) for k in states[0])
+
+
+def test_early_stopping() -> None:
+    data = analytic.random_dataset("two_joint", 300, seed=3)
+    model = build("two_joint", 2, SMALL_MLP)
+    info = training.fit(model, data, {**FAST_ADAM, "epochs": 500, "lr": 0.5, "patience": 2}, seed=0, progress=False)
+    assert info["stopped_early"] and info["epochs"] < 500
+
+
+@pytest.mark.parametrize("cfg,match", [({"solver": "sgd"}, "solver"), ({"epochs": 0}, "epochs"),
+                                       ({"val_fraction": 1.5}, "val_fraction"), ({"learning_rate": 1}, "learning_rate")])
+def test_bad_train_config(cfg: dict, match: str) -> None:
+    with pytest.raises(UsageError, match=match):
+        training.resolve_train_config(cfg)
+
+
+def test_train_and_save_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Writes results/models/<task>/<method>/seed<k>/, reuses it for the same config, retrains otherwise."""
+    calls = []
+
+    def fake_get_dataset(task, data_config, seed, results_dir, progress=True):
+        calls.append(seed)
+        return analytic.random_dataset(task, 200, seed=seed)
+
+    import linn_bench.data
+
+    monkeypatch.setattr(linn_bench.data, "get_dataset", fake_get_dataset)
+    config = {"model": {"variant": "linear", "features": "augmented"}, "train": {"solver": "lstsq"},
+              "data": {"preset": "paper"}, "control": {"ignored": 1}}
+    model, info = training.train_and_save("two_joint", "linn-aug", 3, config, tmp_path, progress=False)
+    folder = tmp_path / "models" / "two_joint" / "linn-aug" / "seed3"
+    stored = json.loads((folder / "train.json").read_text())
+    assert stored["config"] == {k: config[k] for k in ("model", "train", "data")}
+    assert {"metrics", "timing"} <= set(stored) and stored["metrics"]["test_tau_mse"][0] < 1e-12
+    assert (folder / "model.safetensors").is_file()
+    again, info2 = training.load_trained("two_joint", "linn-aug", 3, config, tmp_path)
+    assert info2 == stored and len(calls) == 1
+    training.train_and_save("two_joint", "linn-aug", 3, config, tmp_path, progress=False)
+    assert len(calls) == 1  # cached
+    changed = {**config, "train": {"solver": "adam", "epochs": 2}}
+    assert training.load_trained("two_joint", "linn-aug", 3, changed, tmp_path) is None
+    training.train_and_save("two_joint", "linn-aug", 3, changed, tmp_path, progress=False)
+    assert len(calls) == 2 and (folder / "train.previous.json").is_file()
+    table = training.format_train_table(info)
+    assert "test_tau_mse" in table and "joint 2" in table and "timing.train_s" in table
+
+
+def test_linn_offline_reuses_linn(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import linn_bench.data
+
+    monkeypatch.setattr(linn_bench.data, "get_dataset", lambda task, cfg, seed, rd, progress=True:
+                        analytic.random_dataset(task, 100, seed=seed))
+    config = {"model": {"variant": "linear", "features": "eq21"}, "train": {"solver": "lstsq"}, "data": {}}
+    training.train_and_save("two_joint", "linn", 0, config, tmp_path, progress=False)
+    assert training.load_trained("two_joint", "linn-offline", 0, config, tmp_path) is not None

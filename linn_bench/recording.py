@@ -87,13 +87,13 @@ def package_versions() -> dict[str, str]:
 
 
 def _schema_for(payload: Payload) -> dict[str, Any]:
-    """A JSON schema describing ``payload``: numbers stay numbers, everything else a number array."""
+    """A JSON schema describing ``payload``: a number, or (nested, for a matrix) arrays of numbers."""
     properties: dict[str, Any] = {}
     for key, value in payload.items():
-        if np.ndim(value) == 0:
-            properties[key] = {"type": ["number", "null"]}
-        else:
-            properties[key] = {"type": "array", "items": {"type": ["number", "null"]}}
+        node: dict[str, Any] = {"type": ["number", "null"]}
+        for _ in range(np.ndim(value)):
+            node = {"type": "array", "items": node}
+        properties[key] = node
     return {"type": "object", "properties": properties, "required": list(payload)}
 
 

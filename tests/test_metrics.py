@@ -1,0 +1,126 @@
+"""Identification metrics: BFR by hand, the perfect model simulates to ~100 %, failures are recorded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.integrate import solve_ivp
+
+from linn_bench import analytic, metrics
+from linn_bench.data.dataset import Dataset
+from linn_bench.models.linn import build
+
+DT = 0.01
+
+
+def test_bfr_by_hand() -> None:
+    x = np.array([1.0, -1.0, 1.0, -1.0])
+    assert metrics.bfr(x, x) == pytest.approx(100.0)
+    assert metrics.bfr(x, x + np.array([0.5, 0, 0, 0])) == pytest.approx(75.0)
+    assert metrics.bfr(x, np.zeros(4)) == pytest.approx(0.0)  # the mean is worth 0 %
+    assert metrics.bfr(x, -3 * x) == 0.0  # clipped at 0
+    two = metrics.bfr(np.stack([x, 2 * x], 1), np.stack([x, np.zeros(4)], 1))
+    np.testing.assert_allclose(two, [100.0, 0.0])
+    assert metrics.bfr(x, np.full(4, np.nan)) == 0.0
+
+
+def _reference_dataset(task: str, seed: int, steps: int = 150, segments: int = 2) -> Dataset:
+    """Logged-style data from a tight-tolerance adaptive ODE solve of the true arm (no friction)."""
+    n = analytic.n_joints(task)
+    rng = np.random.default_rng(seed)
+    rows = {k: [] for k in ("q", "qd", "qdd", "tau", "q0", "qd0", "q1", "qd1", "segment", "t")}
+    for seg in range(segments):
+        q, qd = rng.uniform(-0.5, 0.5, n), np.zeros(n)
+        for i in range(steps):
+            hold = analytic.G(task, q) + rng.uniform(-3, 3, n)  # gravity compensation plus a random push
+
+            def rhs(_t, x, hold=hold):
+                return np.concatenate([x[n:], analytic.forward_dynamics(task, x[:n], x[n:], hold, with_friction=False)])
+
+            x1 = solve_ivp(rhs, (0, DT), np.concatenate([q, qd]), method="DOP853", rtol=1e-11, atol=1e-12).y[:, -1]
+            q1, qd1 = x1[:n], x1[n:]
+            for k, v in (("q0", q), ("qd0", qd), ("q1", q1), ("qd1", qd1), ("tau", hold), ("q", (q + q1) / 2),
+                         ("qd", (qd + qd1) / 2), ("qdd", (qd1 - qd) / DT), ("segment", seg), ("t", i * DT)):
+                rows[k].append(v)
+            q, qd = q1, qd1
+    arrays = {k: np.array(v) for k, v in rows.items()}
+    N = len(arrays["t"])
+    return Dataset(**arrays, split={"train": [0, 0], "test": [0, N]}, meta={"dt": DT, "task": task})
+
+
+@pytest.mark.parametrize("task", ["two_joint", "three_joint"])
+def test_perfect_model_bfr_is_100(task: str) -> None:
+    test = _reference_dataset(task, seed=0)
+    assert len(test.segments()) == 2
+    model = analytic.AnalyticControlModel(task, with_friction=False)
+    sim = metrics.simulation_metrics(model, test)
+    assert sim["sim_failed_at_s"] is None
+    assert min(sim["bfr_q_sim"] + sim["bfr_qd_sim"]) > 99.99
+    one = metrics.onestep_metrics(model, test)
+    assert one["onestep_failed"] == 0 and min(one["bfr_q_onestep"] + one["bfr_qd_onestep"]) > 99.999
+
+
+def test_wrong_model_scores_lower() -> None:
+    test = _reference_dataset("two_joint", seed=1)
+
+    class Heavier(analytic.AnalyticControlModel):
+        def forward(self, q, qd, tau):
+            return super().forward(q, qd, tau - 0.3 * analytic.G("two_joint", q))
+
+    sim = metrics.simulation_metrics(Heavier("two_joint", with_friction=False), test)
+    assert max(sim["bfr_q_sim"]) < 99.0
+
+
+def test_singular_model_is_recorded_not_raised() -> None:
+    test = _reference_dataset("two_joint", seed=2, steps=20)
+    model = build("two_joint", 2, {"variant": "linear", "features": "eq21"})
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+    sim = metrics.simulation_metrics(model.control_model(), test)
+    assert sim["sim_failed_at_s"] == 0.0 and sim["bfr_q_sim"] == [0.0, 0.0] and "singular" in sim["sim_failure"]
+    one = metrics.onestep_metrics(model.control_model(), test)
+    assert one["onestep_failed"] == test.n_samples
+
+
+def test_blow_up_is_recorded() -> None:
+    model = analytic.AnalyticControlModel("two_joint", with_friction=False)
+    taus = np.full((50, 2), 500.0)
+    sim = metrics.simulate(model, np.zeros(2), np.zeros(2), taus, DT, bound=20.0)
+    assert not sim.ok and sim.failed_at is not None and 0 < sim.failed_at < 50
+    assert np.isnan(sim.q[sim.failed_at:]).all() and np.isfinite(sim.q[:sim.failed_at]).all()
+
+
+@pytest.mark.parametrize("task,features", [("two_joint", "augmented"), ("three_joint", "dictionary")])
+def test_component_errors_of_exact_fit_vanish(task: str, features: str) -> None:
+    """A linear LINN fitted on clean data has ~0 component error against the truth (MuJoCo for three_joint)."""
+    data = analytic.random_dataset(task, 900, seed=3, qd_range=2.0)
+    model = build(task, analytic.n_joints(task), {"variant": "linear", "features": features})
+    train = data.part("train")
+    t = {k: torch.as_tensor(getattr(train, k)) for k in ("q", "qd", "qdd", "tau")}
+    model.fit_least_squares(t["q"], t["qd"], t["qdd"], t["tau"])
+    out = metrics.component_metrics(model, data.part("test"), task)
+    assert max(out["H_rel_err"], out["Cqd_rel_err"], out["G_rel_err"]) < 1e-6
+
+
+def test_tau_metrics_by_hand() -> None:
+    data = analytic.random_dataset("two_joint", 50, seed=4).part("test")
+    model = build("two_joint", 2, {})
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+    out = metrics.tau_metrics(model, data)  # tau_hat = 0
+    np.testing.assert_allclose(out["test_tau_mse"], np.mean(data.tau**2, axis=0))
+    assert out["tau_sq_err_mean"] == pytest.approx(np.mean(np.sum(data.tau**2, axis=1)))
+
+
+def test_identification_metrics_keys() -> None:
+    test = _reference_dataset("two_joint", seed=5, steps=30)
+    model = build("two_joint", 2, {"variant": "linear", "features": "augmented"})
+    with torch.no_grad():
+        model.nets["H"].out.bias.copy_(torch.tensor([3.0, 1.0, 1.0, 1.0], dtype=torch.float64))
+    out = metrics.identification_metrics(model, test, "two_joint", substeps=2)
+    for key in ("test_tau_mse", "tau_sq_err_mean", "bfr_q_sim", "bfr_qd_sim", "sim_failed_at_s", "bfr_q_onestep",
+                "bfr_qd_onestep", "H_rmse", "Cqd_rmse", "G_rmse", "H_rel_err", "Cqd_rel_err", "G_rel_err"):
+        assert key in out

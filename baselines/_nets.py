@@ -136,3 +136,50 @@ def np_mlp_taylor3(params: list[tuple[np.ndarray, np.ndarray]], act: str,
     W, b = params[-1]
     w = W[0]
     return float(w @ h + b[0]), w @ J, np.tensordot(w, H, axes=1), np.tensordot(w, T, axes=1)
+
+
+def np_mlp_taylor3_sliced(params: list[tuple[np.ndarray, np.ndarray]], act: str, x: np.ndarray,
+                          rows: np.ndarray, cols: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Like :func:`np_mlp_taylor3`, but only the slices a Lagrangian model needs.
+
+    Returns the value, the gradient (d,), the Hessian rows ``hess[rows, :]`` (R, d) and the third
+    derivatives ``third[rows][:, rows][:, :, cols]`` (R, R, K) — for LNN, rows = the qd inputs and
+    cols = the q inputs. All derivative arrays of a layer are stacked into one matrix so that each
+    layer costs one matmul.
+    """
+    d, R, K = x.shape[0], len(rows), len(cols)
+    sizes = np.cumsum([1, d, R * d, R * R * K])
+    W, b = params[0]
+    s, d1, d2, d3 = np_act(act, W @ x + b, 3)
+    WR, WK = W[:, rows], W[:, cols]
+    w_ = W.shape[0]
+    M = np.empty((w_, sizes[-1]))
+    M[:, 0] = s
+    M[:, 1:sizes[1]] = d1[:, None] * W
+    M[:, sizes[1]:sizes[2]] = (d2[:, None, None] * (WR[:, :, None] * W[:, None, :])).reshape(w_, -1)
+    M[:, sizes[2]:] = (d3[:, None, None, None]
+                       * (WR[:, :, None, None] * WR[:, None, :, None] * WK[:, None, None, :])).reshape(w_, -1)
+    for W, b in params[1:-1]:
+        Z = W @ M
+        w_ = W.shape[0]
+        z = Z[:, 0] + b
+        Jz = Z[:, 1:sizes[1]]
+        HzR = Z[:, sizes[1]:sizes[2]].reshape(w_, R, d)
+        Tz = Z[:, sizes[2]:].reshape(w_, R, R, K)
+        s, d1, d2, d3 = np_act(act, z, 3)
+        JR, JK = Jz[:, rows], Jz[:, cols]
+        HRR, HRK = HzR[:, :, rows], HzR[:, :, cols]
+        M = np.empty((w_, sizes[-1]))
+        M[:, 0] = s
+        M[:, 1:sizes[1]] = d1[:, None] * Jz
+        M[:, sizes[1]:sizes[2]] = (d2[:, None, None] * (JR[:, :, None] * Jz[:, None, :])
+                                   + d1[:, None, None] * HzR).reshape(w_, -1)
+        M[:, sizes[2]:] = (d3[:, None, None, None] * (JR[:, :, None, None] * JR[:, None, :, None] * JK[:, None, None, :])
+                           + d2[:, None, None, None] * (HRR[:, :, :, None] * JK[:, None, None, :]
+                                                        + HRK[:, :, None, :] * JR[:, None, :, None]
+                                                        + HRK[:, None, :, :] * JR[:, :, None, None])
+                           + d1[:, None, None, None] * Tz).reshape(w_, -1)
+    W, b = params[-1]
+    out = W[0] @ M
+    return (float(out[0] + b[0]), out[1:sizes[1]], out[sizes[1]:sizes[2]].reshape(R, d),
+            out[sizes[2]:].reshape(R, R, K))

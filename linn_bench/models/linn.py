@@ -37,6 +37,7 @@ DTYPE = torch.float64
 VARIANTS = ("linear", "mlp", "convex")
 ACTIVATIONS = ("tanh", "leaky_relu")
 LEAKY_SLOPE = 0.01
+_ONE = np.ones(1)
 
 #: Defaults filled in for keys a model config leaves out.
 DEFAULTS: dict[str, Any] = {
@@ -294,7 +295,7 @@ class LINNControlModel(AdaptiveControlModel):
 
     def basis(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
         phi = feat.numpy_features(self.features, q, qd)
-        out = {p: np.append(self._last_hidden(p, phi[p]) if self._hidden.get(p) else phi[p], 1.0)
+        out = {p: np.concatenate((self._last_hidden(p, phi[p]) if self._hidden[p] else phi[p], _ONE))
                for p in self._hidden}
         if self.convex:
             out["H_v"] = self.H_factors(phi["H"])

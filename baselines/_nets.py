@@ -17,20 +17,57 @@ from torch import nn
 ACTIVATIONS = ("tanh", "softplus", "relu")
 
 
-def make_mlp(d_in: int, d_out: int, width: int, depth: int, dtype: torch.dtype) -> nn.ModuleList:
+class InitLinear(nn.Linear):
+    """A linear layer whose ``reset_parameters`` applies a baseline's own initialisation.
+
+    The generic trainer re-initialises every submodule through ``reset_parameters`` under the run's
+    seed, so the scheme must live here rather than in the model's constructor.
+
+    Args:
+        scheme: ``"fan_in"`` — truncated normal (±2 std) with std ``scale / sqrt(fan_in)``, as haiku's
+            default initialiser; ``"max_dim"`` — normal with std ``scale / sqrt(max(fan_in, fan_out))``,
+            the LNN reference's. Biases are zero in both.
+        scale: the factor above.
+    """
+
+    def __init__(self, d_in: int, d_out: int, dtype: torch.dtype, scheme: str = "fan_in", scale: float = 1.0):
+        object.__setattr__(self, "_scheme", (scheme, float(scale)))
+        super().__init__(d_in, d_out, dtype=dtype)
+
+    def reset_parameters(self) -> None:
+        scheme, scale = self._scheme
+        fan_out, fan_in = self.weight.shape
+        with torch.no_grad():
+            if scheme == "fan_in":
+                std = scale / math.sqrt(fan_in)
+                nn.init.trunc_normal_(self.weight, std=std, a=-2 * std, b=2 * std)
+            elif scheme == "max_dim":
+                self.weight.normal_(0.0, scale / math.sqrt(max(fan_in, fan_out)))
+            else:
+                raise ValueError(f"unknown initialisation {scheme!r}")
+            self.bias.zero_()
+
+
+def make_mlp(d_in: int, d_out: int, width: int, depth: int, dtype: torch.dtype,
+             init: str = "fan_in") -> nn.ModuleList:
     """``depth`` hidden layers of ``width`` units and a linear output layer.
 
-    Weights are drawn from a truncated normal with variance ``1 / fan_in`` and biases are zero, as
-    haiku's default initialiser (which the DeLaN reference implementation uses).
+    ``init = "fan_in"``: every layer as haiku's default (see :class:`InitLinear`), which the DeLaN
+    reference uses. ``init = "lnn"``: the LNN reference's layer-wise scheme for a uniform-width MLP,
+    std ``s / sqrt(max(fan_in, fan_out))`` with ``s = 2.2`` for the first layer, ``0.58 i`` for hidden
+    layer ``i`` (counting the first as 0) and ``max(fan_in, fan_out)`` for the output layer.
     """
     sizes = [d_in] + [width] * depth + [d_out]
+    last = len(sizes) - 2
     layers = nn.ModuleList()
-    for a, b in zip(sizes[:-1], sizes[1:]):
-        lin = nn.Linear(a, b, dtype=dtype)
-        std = 1.0 / math.sqrt(a)
-        nn.init.trunc_normal_(lin.weight, std=std, a=-2 * std, b=2 * std)
-        nn.init.zeros_(lin.bias)
-        layers.append(lin)
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        if init == "fan_in":
+            layers.append(InitLinear(a, b, dtype, "fan_in", 1.0))
+        elif init == "lnn":
+            scale = 2.2 if i == 0 else (max(a, b) if i == last else 0.58 * i)
+            layers.append(InitLinear(a, b, dtype, "max_dim", scale))
+        else:
+            raise ValueError(f"unknown initialisation {init!r}; choose from: fan_in, lnn")
     return layers
 
 

@@ -23,9 +23,11 @@ inverse dynamics exactly. For a mechanical L (quadratic in qd) ``r = 0`` and C i
 Christoffel matrix. The NumPy control model differentiates the exported MLP up to third order by hand.
 
 Defaults follow the reference double-pendulum notebook: two hidden layers of 128 softplus units,
-Adam with lr 1e-3, and its layer-wise initialisation (:func:`lnn_init`): with the standard one the
-learned Hessian starts tiny and indefinite, ``H⁺`` blows the first forward losses up to ~1e8 and
-training stalls (measured here).
+Adam with lr 1e-3, and its layer-wise initialisation (``init = "lnn"``, see
+:func:`baselines._nets.make_mlp`). Measured here on two_joint-like data with large accelerations:
+with ``H⁺`` the first forward losses reach 1e5–1e8 (near-singular learned Hessians) and training
+stalls near the constant predictor with either initialisation, while the damped solve with
+``init = "default"`` trains — the instability the LINN paper attributes to the pseudoinverse.
 Like the reference, the model has no friction term: friction in the data is left unexplained.
 """
 
@@ -92,22 +94,6 @@ def apply_inverse(H: torch.Tensor, rhs: torch.Tensor, solver: str, damping: floa
     raise ValueError(f"unknown LNN solver {solver!r}; choose from: {', '.join(SOLVERS)}")
 
 
-def lnn_init(layers: torch.nn.ModuleList) -> None:
-    """The LNN reference's initialisation for a uniform-width MLP, in place.
-
-    Biases zero; weights normal with std ``s / sqrt(m)``, ``m = max(fan_in, fan_out)`` and
-    ``s = 2.2`` for the first layer, ``0.58 i`` for hidden layer ``i`` (1-based after the first), and
-    ``m`` for the output layer.
-    """
-    last = len(layers) - 1
-    with torch.no_grad():
-        for i, lin in enumerate(layers):
-            m = max(lin.weight.shape)
-            scale = 2.2 if i == 0 else (m if i == last else 0.58 * i)
-            lin.weight.normal_(0.0, scale / m**0.5)
-            lin.bias.zero_()
-
-
 class LNN(DynamicsModel):
     """An MLP Lagrangian ``L(q, qd)`` and its Euler–Lagrange dynamics.
 
@@ -116,8 +102,8 @@ class LNN(DynamicsModel):
         width, depth, activation: hidden layers of the Lagrangian MLP (input ``[q, qd]``, output L).
         solver: how ``H⁺`` is applied in the forward model, one of :data:`SOLVERS`.
         damping: λ of the damped solve.
-        init: ``"lnn"`` for the reference's layer-wise initialisation (see :func:`lnn_init`),
-            ``"default"`` for truncated normal with variance ``1 / fan_in``.
+        init: ``"lnn"`` for the reference's layer-wise initialisation (see
+            :func:`baselines._nets.make_mlp`), ``"default"`` for truncated normal, variance ``1 / fan_in``.
         dtype: ``"float64"`` or ``"float32"``.
     """
 
@@ -136,9 +122,8 @@ class LNN(DynamicsModel):
         self._cfg = dict(width=int(width), depth=int(depth), activation=activation, solver=solver,
                          damping=float(damping), init=init, dtype=dtype)
         self.dtype = getattr(torch, dtype)
-        self.net = _nets.make_mlp(2 * self.n_joints, 1, int(width), int(depth), self.dtype)
-        if init == "lnn":
-            lnn_init(self.net)
+        self.net = _nets.make_mlp(2 * self.n_joints, 1, int(width), int(depth), self.dtype,
+                                  init="lnn" if init == "lnn" else "fan_in")
 
     def lagrangian(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
         """``L(q, qd)`` of one state (scalar); batched callers go through ``vmap``."""

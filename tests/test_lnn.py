@@ -135,8 +135,11 @@ def test_numpy_fast_path_matches_torch_func():
 
 
 def test_reference_initialisation():
-    torch.manual_seed(0)
     net = LNN(2, width=400, depth=3).net
+    torch.manual_seed(0)
+    for lin in net:  # the generic trainer re-initialises through reset_parameters
+        torch.nn.init.ones_(lin.weight)
+        lin.reset_parameters()
     stds = [float(lin.weight.std()) for lin in net]
     expected = [2.2 / 400**0.5, 0.58 * 1 / 400**0.5, 0.58 * 2 / 400**0.5, 400 / 400**0.5]
     np.testing.assert_allclose(stds, expected, rtol=0.05)

@@ -166,15 +166,17 @@ class LNN(DynamicsModel):
         return {"n_joints": self.n_joints, **self._cfg}
 
     def control_model(self) -> "LNNControlModel":
-        return LNNControlModel(self.n_joints, _nets.export(self.net), self._cfg["activation"])
+        return LNNControlModel(self.n_joints, _nets.export(self.net), self._cfg["activation"],
+                               self._cfg["solver"], self._cfg["damping"])
 
 
 class LNNControlModel(ControlModel):
     """NumPy one-state LNN: the MLP's derivatives up to third order by hand."""
 
-    def __init__(self, n_joints: int, params: list, activation: str):
+    def __init__(self, n_joints: int, params: list, activation: str, solver: str = "pinv", damping: float = 1e-3):
         self.n_joints = n_joints
         self._params, self._act = params, activation
+        self._solver, self._damping = solver, damping
         self._q_idx, self._qd_idx = np.arange(n_joints), np.arange(n_joints, 2 * n_joints)
 
     def terms(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -195,17 +197,39 @@ class LNNControlModel(ControlModel):
         H, C, rest, _ = self.terms(q, qd)
         return H @ a + C @ v + rest
 
-    def _taylor(self, q: np.ndarray, qd: np.ndarray):
-        return _nets.np_mlp_taylor3_sliced(self._params, self._act, np.concatenate([q, qd]),
-                                           self._qd_idx, self._q_idx)
+    def _taylor(self, q: np.ndarray, qd: np.ndarray, third: bool = True):
+        cols = self._q_idx if third else self._q_idx[:0]
+        return _nets.np_mlp_taylor3_sliced(self._params, self._act, np.concatenate([q, qd]), self._qd_idx, cols)
 
     def inverse(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         n = self.n_joints
-        _, g, hess, _ = self._taylor(q, qd)
+        _, g, hess, _ = self._taylor(q, qd, third=False)
         return hess[:, n:] @ qdd + hess[:, :n] @ qd - g[:n]
 
+    def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The LNN's own forward model at one state, with its solver (``H⁺`` by default).
+
+        Raises:
+            SingularModelError: when the result is not finite.
+        """
+        n = self.n_joints
+        _, g, hess, _ = self._taylor(q, qd, third=False)
+        H, rhs = hess[:, n:], tau + g[:n] - hess[:, :n] @ qd
+        if self._solver == "pinv":
+            qdd = np.linalg.pinv(H) @ rhs
+        elif self._solver == "damped":
+            qdd = np.linalg.solve(H.T @ H + self._damping * np.eye(n), H.T @ rhs)
+        else:
+            try:
+                qdd = np.linalg.solve(H, rhs)
+            except np.linalg.LinAlgError as err:
+                raise SingularModelError("LNN Hessian is singular") from err
+        if not np.all(np.isfinite(qdd)):
+            raise SingularModelError(f"LNN forward dynamics is not finite at q = {np.round(q, 4).tolist()}")
+        return qdd
+
     def mass_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self._taylor(q, qd)[2][:, self.n_joints:]
+        return self._taylor(q, qd, third=False)[2][:, self.n_joints:]
 
 
 def build(task: str, n_joints: int, model_config: dict) -> LNN:

@@ -146,6 +146,17 @@ def test_reference_initialisation():
     assert all(float(lin.bias.abs().max()) == 0.0 for lin in net)
 
 
+@pytest.mark.parametrize("solver", ["pinv", "damped", "solve"])
+def test_numpy_forward_matches_torch(solver):
+    model = _small_lnn(8, solver=solver, damping=0.5)
+    cm = model.control_model()
+    q, qd, tau = (torch.as_tensor(x) for x in _random_states(9, 5))
+    ref = model.forward_dynamics(q, qd, tau).detach().numpy()
+    for i in range(5):
+        np.testing.assert_allclose(cm.forward(q[i].numpy(), qd[i].numpy(), tau[i].numpy()), ref[i],
+                                   rtol=1e-8, atol=1e-8)
+
+
 def test_training_loss_is_the_forward_loss():
     model = _small_lnn(6)
     q, qd, tau = (torch.as_tensor(x) for x in _random_states(7, 8))

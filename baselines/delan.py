@@ -30,7 +30,7 @@ import torch
 from torch import nn
 
 from baselines import _nets
-from linn_bench.models.base import Components, ControlModel, DynamicsModel
+from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError
 
 DEFAULTS: dict[str, Any] = {
     "width": 64,
@@ -171,6 +171,22 @@ class DeLaNControlModel(ControlModel):
         if self._friction is not None:
             tau = tau + self._friction[0] * qd + self._friction[1] * np.sign(qd)
         return tau
+
+    def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Accelerations ``H⁻¹ (tau − c − g − F)`` from one evaluation of the nets (H is SPD).
+
+        Raises:
+            SingularModelError: when the result is not finite.
+        """
+        H, dH = self.mass_and_derivatives(q)
+        P = dH @ qd
+        rest = np.tensordot(qd, dH, axes=1) @ qd - 0.5 * (P @ qd) + self.gravity(q)
+        if self._friction is not None:
+            rest = rest + self._friction[0] * qd + self._friction[1] * np.sign(qd)
+        qdd = np.linalg.solve(H, tau - rest)
+        if not np.all(np.isfinite(qdd)):
+            raise SingularModelError(f"DeLaN forward dynamics is not finite at q = {np.round(q, 4).tolist()}")
+        return qdd
 
     def mass_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return self.mass_and_derivatives(q)[0]

@@ -103,6 +103,16 @@ def test_numpy_fast_path_matches_torch(friction):
     np.testing.assert_allclose(cm.inverse(q[0].numpy(), qd[0].numpy(), a[0].numpy()), ref[0], rtol=1e-12, atol=1e-12)
 
 
+def test_numpy_forward_matches_torch():
+    m = _model(7, 2, scale=1.2)
+    cm = m.control_model()
+    q, qd, tau = _states(8, 6)
+    ref = m.forward_dynamics(q, qd, tau).detach().numpy()
+    for i in range(6):
+        np.testing.assert_allclose(cm.forward(q[i].numpy(), qd[i].numpy(), tau[i].numpy()), ref[i],
+                                   rtol=1e-10, atol=1e-10)
+
+
 def test_build_defaults_are_the_reference_and_reject_unknown_keys():
     m = build("two_joint", 2, {})
     cfg = m.config()

@@ -16,7 +16,8 @@ from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.data.dataset import _atomic_write
 from linn_bench.methods import get_method
-from linn_bench.runner import TrackingLog, bfr, run_tracking, simulate_zoh
+from linn_bench.metrics import bfr, simulate
+from linn_bench.runner import TrackingLog, run_tracking
 
 
 def run_dir(results_dir: Path, task: str, method: str, seed: int) -> Path:
@@ -78,7 +79,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         log = run_tracking(task, cfg, controller, seed, recorder=recorder, predictor=control_model)
         sim = _simulate_final(control_model, cfg, log)
         if recorder is not None and sim is not None:
-            recorder.record_columns("/simulation", log.t, {"q": sim[0], "qd": sim[1]})
+            recorder.record_columns("/simulation", log.t + tasks.CONTROL_PERIOD, {"q": sim.q, "qd": sim.qd})
     finally:
         if recorder is not None:
             recorder.close()
@@ -91,7 +92,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         "diverged_at_s": log.diverged_at_s,
         "diverge_reason": log.reason,
         "config": cfg,
-        "metrics": episode_metrics(log, sim, has_model=control_model is not None),
+        "metrics": episode_metrics(log, sim, control_model, cfg["episode"]["sim_window_s"]),
         "timing": {
             "train_s": train_s,
             "episode_wall_s": log.wall_s,
@@ -100,8 +101,9 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         },
         "files": {"result": "result.json", "episode": "episode.mcap" if recorder is not None else None},
     }
-    if sim is not None and sim[2] is not None:
-        result["metrics"]["sim_failed_at_s"] = sim[2]
+    if sim is not None and not sim.ok:
+        result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
+        result["metrics"]["sim_failure"] = sim.reason
     _atomic_write(out_dir / "result.json", lambda fh: fh.write(json.dumps(result, indent=2).encode()))
     return result
 
@@ -110,12 +112,30 @@ def _simulate_final(control_model, cfg: dict, log: TrackingLog):
     """The final (fine-tuned) model simulated from the initial state under the episode's torques."""
     if control_model is None:
         return None
-    return simulate_zoh(control_model, np.asarray(cfg["initial"]["q"]), np.asarray(cfg["initial"]["qd"]),
-                        log.tau, tasks.CONTROL_PERIOD)
+    return simulate(control_model, np.asarray(cfg["initial"]["q"]), np.asarray(cfg["initial"]["qd"]), log.tau,
+                    tasks.CONTROL_PERIOD)
 
 
-def episode_metrics(log: TrackingLog, sim, has_model: bool) -> dict[str, Any]:
+def windowed_simulation(control_model, log: TrackingLog, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The model simulated under the episode's torques, restarted from the plant's state every window.
+
+    An open-loop simulation of an unstable plant (the three_joint arm balances its links above the
+    shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
+    seconds gives a multi-step prediction score that still separates good models from bad ones.
+    """
+    dt = tasks.CONTROL_PERIOD
+    step = max(1, int(round(window_s / dt)))
+    q_hat, qd_hat = np.full_like(log.q, np.nan), np.full_like(log.qd, np.nan)
+    for a in range(0, len(log.t), step):
+        b = min(a + step, len(log.t))
+        sim = simulate(control_model, log.q[a], log.qd[a], log.tau[a:b], dt)
+        q_hat[a:b], qd_hat[a:b] = sim.q, sim.qd
+    return q_hat, qd_hat
+
+
+def episode_metrics(log: TrackingLog, sim, control_model, window_s: float) -> dict[str, Any]:
     """The per-joint metrics of ``result.json``."""
+    has_model = control_model is not None
     e, tau = log.e, log.tau
     half = len(e) // 2
     valid = np.all(np.isfinite(log.q_next), axis=1)
@@ -131,13 +151,16 @@ def episode_metrics(log: TrackingLog, sim, has_model: bool) -> dict[str, Any]:
         "chattering": per_joint(np.mean(np.abs(np.diff(tau, axis=0)), axis=0)) if len(tau) > 1 else [0.0] * e.shape[1],
         "eps_max": per_joint(np.max(np.abs(log.p - log.p_hat), axis=0)),
     }
+    keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
     if has_model:
-        out["bfr_q_onestep"] = bfr(log.q_next[valid], log.q_pred[valid])
-        out["bfr_qd_onestep"] = bfr(log.qd_next[valid], log.qd_pred[valid])
-        out["bfr_q_sim"] = bfr(log.q_next[valid], sim[0][valid])
-        out["bfr_qd_sim"] = bfr(log.qd_next[valid], sim[1][valid])
+        q_win, qd_win = windowed_simulation(control_model, log, window_s)
+        pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
+                 (log.q_next, q_win), (log.qd_next, qd_win))
+        for key, (x, x_hat) in zip(keys, pairs):
+            out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
+        out["sim_window_s"] = window_s
     else:
-        for key in ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim"):
+        for key in keys:
             out[key] = None
     return out
 
@@ -162,6 +185,7 @@ def format_summary(result: dict) -> str:
         ("bfr_qd_onestep (%)", fmt(m["bfr_qd_onestep"], ".2f")),
         ("bfr_q_sim (%)", fmt(m["bfr_q_sim"], ".2f")),
         ("bfr_qd_sim (%)", fmt(m["bfr_qd_sim"], ".2f")),
+        (f"bfr_qd_window (%, {m.get('sim_window_s', 1.0):g} s)", fmt(m["bfr_qd_window"], ".2f")),
         ("train_s", "—" if t["train_s"] is None else f"{t['train_s']:.2f}"),
         ("control µs/step (median, p99)", f"{t['control_step_us_median']:.1f}, {t['control_step_us_p99']:.1f}"),
         ("episode wall s", f"{t['episode_wall_s']:.2f}"),

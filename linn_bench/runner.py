@@ -121,7 +121,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
     import time
 
     from linn_bench.control.plant import MujocoPlantModel
-    from linn_bench.models.base import SingularModelError
+    from linn_bench.metrics import simulate
 
     episode = cfg["episode"]
     env = tasks.load(domain, "track", seed=seed, reference=cfg["reference"], q0=cfg["initial"]["q"],
@@ -150,10 +150,8 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
         info = ctrl_info = controller.compute(q, qd, obs["q_ref"], obs["qd_ref"], obs["qdd_ref"])
         t1 = perf()
         if predictor is not None:
-            try:
-                q_pred, qd_pred = predict_one_step(predictor, q, qd, info.tau, dt)
-            except SingularModelError:
-                q_pred = qd_pred = np.full(n, np.nan)
+            pred = simulate(predictor, q, qd, info.tau[None, :], dt, substeps=1)
+            buf["q_pred"][k], buf["qd_pred"][k] = pred.q[0], pred.qd[0]
         t2 = perf()
         controller.adapt()
         step_ns[k] = (t1 - t0) + (perf() - t2)
@@ -165,8 +163,6 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
                            ("qdd_ref", obs["qdd_ref"]), ("tau", info.tau), ("e", info.e), ("s", info.s),
                            ("p_hat", info.p_hat), ("p", p)):
             buf[key][k] = value
-        if predictor is not None:
-            buf["q_pred"][k], buf["qd_pred"][k] = q_pred, qd_pred
         if recorder is not None:
             recorder.record("/joint_state", t, {"q": q, "qd": qd})
             recorder.record("/reference", t, {"q": obs["q_ref"], "qd": obs["qd_ref"], "qdd": obs["qdd_ref"]})
@@ -192,7 +188,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
         if reason is not None:
             status, diverged_at = "diverged", round(t, 6)
             break
-    ran = k + 1 if status == "ok" else k + 1
+    ran = k + 1
     wall = time.perf_counter() - wall0
     cut = {key: v[:ran] for key, v in buf.items()}
     return TrackingLog(t=t_arr[:ran], **cut, step_ns=step_ns[:ran], lyapunov=lyap[:ran], status=status,
@@ -211,57 +207,3 @@ def _check_control(info, H_hat) -> str | None:
             return "singular H_hat"
     return None
 
-
-def predict_one_step(model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The model's state after ``dt`` under a held torque: one classical RK4 step of ODE (2)."""
-    def f(qq, vv):
-        return vv, model.forward(qq, vv, tau)
-
-    k1q, k1v = f(q, qd)
-    k2q, k2v = f(q + 0.5 * dt * k1q, qd + 0.5 * dt * k1v)
-    k3q, k3v = f(q + 0.5 * dt * k2q, qd + 0.5 * dt * k2v)
-    k4q, k4v = f(q + dt * k3q, qd + dt * k3v)
-    return (q + dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q), qd + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
-
-
-def simulate_zoh(model, q0: np.ndarray, qd0: np.ndarray, taus: np.ndarray, dt: float,
-                 q_bound: float = 1e3) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """Simulate a model's ODE (2) from one state under zero-order-hold torques.
-
-    Returns the states after each held torque, (T, n) each, and the time at which the simulation
-    could not go on (a singular ``Ĥ``, a non-finite or runaway state), or None. Rows after a failure
-    hold the last good state, so a failed simulation scores a low, not an undefined, BFR.
-    """
-    from linn_bench.models.base import SingularModelError
-
-    T, n = taus.shape
-    q_out, qd_out = np.empty((T, n)), np.empty((T, n))
-    q, qd = np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float)
-    failed_at = None
-    for k in range(T):
-        if failed_at is None:
-            try:
-                q_new, qd_new = predict_one_step(model, q, qd, taus[k], dt)
-            except (SingularModelError, FloatingPointError, np.linalg.LinAlgError):
-                q_new = None
-            if q_new is None or not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(qd_new))) \
-                    or np.max(np.abs(q_new)) > q_bound or np.max(np.abs(qd_new)) > 1e3 * q_bound:
-                failed_at = round(k * dt, 6)
-            else:
-                q, qd = q_new, qd_new
-        q_out[k], qd_out[k] = q, qd
-    return q_out, qd_out, failed_at
-
-
-def bfr(x: np.ndarray, x_hat: np.ndarray) -> list[float]:
-    """Best fit ratio per column, ``100 % · max(1 − ‖x − x̂‖ / ‖x − mean(x)‖, 0)`` (the paper's)."""
-    x, x_hat = np.asarray(x, dtype=float), np.asarray(x_hat, dtype=float)
-    ok = np.all(np.isfinite(x_hat), axis=1) & np.all(np.isfinite(x), axis=1)
-    x, x_hat = x[ok], x_hat[ok]
-    if len(x) == 0:
-        return [0.0] * x.shape[1]
-    den = np.linalg.norm(x - x.mean(axis=0), axis=0)
-    num = np.linalg.norm(x - x_hat, axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        fit = np.where(den > 0, 1.0 - num / den, np.where(num == 0, 1.0, 0.0))
-    return [float(100.0 * max(v, 0.0)) for v in fit]

@@ -54,6 +54,8 @@ DEFAULTS: dict[str, dict[str, dict]] = {
             "kp": [150.0, 600.0, 300.0],
             "kd": [20.0, 60.0, 25.0],
             "nominal_mass_scale": 0.8,
+            "dither_amplitude": [2.0, 10.0, 4.0],
+            "bit_period": 0.05,
             "noise_std_q": 0.0,
             "noise_std_qd": 0.0,
         },
@@ -155,7 +157,9 @@ def plan_episodes(task: str, cfg: dict, seed: int) -> list[EpisodePlan]:
         kp, kd = np.asarray(cfg["kp"]), np.asarray(cfg["kd"])
         gravity = _nominal_gravity("three_joint", cfg["nominal_mass_scale"])
         plans = []
+        amp = np.asarray(cfg["dither_amplitude"], dtype=float)
         for period in cfg["periods"]:
+            dither = prbs(rng, np.stack([-amp, amp], axis=1), cfg["bit_period"], period, dt)
             reference = {
                 "offset": list(np.deg2rad(cfg["offset_deg"])),
                 "amplitude": list(np.deg2rad(cfg["amplitude_deg"])),
@@ -165,8 +169,10 @@ def plan_episodes(task: str, cfg: dict, seed: int) -> list[EpisodePlan]:
             ref = tasks.SinusoidReference.build(3, **reference)
             q_start, _, _ = ref(0.0)
 
-            def track_policy(t: float, obs: dict) -> np.ndarray:
-                return kp * (obs["q_ref"] - obs["q"]) + kd * (obs["qd_ref"] - obs["qd"]) + gravity(obs["q"])
+            def track_policy(t: float, obs: dict, dither=dither) -> np.ndarray:
+                k = min(int(round(t / dt)), len(dither) - 1)
+                return (kp * (obs["q_ref"] - obs["q"]) + kd * (obs["qd_ref"] - obs["qd"]) + gravity(obs["q"])
+                        + dither[k])
 
             plans.append(EpisodePlan("track", {"reference": reference, "q0": q_start, "duration": None},
                                      track_policy, int(round(period / dt)), f"T={period:g}s"))

@@ -80,9 +80,12 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         sim = _simulate_final(control_model, cfg, log)
         if recorder is not None and sim is not None:
             recorder.record_columns("/simulation", log.t + tasks.CONTROL_PERIOD, {"q": sim.q, "qd": sim.qd})
-    finally:
+    except BaseException as err:
         if recorder is not None:
-            recorder.close()
+            recorder.close(status="exception", error=f"{type(err).__name__}: {err}")
+        raise
+    if recorder is not None:
+        recorder.close(status="complete" if log.status == "ok" else "diverged")
 
     result = {
         "task": task,

@@ -159,3 +159,24 @@ def test_a_diverged_run_is_recorded_and_exits_zero(tmp_path, capsys):
     result = json.loads((tmp_path / "runs" / "two_joint" / "pd" / "seed0" / "result.json").read_text())
     assert result["status"] == "diverged" and 0 < result["diverged_at_s"] < 3.0
     assert (tmp_path / "runs" / "two_joint" / "pd" / "seed0" / "episode.mcap").is_file()
+
+
+def test_normalised_update_law_divides_the_gain_by_the_regressor_norm():
+    rng = np.random.default_rng(3)
+    weights = toy_weights(rng)
+    plain = ToyAdaptive({k: v.copy() for k, v in weights.items()})
+    normed = ToyAdaptive({k: v.copy() for k, v in weights.items()})
+    mu = 0.7
+    args = (np.array([0.3, -0.2]), np.array([0.5, 1.0]), np.array([0.1, 0.2]), np.array([-0.3, 0.4]), np.array([1.0, -2.0]))
+    c_plain = SlidingModeController({**CONTROL, "kappa": 0.0}, plain, dt=0.01)
+    c_norm = SlidingModeController({**CONTROL, "kappa": 0.0, "normalize_mu": mu}, normed, dt=0.01)
+    info = c_plain.compute(*args)
+    c_norm.compute(*args)
+    c_plain.adapt()
+    c_norm.adapt()
+    phi = plain.basis(args[0], args[1])
+    sq = (phi["H"] @ phi["H"]) * (info.s1 @ info.s1) + (phi["C"] @ phi["C"]) * (info.s2 @ info.s2) \
+        + phi["G"] @ phi["G"] + phi["F"] @ phi["F"]
+    for part in ("H", "C", "G", "F"):
+        np.testing.assert_allclose(normed.weights[part] - weights[part],
+                                   (plain.weights[part] - weights[part]) / (1 + mu * sq), rtol=1e-12)

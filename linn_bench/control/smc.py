@@ -9,6 +9,11 @@ period:
 ``Ẇ_G[a,k] = f φ_G,k s_a − κ f ‖s‖ (W_G − W⁰_G)[a,k]`` (F likewise), and for a convex model (19)
 ``ẇ_v = f ς1ᵀ H_v s − κ f ‖s‖ (w_v − w⁰_v)``; ``W⁰ = 0`` is the paper's e-modification
 (``leak = "zero"``), ``W⁰`` = the offline weights is the ``"offline"`` option.
+
+Explicit Euler at the 10 ms control period turns the update laws into an integral action of gain
+about ``f ‖Φ‖²``; with a wide basis (the 64 tanh units of E2) and the paper's ``f`` that discrete loop
+is unstable, although the continuous-time law is not. ``normalize_mu > 0`` divides ``f`` by
+``1 + μ ‖Φ‖²`` (the normalised-gradient law of discrete-time adaptive control); it is off by default.
 """
 
 from __future__ import annotations
@@ -59,6 +64,7 @@ class SlidingModeController:
         self.f = float(control["f"])
         self.kappa = float(control["kappa"])
         self.adaptive = bool(control["adapt"]) and isinstance(model, AdaptiveControlModel)
+        self.normalize_mu = float(control.get("normalize_mu", 0.0))
         self._anchor = None
         if self.adaptive and control["leak"] == "offline":
             self._anchor = model.offline_weights()
@@ -95,6 +101,8 @@ class SlidingModeController:
             return
         info, phi, w = self._info, self._basis, self.model.weights
         s, f, dt = info.s, self.f, self.dt
+        if self.normalize_mu > 0:
+            f = f / (1.0 + self.normalize_mu * self._regressor_sq_norm(info, phi))
         leak = self.kappa * f * float(np.sqrt(s @ s))
         anchor = self._anchor
         if self.model.convex:
@@ -105,6 +113,15 @@ class SlidingModeController:
         self._step("C", f * s[:, None, None] * phi["C"][None, :, None] * info.s2[None, None, :], leak, anchor)
         self._step("G", f * np.outer(s, phi["G"]), leak, anchor)
         self._step("F", f * np.outer(s, phi["F"]), leak, anchor)
+
+    def _regressor_sq_norm(self, info: StepInfo, phi: dict[str, np.ndarray]) -> float:
+        """``‖Φ‖²`` of eq. (17): the squared norm of the regressor the update laws drive."""
+        if self.model.convex:
+            h = float(np.sum(np.einsum("vab,b->va", phi["H_v"], info.s1) ** 2))
+        else:
+            h = float(phi["H"] @ phi["H"]) * float(info.s1 @ info.s1)
+        c = float(phi["C"] @ phi["C"]) * float(info.s2 @ info.s2)
+        return h + c + float(phi["G"] @ phi["G"]) + float(phi["F"] @ phi["F"])
 
     def _step(self, part: str, drive: np.ndarray, leak: float, anchor: dict | None) -> None:
         W = self.model.weights[part]

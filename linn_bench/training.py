@@ -7,11 +7,20 @@ Solvers (``train.solver``):
   weights (``model.linear_in_weights`` and ``model.fit_least_squares``: the LINN linear variant, i.e.
   methods ``linn`` and ``linn-aug``). It is their default because eq. (9) is then a convex quadratic
   with a closed-form minimum: Adam could only approach it, more slowly and depending on lr and epochs.
-* ``"adam"`` — mini-batch Adam on ``model.training_loss`` (eq. (9) for LINN; baselines may override
-  the loss, e.g. LNN's loss on qdd), with early stopping on a validation set. The validation set is
-  the **contiguous tail** (``val_fraction``) of the training part: the samples form a time series, and
-  a random split would put near-duplicates of validation samples (their neighbours 0.01 s away) in
-  the training set. The best-validation weights are kept.
+* ``"adam"`` — mini-batch gradient descent on ``model.training_loss`` (eq. (9) for LINN; baselines
+  may override the loss, e.g. LNN's loss on qdd), with early stopping on a validation set. The
+  validation set is the **contiguous tail** (``val_fraction``) of the training part: the samples form
+  a time series, and a random split would put near-duplicates of validation samples (their
+  neighbours 0.01 s away) in the training set. The best-validation weights are kept.
+
+  ``optimizer``: ``"adam"`` (``weight_decay`` is L2 in the gradient, torch's ``Adam``) or ``"adamw"``
+  (decoupled weight decay, torch's ``AdamW``, as optax's ``adamw``). ``lr_milestones``: fractions of
+  ``epochs`` after which the learning rate is multiplied by ``lr_gamma`` (a step schedule; empty = a
+  constant rate). ``patience = 0`` or ``val_fraction = 0`` turns validation off: no split, no early
+  stopping, every epoch trains on the whole training part and the final weights are kept.
+
+Before the first epoch (either solver) the trainer calls ``model.prepare(train_part)``, the hook for
+statistics a model takes from its training data (e.g. DeLaN's torque variances); the default does nothing.
 
 Every random draw comes from ``seed``: parameters are re-initialised under ``torch.manual_seed(seed)``
 inside ``torch.random.fork_rng`` (the global RNG is left untouched) and batches are shuffled by a
@@ -44,10 +53,14 @@ from linn_bench.errors import UsageError
 from linn_bench.models.base import DynamicsModel
 
 SOLVERS = ("lstsq", "adam")
+OPTIMIZERS = ("adam", "adamw")
 TRAIN_DEFAULTS: dict[str, Any] = {
     "solver": "adam",
+    "optimizer": "adam",
     "epochs": 300,
     "lr": 3e-3,
+    "lr_milestones": [],
+    "lr_gamma": 0.1,
     "batch_size": 256,
     "weight_decay": 0.0,
     "patience": 40,
@@ -69,16 +82,43 @@ def resolve_train_config(train_config: dict | None) -> dict[str, Any]:
     cfg = {**TRAIN_DEFAULTS, **train_config}
     if cfg["solver"] not in SOLVERS:
         raise UsageError(f"unknown train.solver {cfg['solver']!r}; choose from: {', '.join(SOLVERS)}")
-    for key in ("epochs", "batch_size", "patience", "threads"):
-        if not isinstance(cfg[key], int) or cfg[key] < 1:
+    if cfg["optimizer"] not in OPTIMIZERS:
+        raise UsageError(f"unknown train.optimizer {cfg['optimizer']!r}; choose from: {', '.join(OPTIMIZERS)}")
+    for key in ("epochs", "batch_size", "threads"):
+        if not _is_int(cfg[key]) or cfg[key] < 1:
             raise UsageError(f"train.{key} must be a positive integer, got {cfg[key]!r}")
-    if not (isinstance(cfg["lr"], (int, float)) and cfg["lr"] > 0):
+    if not _is_int(cfg["patience"]) or cfg["patience"] < 0:
+        raise UsageError(f"train.patience must be an integer >= 0 (0: no early stopping), got {cfg['patience']!r}")
+    if not (_is_number(cfg["lr"]) and cfg["lr"] > 0):
         raise UsageError(f"train.lr must be a number > 0, got {cfg['lr']!r}")
-    if not (isinstance(cfg["weight_decay"], (int, float)) and cfg["weight_decay"] >= 0):
+    if not (_is_number(cfg["lr_gamma"]) and cfg["lr_gamma"] > 0):
+        raise UsageError(f"train.lr_gamma must be a number > 0, got {cfg['lr_gamma']!r}")
+    milestones = cfg["lr_milestones"]
+    if not (isinstance(milestones, (list, tuple)) and all(_is_number(m) and 0 < m < 1 for m in milestones)
+            and list(milestones) == sorted(milestones)):
+        raise UsageError(f"train.lr_milestones must be an increasing list of fractions in (0, 1), got {milestones!r}")
+    cfg["lr_milestones"] = list(milestones)
+    if not (_is_number(cfg["weight_decay"]) and cfg["weight_decay"] >= 0):
         raise UsageError(f"train.weight_decay must be a number >= 0, got {cfg['weight_decay']!r}")
-    if not (isinstance(cfg["val_fraction"], (int, float)) and 0 < cfg["val_fraction"] < 1):
-        raise UsageError(f"train.val_fraction must be in (0, 1), got {cfg['val_fraction']!r}")
+    if not (_is_number(cfg["val_fraction"]) and 0 <= cfg["val_fraction"] < 1):
+        raise UsageError(f"train.val_fraction must be in [0, 1) (0: no validation), got {cfg['val_fraction']!r}")
     return cfg
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def lr_factor(epoch: int, epochs: int, milestones: list[float], gamma: float) -> float:
+    """The step schedule's learning-rate multiplier in epoch ``epoch`` (0-based) of ``epochs``.
+
+    Milestone ``m`` takes effect from epoch ``round(m * epochs)`` on.
+    """
+    return gamma ** sum(epoch >= round(m * epochs) for m in milestones)
 
 
 def _tensors(data: Dataset) -> dict[str, torch.Tensor]:
@@ -128,6 +168,7 @@ def fit(model: DynamicsModel, dataset: Dataset, train_config: dict | None, seed:
     try:
         t0 = time.perf_counter()
         _reset_parameters(model, seed)
+        model.prepare(train)
         data = _tensors(train)
         if cfg["solver"] == "lstsq":
             if not getattr(model, "linear_in_weights", False) or not hasattr(model, "fit_least_squares"):
@@ -150,19 +191,24 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     from tqdm import tqdm
 
     n = data["q"].shape[0]
-    n_val = max(1, int(round(cfg["val_fraction"] * n)))
+    validate = cfg["patience"] > 0 and cfg["val_fraction"] > 0
+    n_val = max(1, int(round(cfg["val_fraction"] * n))) if validate else 0
     n_fit = n - n_val
-    fit_rows, val_rows = slice(0, n_fit), slice(n_fit, n)
-    fit_data = {k: v[fit_rows] for k, v in data.items()}
+    fit_data = {k: v[:n_fit] for k, v in data.items()}
     gen = torch.Generator().manual_seed(seed)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    optimizer = torch.optim.AdamW if cfg["optimizer"] == "adamw" else torch.optim.Adam
+    opt = optimizer(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     best, best_state, since_best, epoch = math.inf, copy.deepcopy(model.state_dict()), 0, 0
     t0 = time.perf_counter()
     bar = tqdm(range(cfg["epochs"]), desc=f"train {getattr(model, 'method', '')}", file=sys.stderr,
                disable=not progress, leave=False)
     for epoch in bar:
+        lr = cfg["lr"] * lr_factor(epoch, cfg["epochs"], cfg["lr_milestones"], cfg["lr_gamma"])
+        for group in opt.param_groups:
+            group["lr"] = lr
         model.train()
         order = torch.randperm(n_fit, generator=gen)
+        losses = []
         for start in range(0, n_fit, cfg["batch_size"]):
             rows = order[start:start + cfg["batch_size"]]
             opt.zero_grad(set_to_none=True)
@@ -171,17 +217,22 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
                 break
             loss.backward()
             opt.step()
+            losses.append(float(loss.detach()))
         model.eval()
-        val = float(_loss(model, data, val_rows).detach())
+        if not validate:
+            bar.set_postfix(loss=f"{np.mean(losses) if losses else math.nan:.4g}", lr=f"{lr:.2g}")
+            continue
+        val = float(_loss(model, data, slice(n_fit, n)).detach())
         if math.isfinite(val) and val < best:
             best, best_state, since_best = val, copy.deepcopy(model.state_dict()), 0
         else:
             since_best += 1
-        bar.set_postfix(val=f"{val:.4g}", best=f"{best:.4g}")
+        bar.set_postfix(val=f"{val:.4g}", best=f"{best:.4g}", lr=f"{lr:.2g}")
         if since_best >= cfg["patience"]:
             break
     bar.close()
-    model.load_state_dict(best_state)
+    if validate:
+        model.load_state_dict(best_state)
     epochs = epoch + 1
     elapsed = time.perf_counter() - t0
     return {"epochs": epochs, "best_val_loss": best if math.isfinite(best) else None, "n_val": n_val,

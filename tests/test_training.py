@@ -110,3 +110,57 @@ def test_linn_offline_reuses_linn(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     config = {"model": {"variant": "linear", "features": "eq21"}, "train": {"solver": "lstsq"}, "data": {}}
     training.train_and_save("two_joint", "linn", 0, config, tmp_path, progress=False)
     assert training.load_trained("two_joint", "linn-offline", 0, config, tmp_path) is not None
+
+
+def test_no_validation_trains_every_epoch_on_the_whole_training_part() -> None:
+    data = analytic.random_dataset("two_joint", 300, seed=4)
+    for off in ({"patience": 0}, {"val_fraction": 0.0}):
+        model = build("two_joint", 2, SMALL_MLP)
+        seen = []
+        model.prepare = lambda train, seen=seen: seen.append(train.n_samples)
+        info = training.fit(model, data, {**FAST_ADAM, "epochs": 6, "lr": 0.5, **off}, seed=0, progress=False)
+        assert (info["epochs"], info["n_val"], info["best_val_loss"], info["stopped_early"]) == (6, 0, None, False)
+        assert seen == [240]  # the hook saw the whole training part, once, before training
+
+
+def test_adamw_decay_is_decoupled() -> None:
+    """With weight decay, AdamW and Adam (L2 in the gradient) give different weights; without, the same."""
+    data = analytic.random_dataset("two_joint", 200, seed=5)
+    states = {}
+    for opt, wd in (("adam", 0.0), ("adamw", 0.0), ("adam", 0.1), ("adamw", 0.1)):
+        model = build("two_joint", 2, SMALL_MLP)
+        training.fit(model, data, {**FAST_ADAM, "epochs": 3, "patience": 0, "optimizer": opt, "weight_decay": wd},
+                     seed=0, progress=False)
+        states[opt, wd] = model.state_dict()
+    same = all(torch.allclose(states["adam", 0.0][k], states["adamw", 0.0][k]) for k in states["adam", 0.0])
+    differ = any(not torch.allclose(states["adam", 0.1][k], states["adamw", 0.1][k]) for k in states["adam", 0.1])
+    assert same and differ
+
+
+def test_step_lr_schedule() -> None:
+    factors = [training.lr_factor(e, 9, [1 / 3, 2 / 3], 0.1) for e in range(9)]
+    np.testing.assert_allclose(factors, [1, 1, 1, 0.1, 0.1, 0.1, 0.01, 0.01, 0.01])
+    assert training.lr_factor(5, 9, [], 0.1) == 1.0
+    data = analytic.random_dataset("two_joint", 100, seed=6)
+    model = build("two_joint", 2, SMALL_MLP)
+    lrs = []
+    real_step = torch.optim.Adam.step
+
+    def step(self, *args, **kwargs):
+        lrs.append(self.param_groups[0]["lr"])
+        return real_step(self, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(torch.optim.Adam, "step", step)
+        training.fit(model, data, {**FAST_ADAM, "epochs": 4, "patience": 0, "lr": 1.0, "batch_size": 80,
+                                   "lr_milestones": [0.5], "lr_gamma": 0.5}, seed=0, progress=False)
+    assert lrs == [1.0, 1.0, 0.5, 0.5]
+
+
+@pytest.mark.parametrize("cfg,match", [({"optimizer": "sgd"}, "optimizer"), ({"patience": -1}, "patience"),
+                                       ({"lr_milestones": [0.6, 0.3]}, "lr_milestones"),
+                                       ({"lr_milestones": [1.5]}, "lr_milestones"), ({"lr_gamma": 0}, "lr_gamma"),
+                                       ({"val_fraction": -0.1}, "val_fraction")])
+def test_bad_optimizer_and_schedule_config(cfg: dict, match: str) -> None:
+    with pytest.raises(UsageError, match=match):
+        training.resolve_train_config(cfg)

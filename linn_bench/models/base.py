@@ -76,6 +76,18 @@ class DynamicsModel(nn.Module, abc.ABC):
             raise SingularModelError("learned H is singular or forward dynamics is not finite")
         return qdd.squeeze(-1)
 
+    def prepare(self, train: Any) -> None:
+        """Take statistics from the training data before the first epoch; the default does nothing.
+
+        The trainer calls it after re-initialising the parameters and before fitting. A model that
+        keeps such statistics (e.g. a loss normaliser) should hold them in buffers, so that they are
+        part of the ``state_dict`` and survive a checkpoint round trip.
+
+        Args:
+            train: the training part, a :class:`linn_bench.data.dataset.Dataset` (arrays ``q``,
+                ``qd``, ``qdd``, ``tau`` of shape (N, n)).
+        """
+
     def training_loss(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """Loss minimised offline; eq. (9), the MSE on tau, unless a method says otherwise."""
         return torch.mean((self.inverse_dynamics(q, qd, qdd) - tau) ** 2)

@@ -90,9 +90,14 @@ def mlp(layers: nn.ModuleList, act: str, x: torch.Tensor) -> torch.Tensor:
     return layers[-1](x)
 
 
-def mlp_with_jacobian(layers: nn.ModuleList, act: str, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Output (B, d_out) and its Jacobian with respect to the input, (B, d_out, d_in)."""
-    h, J = x, None
+def mlp_with_jacobian(layers: nn.ModuleList, act: str, x: torch.Tensor,
+                      x_jac: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Output (B, d_out) and its Jacobian with respect to the input, (B, d_out, d_in).
+
+    With ``x_jac = ∂x/∂u`` (B, d_in, m), the input being a function of some ``u``, the Jacobian is
+    with respect to ``u`` instead, (B, d_out, m) (the chain rule through the input map).
+    """
+    h, J = x, x_jac
     for lin in layers[:-1]:
         z = lin(h)
         h, d = torch_act(act, z)
@@ -128,12 +133,15 @@ def np_act(name: str, z: np.ndarray, order: int) -> list[np.ndarray]:
     return out[: order + 1]
 
 
-def np_mlp_jacobian(params: list[tuple[np.ndarray, np.ndarray]], act: str,
-                    x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Output (d_out,) and Jacobian (d_out, d_in) of an exported MLP at one input."""
+def np_mlp_jacobian(params: list[tuple[np.ndarray, np.ndarray]], act: str, x: np.ndarray,
+                    x_jac: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Output (d_out,) and Jacobian (d_out, d_in) of an exported MLP at one input.
+
+    With ``x_jac = ∂x/∂u`` (d_in, m) the Jacobian is with respect to ``u``, (d_out, m).
+    """
     W, b = params[0]
     h, d = np_act(act, W @ x + b, 1)
-    J = d[:, None] * W
+    J = d[:, None] * (W if x_jac is None else W @ x_jac)
     for W, b in params[1:-1]:
         h, d = np_act(act, W @ h + b, 1)
         J = d[:, None] * (W @ J)

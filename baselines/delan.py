@@ -2,19 +2,28 @@
 
 The Lagrangian is structured as ``L = ½ qdᵀ H(q) qd − V(q)``:
 
-* a network maps q to the entries of a lower-triangular ``L(q)`` whose diagonal is
-  ``softplus(y + shift) + ε`` (so positive), and ``H = L Lᵀ`` is symmetric positive definite;
-* a second network maps q to the potential ``V(q)``, and ``g = ∂V/∂q``;
+* a network maps the features ``z(q)`` to the entries of a lower-triangular ``L(q)`` whose diagonal
+  is ``softplus(y + shift) + ε`` (so positive), and ``H = L Lᵀ`` is symmetric positive definite;
+* a second network maps ``z(q)`` to the potential ``V(q)``, and ``g = ∂V/∂q``;
 * ``c = Ḣ qd − ½ ∂(qdᵀ H qd)/∂q`` with ``Ḣ = Σ_k ∂H/∂q_k qd_k``.
 
-Both networks carry their input Jacobians through the forward pass (see :mod:`baselines._nets`),
-so ``∂H/∂q_k = ∂L/∂q_k Lᵀ + L ∂Lᵀ/∂q_k`` needs no autograd of autograd. The loss is the inverse
-model's MSE on tau (the default :meth:`~linn_bench.models.base.DynamicsModel.training_loss`).
+Input transform (``input_transform``): ``"cos_sin"`` (default, the reference's) feeds both networks
+``z = [cos q, sin q]`` (2n inputs), so H and V are 2π-periodic in every joint; ``"none"`` feeds q.
+Both networks carry their Jacobians with respect to q through the forward pass (see
+:mod:`baselines._nets`; the chain rule through the transform is ``∂z/∂q = [−diag sin q; diag cos q]``),
+so ``∂H/∂q_k = ∂L/∂q_k Lᵀ + L ∂Lᵀ/∂q_k`` needs no autograd of autograd.
+
+Loss (``normalise_loss``): as the reference's ``inverse_loss_fn``, the batch mean of
+``Σ_j (tau_hat_j − tau_j)² / var_j`` with ``var`` the per-joint variance of the training torques,
+set by :meth:`DeLaN.prepare` and kept in the buffer ``tau_var`` (so it is in the checkpoint);
+``false`` gives the plain MSE on tau of eq. (9).
 
 Defaults are the reference implementation's (its JAX example): two hidden layers of 64 tanh units
-for each network, diagonal shift 2, ε = 0.1; training with Adam, lr 1e-4, weight decay 1e-5, batch
-512 (in the hyperparameter TOML). Vanilla DeLaN has no friction; ``friction = true`` adds a per-joint
-viscous + Coulomb term ``F = d ⊙ qd + f_c ⊙ sgn(qd)`` with ``d, f_c ≥ 0`` (off by default).
+for each network, diagonal shift 2, ε = 0.1; training with AdamW (decoupled weight decay), lr 1e-4,
+weight decay 1e-5, batch 512, no early stopping (in the hyperparameter TOML). Initialisation is
+haiku's default (truncated normal, std ``1/sqrt(fan_in)``, zero biases). Vanilla DeLaN has no friction;
+``friction = true`` adds a per-joint viscous + Coulomb term ``F = d ⊙ qd + f_c ⊙ sgn(qd)`` with
+``d, f_c ≥ 0`` (off by default).
 
 The control model is a NumPy snapshot that evaluates both nets and their Jacobians by hand and forms
 ``C(q, qd)`` from the Christoffel symbols of H, so that ``Ḣ − 2C`` is skew-symmetric:
@@ -38,9 +47,28 @@ DEFAULTS: dict[str, Any] = {
     "activation": "tanh",
     "diagonal_shift": 2.0,
     "diagonal_epsilon": 0.1,
+    "input_transform": "cos_sin",
+    "normalise_loss": True,
     "friction": False,
     "dtype": "float64",
 }
+INPUT_TRANSFORMS = ("cos_sin", "none")
+
+
+def input_features(q: torch.Tensor, transform: str) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The networks' input ``z(q)`` (B, d) and ``∂z/∂q`` (B, d, n); None for the identity."""
+    if transform == "none":
+        return q, None
+    s, c = torch.sin(q), torch.cos(q)
+    return torch.cat([c, s], dim=-1), torch.cat([torch.diag_embed(-s), torch.diag_embed(c)], dim=-2)
+
+
+def np_input_features(q: np.ndarray, transform: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`input_features` at one configuration: ``z`` (d,) and ``∂z/∂q`` (d, n) or None."""
+    if transform == "none":
+        return q, None
+    s, c = np.sin(q), np.cos(q)
+    return np.concatenate([c, s]), np.concatenate([np.diag(-s), np.diag(c)])
 
 
 class DeLaN(DynamicsModel):
@@ -50,6 +78,8 @@ class DeLaN(DynamicsModel):
         n_joints: degrees of freedom.
         width, depth, activation: hidden layers of both networks.
         diagonal_shift, diagonal_epsilon: the diagonal of L is ``softplus(y + shift) + ε``.
+        input_transform: ``"cos_sin"`` (the networks see ``[cos q, sin q]``) or ``"none"`` (q).
+        normalise_loss: divide each joint's squared torque error by the training torques' variance.
         friction: add the optional (non-reference) viscous + Coulomb friction term.
         dtype: ``"float64"`` or ``"float32"``.
     """
@@ -57,18 +87,23 @@ class DeLaN(DynamicsModel):
     method = "delan"
 
     def __init__(self, n_joints: int, width: int = 64, depth: int = 2, activation: str = "tanh",
-                 diagonal_shift: float = 2.0, diagonal_epsilon: float = 0.1, friction: bool = False,
-                 dtype: str = "float64"):
+                 diagonal_shift: float = 2.0, diagonal_epsilon: float = 0.1, input_transform: str = "cos_sin",
+                 normalise_loss: bool = True, friction: bool = False, dtype: str = "float64"):
         super().__init__()
         if activation not in _nets.ACTIVATIONS:
             raise ValueError(f"unknown activation {activation!r}; choose from: {', '.join(_nets.ACTIVATIONS)}")
+        if input_transform not in INPUT_TRANSFORMS:
+            raise ValueError(f"unknown input_transform {input_transform!r}; choose from: {', '.join(INPUT_TRANSFORMS)}")
         self.n_joints = n = int(n_joints)
         self._cfg = dict(width=int(width), depth=int(depth), activation=activation,
                          diagonal_shift=float(diagonal_shift), diagonal_epsilon=float(diagonal_epsilon),
+                         input_transform=input_transform, normalise_loss=bool(normalise_loss),
                          friction=bool(friction), dtype=dtype)
         self.dtype = getattr(torch, dtype)
-        self.mass_net = _nets.make_mlp(n, n * (n + 1) // 2, width, depth, self.dtype)
-        self.potential_net = _nets.make_mlp(n, 1, width, depth, self.dtype)
+        d_in = 2 * n if input_transform == "cos_sin" else n
+        self.mass_net = _nets.make_mlp(d_in, n * (n + 1) // 2, width, depth, self.dtype)
+        self.potential_net = _nets.make_mlp(d_in, 1, width, depth, self.dtype)
+        self.register_buffer("tau_var", torch.ones(n, dtype=self.dtype))
         if friction:
             self.friction_raw = nn.Parameter(torch.full((2, n), -3.0, dtype=self.dtype))
         rows, cols = np.tril_indices(n, -1)
@@ -79,7 +114,8 @@ class DeLaN(DynamicsModel):
     def lower(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``L(q)`` (B, n, n) and ``dL[b, k] = ∂L/∂q_k`` (B, n, n, n)."""
         n, B = self.n_joints, q.shape[0]
-        y, Jy = _nets.mlp_with_jacobian(self.mass_net, self._cfg["activation"], q)
+        y, Jy = _nets.mlp_with_jacobian(self.mass_net, self._cfg["activation"],
+                                        *input_features(q, self._cfg["input_transform"]))
         yd = y[:, :n] + self._cfg["diagonal_shift"]
         ld = nn.functional.softplus(yd) + self._cfg["diagonal_epsilon"]
         dld = torch.sigmoid(yd).unsqueeze(-1) * Jy[:, :n]  # (B, n, k)
@@ -101,7 +137,8 @@ class DeLaN(DynamicsModel):
 
     def potential(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``V(q)`` (B,) and ``g = ∂V/∂q`` (B, n)."""
-        V, J = _nets.mlp_with_jacobian(self.potential_net, self._cfg["activation"], q)
+        V, J = _nets.mlp_with_jacobian(self.potential_net, self._cfg["activation"],
+                                       *input_features(q, self._cfg["input_transform"]))
         return V[:, 0], J[:, 0]
 
     def friction(self, qd: torch.Tensor) -> torch.Tensor:
@@ -121,8 +158,22 @@ class DeLaN(DynamicsModel):
         C = 0.5 * (Hdot + P.transpose(-1, -2) - P)
         return Components(H=H, c=c, G=self.potential(q)[1], F=self.friction(qd), C=C)
 
+    def prepare(self, train: Any) -> None:
+        """Store the per-joint variance of the training torques (``np.var``, ddof 0) in ``tau_var``."""
+        var = torch.as_tensor(np.var(np.asarray(train.tau, dtype=float), axis=0), dtype=self.dtype)
+        if var.shape != self.tau_var.shape or not bool((var > 0).all()):
+            raise ValueError(f"training torques need a positive variance per joint, got {var.tolist()}")
+        self.tau_var.copy_(var)
+
+    def training_loss(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+        """The reference's inverse loss ``mean_b Σ_j (tau_hat − tau)² / var_j``, or the MSE on tau."""
+        err2 = (self.inverse_dynamics(q, qd, qdd) - tau.to(self.dtype)) ** 2
+        if not self._cfg["normalise_loss"]:
+            return torch.mean(err2)
+        return torch.mean(torch.sum(err2 / self.tau_var, dim=-1))
+
     def config(self) -> dict[str, Any]:
-        return {"n_joints": self.n_joints, **self._cfg}
+        return dict(self._cfg)
 
     def control_model(self) -> "DeLaNControlModel":
         friction = None
@@ -130,16 +181,17 @@ class DeLaN(DynamicsModel):
             friction = nn.functional.softplus(self.friction_raw).detach().double().numpy().copy()
         return DeLaNControlModel(self.n_joints, _nets.export(self.mass_net), _nets.export(self.potential_net),
                                  self._cfg["activation"], self._cfg["diagonal_shift"],
-                                 self._cfg["diagonal_epsilon"], friction)
+                                 self._cfg["diagonal_epsilon"], friction, self._cfg["input_transform"])
 
 
 class DeLaNControlModel(ControlModel):
     """NumPy one-state DeLaN: both nets and their input Jacobians by hand, C in Christoffel form."""
 
     def __init__(self, n_joints: int, mass_params: list, potential_params: list, activation: str,
-                 shift: float, epsilon: float, friction: np.ndarray | None):
+                 shift: float, epsilon: float, friction: np.ndarray | None, input_transform: str = "none"):
         self.n_joints = n_joints
         self._mass, self._pot, self._act = mass_params, potential_params, activation
+        self._transform = input_transform
         self._shift, self._eps, self._friction = shift, epsilon, friction
         self._diag = np.arange(n_joints)
         self._off = np.tril_indices(n_joints, -1)
@@ -147,7 +199,7 @@ class DeLaNControlModel(ControlModel):
     def mass_and_derivatives(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``H`` (n, n) and ``dH[k] = ∂H/∂q_k`` (n, n, n) at one configuration."""
         n = self.n_joints
-        y, Jy = _nets.np_mlp_jacobian(self._mass, self._act, q)
+        y, Jy = _nets.np_mlp_jacobian(self._mass, self._act, *np_input_features(q, self._transform))
         yd = y[:n] + self._shift
         sig = 0.5 * (1.0 + np.tanh(0.5 * yd))
         L = np.zeros((n, n))
@@ -161,7 +213,7 @@ class DeLaNControlModel(ControlModel):
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """``g = ∂V/∂q`` at one configuration."""
-        return _nets.np_mlp_jacobian(self._pot, self._act, q)[1][0]
+        return _nets.np_mlp_jacobian(self._pot, self._act, *np_input_features(q, self._transform))[1][0]
 
     def torque(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> np.ndarray:
         H, dH = self.mass_and_derivatives(q)

@@ -163,7 +163,7 @@ class LNN(DynamicsModel):
         return torch.mean((self.accelerations(q, qd, tau) - qdd.to(self.dtype)) ** 2)
 
     def config(self) -> dict[str, Any]:
-        return {"n_joints": self.n_joints, **self._cfg}
+        return dict(self._cfg)
 
     def control_model(self) -> "LNNControlModel":
         return LNNControlModel(self.n_joints, _nets.export(self.net), self._cfg["activation"],

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import torch
@@ -10,7 +12,7 @@ from hypothesis import strategies as st
 from torch.func import grad, jacfwd, vmap
 
 from baselines.delan import DeLaN, build
-from linn_bench import analytic
+from linn_bench import analytic, checkpoint
 from linn_bench.errors import UsageError
 
 torch.set_num_threads(1)
@@ -49,9 +51,10 @@ def _autograd_terms(m: DeLaN, q: torch.Tensor, qd: torch.Tensor):
     return dL_dq, A, dH, V_grad
 
 
+@pytest.mark.parametrize("transform", ["cos_sin", "none"])
 @pytest.mark.parametrize("n", [2, 3])
-def test_c_and_g_equal_euler_lagrange_of_its_lagrangian(n):
-    m = _model(0, n, scale=1.5)
+def test_c_and_g_equal_euler_lagrange_of_its_lagrangian(n, transform):
+    m = _model(0, n, scale=1.5, input_transform=transform)
     q, qd, _ = _states(1, 16, n)
     comp = m.components(q, qd)
     dL_dq, A, dH, V_grad = _autograd_terms(m, q, qd)
@@ -87,9 +90,9 @@ def test_H_is_symmetric_positive_definite(seed, scale, n):
     assert bool((torch.linalg.det(H) >= 0.1 ** (2 * n) * (1 - 1e-9)).all())
 
 
-@pytest.mark.parametrize("friction", [False, True])
-def test_numpy_fast_path_matches_torch(friction):
-    m = _model(4, 2, scale=1.3, friction=friction)
+@pytest.mark.parametrize("friction,transform", [(False, "cos_sin"), (True, "cos_sin"), (False, "none")])
+def test_numpy_fast_path_matches_torch(friction, transform):
+    m = _model(4, 2, scale=1.3, friction=friction, input_transform=transform)
     cm = m.control_model()
     q, qd, a = _states(5, 10)
     _, v, _ = _states(6, 10)
@@ -113,10 +116,53 @@ def test_numpy_forward_matches_torch():
                                    rtol=1e-10, atol=1e-10)
 
 
+def test_input_transform_feeds_cos_sin_and_differentiates_through_it():
+    """Both nets see [cos q, sin q]: H and V are 2π-periodic, and the hand Jacobian is autograd's."""
+    m = _model(9, 2, scale=1.4)
+    assert m.mass_net[0].in_features == 4 and m.potential_net[0].in_features == 4
+    q, _, _ = _states(10, 8)
+    shift = 2 * np.pi * torch.tensor([1.0, -3.0], dtype=F64)
+    H0, dH0 = m.mass_and_derivatives(q)
+    H1, dH1 = m.mass_and_derivatives(q + shift)
+    torch.testing.assert_close(H1, H0, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(dH1, dH0, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(m.potential(q + shift)[1], m.potential(q)[1], rtol=1e-10, atol=1e-10)
+    jac_L = vmap(jacfwd(lambda q1: m.lower(q1[None])[0][0]))(q)  # (B, n, n, k)
+    torch.testing.assert_close(m.lower(q)[1], jac_L.permute(0, 3, 1, 2), rtol=1e-10, atol=1e-10)
+    plain = _model(9, 2, input_transform="none")
+    assert plain.mass_net[0].in_features == 2
+    with pytest.raises(ValueError, match="input_transform"):
+        DeLaN(2, input_transform="fourier")
+
+
+def _dataset(B: int, seed: int) -> SimpleNamespace:
+    q, qd, qdd, tau = (t.numpy() for t in _two_joint_samples(seed, B))
+    return SimpleNamespace(q=q, qd=qd, qdd=qdd, tau=tau)
+
+
+def test_loss_is_normalised_by_the_training_torque_variance_and_survives_a_checkpoint(tmp_path):
+    m = build("two_joint", 2, {})
+    train = _dataset(64, 11)
+    m.prepare(train)
+    var = np.var(train.tau, axis=0)
+    np.testing.assert_allclose(m.tau_var.numpy(), var, rtol=1e-15)
+    q, qd, qdd, tau = (torch.as_tensor(getattr(train, k)) for k in ("q", "qd", "qdd", "tau"))
+    err2 = ((m.inverse_dynamics(q, qd, qdd) - tau) ** 2).detach().numpy()
+    assert float(m.training_loss(q, qd, qdd, tau)) == pytest.approx(np.mean(np.sum(err2 / var, axis=1)), rel=1e-12)
+    plain = build("two_joint", 2, {"normalise_loss": False})
+    plain.load_state_dict(m.state_dict())
+    assert float(plain.training_loss(q, qd, qdd, tau)) == pytest.approx(np.mean(err2), rel=1e-12)
+    checkpoint.save(m, tmp_path, method="delan", task="two_joint")
+    again = checkpoint.load(tmp_path, method="delan", task="two_joint")
+    torch.testing.assert_close(again.tau_var, m.tau_var, rtol=0, atol=0)
+    assert float(again.training_loss(q, qd, qdd, tau)) == pytest.approx(float(m.training_loss(q, qd, qdd, tau)))
+
+
 def test_build_defaults_are_the_reference_and_reject_unknown_keys():
     m = build("two_joint", 2, {})
     cfg = m.config()
     assert (cfg["width"], cfg["depth"], cfg["activation"], cfg["friction"]) == (64, 2, "tanh", False)
+    assert (cfg["input_transform"], cfg["normalise_loss"]) == ("cos_sin", True)
     assert len(m.mass_net) == 3 and m.mass_net[0].out_features == 64
     with pytest.raises(UsageError):
         build("two_joint", 2, {"widht": 3})

@@ -54,8 +54,10 @@ DEFAULTS: dict[str, Any] = {
     "solver": "pinv",
     "damping": 1e-3,
     "init": "lnn",
+    "wrap_angles": True,
     "dtype": "float64",
 }
+TWO_PI = 2.0 * np.pi
 
 
 def euler_lagrange_terms(lagrangian: Lagrangian, q: torch.Tensor,
@@ -104,13 +106,16 @@ class LNN(DynamicsModel):
         damping: λ of the damped solve.
         init: ``"lnn"`` for the reference's layer-wise initialisation (see
             :func:`baselines._nets.make_mlp`), ``"default"`` for truncated normal, variance ``1 / fan_in``.
+        wrap_angles: feed ``q mod 2π`` to the MLP, as the reference does ("assumes q is an angle");
+            the derivatives with respect to q are unchanged (the wrap has slope 1).
         dtype: ``"float64"`` or ``"float32"``.
     """
 
     method = "lnn"
 
     def __init__(self, n_joints: int, width: int = 128, depth: int = 2, activation: str = "softplus",
-                 solver: str = "pinv", damping: float = 1e-3, init: str = "lnn", dtype: str = "float64"):
+                 solver: str = "pinv", damping: float = 1e-3, init: str = "lnn", wrap_angles: bool = True,
+                 dtype: str = "float64"):
         super().__init__()
         if solver not in SOLVERS:
             raise ValueError(f"unknown LNN solver {solver!r}; choose from: {', '.join(SOLVERS)}")
@@ -120,13 +125,15 @@ class LNN(DynamicsModel):
         if init not in ("lnn", "default"):
             raise ValueError(f"unknown LNN init {init!r}; choose from: lnn, default")
         self._cfg = dict(width=int(width), depth=int(depth), activation=activation, solver=solver,
-                         damping=float(damping), init=init, dtype=dtype)
+                         damping=float(damping), init=init, wrap_angles=bool(wrap_angles), dtype=dtype)
         self.dtype = getattr(torch, dtype)
         self.net = _nets.make_mlp(2 * self.n_joints, 1, int(width), int(depth), self.dtype,
                                   init="lnn" if init == "lnn" else "fan_in")
 
     def lagrangian(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
         """``L(q, qd)`` of one state (scalar); batched callers go through ``vmap``."""
+        if self._cfg["wrap_angles"]:
+            q = torch.remainder(q, TWO_PI)
         return _nets.mlp(self.net, self._cfg["activation"], torch.cat([q, qd], dim=-1))[..., 0]
 
     def _cast(self, *xs: torch.Tensor) -> list[torch.Tensor]:
@@ -167,14 +174,16 @@ class LNN(DynamicsModel):
 
     def control_model(self) -> "LNNControlModel":
         return LNNControlModel(self.n_joints, _nets.export(self.net), self._cfg["activation"],
-                               self._cfg["solver"], self._cfg["damping"])
+                               self._cfg["solver"], self._cfg["damping"], self._cfg["wrap_angles"])
 
 
 class LNNControlModel(ControlModel):
     """NumPy one-state LNN: the MLP's derivatives up to third order by hand."""
 
-    def __init__(self, n_joints: int, params: list, activation: str, solver: str = "pinv", damping: float = 1e-3):
+    def __init__(self, n_joints: int, params: list, activation: str, solver: str = "pinv", damping: float = 1e-3,
+                 wrap_angles: bool = False):
         self.n_joints = n_joints
+        self._wrap = wrap_angles
         self._params, self._act = params, activation
         self._solver, self._damping = solver, damping
         self._q_idx, self._qd_idx = np.arange(n_joints), np.arange(n_joints, 2 * n_joints)
@@ -186,7 +195,7 @@ class LNNControlModel(ControlModel):
         H = hess[:, n:]
         A = hess[:, :n]
         dH = np.moveaxis(third, -1, 0)  # dH[k] = ∂H/∂q_k
-        G = -_nets.np_mlp_jacobian(self._params, self._act, np.concatenate([q, np.zeros(n)]))[1][0, :n]
+        G = -_nets.np_mlp_jacobian(self._params, self._act, np.concatenate([self._angles(q), np.zeros(n)]))[1][0, :n]
         c = A @ qd - g[:n] - G
         P = dH @ qd  # P[k, i] = (∂_k H qd)_i
         Hdot = np.tensordot(qd, dH, axes=1)
@@ -197,9 +206,13 @@ class LNNControlModel(ControlModel):
         H, C, rest, _ = self.terms(q, qd)
         return H @ a + C @ v + rest
 
+    def _angles(self, q: np.ndarray) -> np.ndarray:
+        return np.mod(q, TWO_PI) if self._wrap else q
+
     def _taylor(self, q: np.ndarray, qd: np.ndarray, third: bool = True):
         cols = self._q_idx if third else self._q_idx[:0]
-        return _nets.np_mlp_taylor3_sliced(self._params, self._act, np.concatenate([q, qd]), self._qd_idx, cols)
+        x = np.concatenate([self._angles(q), qd])
+        return _nets.np_mlp_taylor3_sliced(self._params, self._act, x, self._qd_idx, cols)
 
     def inverse(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         n = self.n_joints

@@ -114,8 +114,9 @@ def _small_lnn(seed: int, **kw) -> LNN:
     return LNN(2, **{"width": 32, **kw})
 
 
-def test_numpy_fast_path_matches_torch_func():
-    model = _small_lnn(3, depth=3)
+@pytest.mark.parametrize("wrap", [True, False])
+def test_numpy_fast_path_matches_torch_func(wrap):
+    model = _small_lnn(3, depth=3, wrap_angles=wrap)
     cm = model.control_model()
     q, qd, a = (torch.as_tensor(x) for x in _random_states(4, 6))
     v = torch.as_tensor(_random_states(5, 6)[1])
@@ -132,6 +133,20 @@ def test_numpy_fast_path_matches_torch_func():
         np.testing.assert_allclose(cm.inverse(*x[:3]), inv_ref[i], rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(cm.torque(x[0], x[1], x[2], x[1]), inv_ref[i], rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(cm.mass_matrix(x[0], x[1]), comp.H[i].detach().numpy(), rtol=1e-10, atol=1e-12)
+
+
+def test_angle_wrapping_makes_the_lagrangian_periodic_in_q():
+    model = _small_lnn(10)
+    plain = _small_lnn(10, wrap_angles=False)
+    plain.load_state_dict(model.state_dict())
+    q, qd, qdd = (torch.as_tensor(x) for x in _random_states(11, 6))
+    shift = 2 * np.pi * torch.tensor([1.0, -2.0], dtype=F64)
+    torch.testing.assert_close(model.inverse_dynamics(q + shift, qd, qdd), model.inverse_dynamics(q, qd, qdd),
+                               rtol=1e-9, atol=1e-9)
+    inside = torch.remainder(q, 2 * np.pi)  # where the wrap is the identity, the two models agree
+    torch.testing.assert_close(model.inverse_dynamics(q, qd, qdd), plain.inverse_dynamics(inside, qd, qdd),
+                               rtol=1e-12, atol=1e-12)
+    assert build("two_joint", 2, {}).config()["wrap_angles"] is True
 
 
 def test_reference_initialisation():

@@ -11,13 +11,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from linn_bench.errors import UsageError
+from linn_bench.fileio import package_versions, write_bytes_atomically
 from linn_bench.models.base import DynamicsModel
 
 FORMAT = "linn-bench-checkpoint/1"
@@ -27,13 +25,7 @@ CONFIG_FILE = "model.json"
 
 def versions() -> dict[str, str]:
     """Versions of the packages a checkpoint depends on."""
-    out = {}
-    for name in ("linn-bench", "torch", "numpy", "safetensors"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "unknown"
-    return out
+    return package_versions()
 
 
 def save(model: DynamicsModel, directory: str | Path, *, method: str, task: str,
@@ -50,21 +42,14 @@ def save(model: DynamicsModel, directory: str | Path, *, method: str, task: str,
     Returns:
         The folder.
     """
-    from safetensors.torch import save_file
+    from safetensors.torch import save as to_bytes
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
-    tensor_path = directory / TENSOR_FILE
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{TENSOR_FILE}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file(tensors, tmp)
-        digest = _sha256(Path(tmp))
-        os.replace(tmp, tensor_path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    blob = to_bytes(tensors)
+    digest = hashlib.sha256(blob).hexdigest()
+    write_bytes_atomically(directory / TENSOR_FILE, blob)
     meta = {
         "format": FORMAT, "method": method, "task": task, "n_joints": int(model.n_joints),
         "model_config": model.config(), "tensor_file": TENSOR_FILE, "tensors_sha256": digest,
@@ -134,18 +119,10 @@ def read_config(directory: str | Path) -> dict[str, Any] | None:
 
 
 def write_json(path: Path, obj: Any) -> None:
-    """Write JSON through a temporary file in the same folder, then rename over ``path``."""
+    """Write JSON atomically (temporary file, then rename over ``path``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2, sort_keys=True)
-            fh.write("\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_bytes_atomically(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 def _sha256(path: Path) -> str:

@@ -20,11 +20,8 @@ message is strict JSON; the reader turns ``null`` back into NaN (the sign of an 
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 import json
 import os
-import platform
-import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -37,53 +34,14 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from linn_bench.errors import UsageError
+from linn_bench.fileio import TMP_SUFFIX, package_versions, write_bytes_atomically  # noqa: F401
 
 RUN_METADATA = "run"
 END_METADATA = "end"
-TMP_SUFFIX = ".tmp"
 
-_PACKAGES = ("numpy", "torch", "mujoco", "dm-control", "mcap", "rerun-sdk")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 Payload = Mapping[str, "np.ndarray | float | int | Sequence[float]"]
-
-
-def write_bytes_atomically(path: Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file beside it and a rename.
-
-    Readers never see a half-written file and an existing file is replaced only once the new one is
-    complete. The file gets the usual permissions (0666 less the umask), unlike a bare ``mkstemp``.
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TMP_SUFFIX)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of Python and the packages a result depends on, for provenance.
-
-    Returns:
-        ``{"python": "3.11.x", "numpy": ..., "torch": ..., "mujoco": ..., "dm-control": ...,
-        "mcap": ..., "rerun-sdk": ...}``; a package that is not installed maps to ``"not installed"``.
-    """
-    versions = {"python": platform.python_version()}
-    for name in _PACKAGES:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
 
 
 def _schema_for(payload: Payload) -> dict[str, Any]:

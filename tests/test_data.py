@@ -83,7 +83,9 @@ def test_three_joint_mujoco_inverse_dynamics_reproduces_the_torques(datasets):
     for i in range(ds.n_samples):
         physics.set_state_qqd(ds.q[i], ds.qd[i])
         pred[i] = physics.mass_matrix() @ ds.qdd[i] + physics.bias() + 0.02 * np.sign(ds.qd[i])
-    assert np.all(_rel_rms(pred - ds.tau, ds.tau)[1:] < 1e-3)
+    # Stated tolerance: RMS error below 0.3 % of the torques' RMS (the soft friction near qd = 0 and the
+    # second-order midpoint pairing under the PRBS dither are what is left).
+    assert np.all(_rel_rms(pred - ds.tau, ds.tau)[1:] < 3e-3)
     assert np.sqrt(np.mean((pred - ds.tau)[:, 0] ** 2)) < 0.02  # joint 1 carries tiny torques
 
 

@@ -6,7 +6,6 @@ import hashlib
 import json
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +14,7 @@ import tasks
 from linn_bench.data.dataset import Dataset
 from linn_bench.data.presets import default_data_config, plan_episodes
 from linn_bench.errors import UsageError
+from linn_bench.fileio import package_versions
 
 FORMAT_VERSION = 1
 
@@ -121,23 +121,13 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
             "qd_min": qd.min(axis=0).tolist(), "qd_max": qd.max(axis=0).tolist(),
         },
         "collect_s": time.perf_counter() - start,
-        "versions": _versions(),
+        "versions": package_versions(),
         "qdd": "interval mean (qd1 - qd0) / dt paired with the midpoint state",
         "format": FORMAT_VERSION,
     }
     return Dataset(t=cat["t"], q=q, qd=qd, qdd=qdd, tau=cat["tau"], q0=cat["q0"], qd0=cat["qd0"], q1=cat["q1"],
                    qd1=cat["qd1"], segment=cat["segment"], split={"train": [0, n_train], "test": [n_train, n_total]},
                    meta=meta)
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("numpy", "mujoco", "dm-control", "torch"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "absent"
-    return out
 
 
 def _open_recorder(path: Path, task: str, seed: int, cfg: dict, label: str):

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from linn_bench.fileio import atomic_write
 
 ARRAY_FIELDS = ("t", "q", "qd", "qdd", "tau", "q0", "qd0", "q1", "qd1", "segment")
 
@@ -87,9 +87,9 @@ class Dataset:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {f: np.asarray(getattr(self, f)) for f in ARRAY_FIELDS}
-        _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
+        atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
         meta = dict(self.meta, split=self.split)
-        _atomic_write(path.with_suffix(".json"), lambda fh: fh.write(json.dumps(meta, indent=2, sort_keys=True).encode()))
+        atomic_write(path.with_suffix(".json"), lambda fh: fh.write(json.dumps(meta, indent=2, sort_keys=True).encode()))
 
     @classmethod
     def load(cls, path: str | Path) -> "Dataset":
@@ -107,23 +107,3 @@ class Dataset:
             raise ValueError(f"cannot read dataset {path}: {err}") from err
         split = meta.pop("split")
         return cls(**arrays, split=split, meta=meta)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_write(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename over ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -272,3 +272,23 @@ def make_environment(physics: ArmPhysics, task: base.Task, duration: float | Non
     n_sub_steps = int(round(CONTROL_PERIOD / physics.model.opt.timestep))
     time_limit = float("inf") if duration is None else duration
     return control.Environment(physics, task, time_limit=time_limit, n_sub_steps=n_sub_steps)
+
+
+def track_environment(xml_path, n_joints: int, default_reference: dict, reference: dict | None, q0, qd0,
+                      perturbation: PlantPerturbation | None, duration: float | None, random) -> control.Environment:
+    """The ``track`` task of an arm: its reference (defaults overridden key by key) from ``q0, qd0``."""
+    ref = SinusoidReference.build(n_joints, **{**default_reference, **(reference or {})})
+    perturbation = perturbation or PlantPerturbation()
+    physics = make_physics(xml_path, perturbation)
+    task = TrackTask(ref, _as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation, random=random)
+    return make_environment(physics, task, duration)
+
+
+def excite_environment(xml_path, n_joints: int, q0, qd0, perturbation: PlantPerturbation | None,
+                       qd_bound: float | None, duration: float | None, random) -> control.Environment:
+    """The ``excite`` task of an arm: open-loop torques, restarts past ``qd_bound``."""
+    perturbation = perturbation or PlantPerturbation()
+    physics = make_physics(xml_path, perturbation)
+    task = ExciteTask(_as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation,
+                      qd_bound=qd_bound, random=random)
+    return make_environment(physics, task, duration)

@@ -29,22 +29,14 @@ def xml_path():
 
 @SUITE.add("benchmarking")
 def track(reference: dict | None = None, q0=DEFAULT_Q0, qd0=(0.0, 0.0, 0.0), perturbation=None,
-          duration: float | None = common.DEFAULT_DURATION, random=None, **_unused):
+          duration: float | None = common.DEFAULT_DURATION, random=None):
     """Track the paper's reference (or an overridden one) from the paper's initial state."""
-    ref = common.SinusoidReference.build(N_JOINTS, **{**DEFAULT_REFERENCE, **(reference or {})})
-    perturbation = perturbation or common.PlantPerturbation()
-    physics = common.make_physics(xml_path(), perturbation)
-    task = common.TrackTask(ref, common._as_state(q0, N_JOINTS, "q0"), common._as_state(qd0, N_JOINTS, "qd0"),
-                            perturbation, random=random)
-    return common.make_environment(physics, task, duration)
+    return common.track_environment(xml_path(), N_JOINTS, DEFAULT_REFERENCE, reference, q0, qd0, perturbation,
+                                    duration, random)
 
 
 @SUITE.add("data")
 def excite(q0=(0.0, 0.0, 0.0), qd0=(0.0, 0.0, 0.0), perturbation=None, qd_bound: float | None = None,
-           duration: float | None = None, random=None, **_unused):
+           duration: float | None = None, random=None):
     """Open-loop torque excitation, optionally restarting the arm when |qd| passes ``qd_bound``."""
-    perturbation = perturbation or common.PlantPerturbation()
-    physics = common.make_physics(xml_path(), perturbation)
-    task = common.ExciteTask(common._as_state(q0, N_JOINTS, "q0"), common._as_state(qd0, N_JOINTS, "qd0"),
-                             perturbation, qd_bound=qd_bound, random=random)
-    return common.make_environment(physics, task, duration)
+    return common.excite_environment(xml_path(), N_JOINTS, q0, qd0, perturbation, qd_bound, duration, random)

@@ -19,6 +19,7 @@ is unstable, although the continuous-time law is not. ``normalize_mu > 0`` divid
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -99,20 +100,28 @@ class SlidingModeController:
         """Advance the last-layer weights by one control period with the update laws."""
         if not self.adaptive or self._info is None:
             return
-        info, phi, w = self._info, self._basis, self.model.weights
+        info, phi, weights = self._info, self._basis, self.model.weights
         s, f, dt = info.s, self.f, self.dt
         if self.normalize_mu > 0:
             f = f / (1.0 + self.normalize_mu * self._regressor_sq_norm(info, phi))
-        leak = self.kappa * f * float(np.sqrt(s @ s))
-        anchor = self._anchor
+        leak = dt * self.kappa * f * math.sqrt(float(s @ s))
+        gain = dt * f
         if self.model.convex:
-            grad = np.einsum("a,vab,b->v", info.s1, phi["H_v"], s)
-            self._step("w_H", f * grad, leak, anchor)
+            drives = {"w_H": np.einsum("a,vab,b->v", info.s1, phi["H_v"], s)}
         else:
-            self._step("H", f * s[:, None, None] * phi["H"][None, :, None] * info.s1[None, None, :], leak, anchor)
-        self._step("C", f * s[:, None, None] * phi["C"][None, :, None] * info.s2[None, None, :], leak, anchor)
-        self._step("G", f * np.outer(s, phi["G"]), leak, anchor)
-        self._step("F", f * np.outer(s, phi["F"]), leak, anchor)
+            drives = {"H": np.multiply.outer(np.outer(s, phi["H"]), info.s1)}
+        drives["C"] = np.multiply.outer(np.outer(s, phi["C"]), info.s2)
+        drives["G"] = np.outer(s, phi["G"])
+        drives["F"] = np.outer(s, phi["F"])
+        anchor = self._anchor
+        for part, drive in drives.items():
+            W = weights[part]
+            if anchor is None:
+                W *= 1.0 - leak
+            else:
+                W -= leak * (W - anchor[part])
+            drive *= gain
+            W += drive
 
     def _regressor_sq_norm(self, info: StepInfo, phi: dict[str, np.ndarray]) -> float:
         """``‖Φ‖²`` of eq. (17): the squared norm of the regressor the update laws drive."""
@@ -122,11 +131,6 @@ class SlidingModeController:
             h = float(phi["H"] @ phi["H"]) * float(info.s1 @ info.s1)
         c = float(phi["C"] @ phi["C"]) * float(info.s2 @ info.s2)
         return h + c + float(phi["G"] @ phi["G"]) + float(phi["F"] @ phi["F"])
-
-    def _step(self, part: str, drive: np.ndarray, leak: float, anchor: dict | None) -> None:
-        W = self.model.weights[part]
-        pull = W if anchor is None else W - anchor[part]
-        W += self.dt * (drive - leak * pull)
 
     def weight_norms(self) -> dict[str, float]:
         """Frobenius norms of the adapted weights by part (and α for a convex model)."""

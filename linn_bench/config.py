@@ -62,7 +62,7 @@ def task_defaults(task: str) -> dict:
                       "phase": list(ref.phase)},
         "initial": {"q": list(module.DEFAULT_Q0), "qd": [0.0] * n},
         "plant": {"payload_kg": 0.0, "mass_scale": 1.0, "friction_scale": 1.0},
-        "episode": {"duration": tasks.DEFAULT_DURATION, "q_bound": 2 * np.pi, "record": True, "sim_window_s": 1.0},
+        "episode": {"duration": tasks.DEFAULT_DURATION, "q_bound": 2 * np.pi, "record": True, "sim_window_s": 0.25},
     }
 
 

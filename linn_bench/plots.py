@@ -21,22 +21,11 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from linn_bench.errors import UsageError  # noqa: E402
+from linn_bench.metrics import bfr  # noqa: E402
 from linn_bench.recording import Episode, find_episode, read_episode, write_bytes_atomically  # noqa: E402
 
 PLANT_STYLE = {"color": "tab:blue", "linewidth": 1.4}
 MODEL_STYLE = {"color": "tab:red", "linestyle": "--", "linewidth": 1.4}
-
-
-def bfr(x: np.ndarray, x_hat: np.ndarray) -> np.ndarray:
-    """Best-fit rate per column, in percent: ``100 · max(1 − ||x − x̂|| / ||x − mean(x)||, 0)``.
-
-    NaN where ``x`` is constant or either series holds a non-finite value.
-    """
-    x = np.asarray(x, dtype=float).reshape(len(x), -1)
-    x_hat = np.asarray(x_hat, dtype=float).reshape(len(x_hat), -1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        fit = 1.0 - np.linalg.norm(x - x_hat, axis=0) / np.linalg.norm(x - x.mean(axis=0), axis=0)
-    return np.where(np.isfinite(fit), 100.0 * np.maximum(fit, 0.0), np.nan)
 
 
 def _title(episode: Episode) -> str:
@@ -95,19 +84,21 @@ def simulation_figure(episode: Episode) -> tuple[Figure, np.ndarray]:
         raise UsageError(f"{episode.path}: /simulation shares no timestamps with /joint_state")
     t = js["t"][i_plant]
     qd, qd_hat = js["qd"][i_plant], sim["qd"][i_sim]
-    fits = bfr(qd, qd_hat)
+    fits = bfr(qd, qd_hat)  # as in result.json: a simulation that failed scores 0
+    bad = ~np.all(np.isfinite(qd_hat), axis=1)
+    failed = f", simulation failed at t = {t[np.argmax(bad)]:.2f} s" if bad.any() else ""
     n = qd.shape[1]
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 0.8), sharex=True, squeeze=False)
     for j, ax in enumerate(axes[:, 0]):
         ax.plot(t, qd[:, j], label=f"$\\dot q_{j + 1}$ (plant)", **PLANT_STYLE)
-        fit = "—" if np.isnan(fits[j]) else f"{fits[j]:.2f} %"
+        fit = f"{fits[j]:.2f} %"
         ax.plot(t, qd_hat[:, j], label=f"$\\dot{{\\hat q}}_{j + 1}$ (model), BFR = {fit}", **MODEL_STYLE)
         ax.set_ylabel(f"$\\dot q_{j + 1}$ (rad/s)")
         ax.legend(loc="upper right", fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("t (s)")
-    summary = ", ".join("—" if np.isnan(f) else f"{f:.2f} %" for f in fits)
-    fig.suptitle(f"{_title(episode)}: simulated $\\dot{{\\hat q}}$ vs plant, BFR = [{summary}]")
+    summary = ", ".join(f"{f:.2f} %" for f in fits)
+    fig.suptitle(f"{_title(episode)}: simulated $\\dot{{\\hat q}}$ vs plant, BFR = [{summary}]{failed}")
     fig.tight_layout()
     return fig, fits
 

@@ -52,6 +52,7 @@ COLUMNS = (
     Column("tracking_rmse_final", "tracking RMSE, final (rad)", "metrics", "tracking_rmse_final", True),
     Column("eps_max", "ε_max (N m)", "metrics", "eps_max", True),
     Column("bfr_qd_sim", "BFR q̇, simulated (%)", "metrics", "bfr_qd_sim", True),
+    Column("bfr_qd_window", "BFR q̇, 0.25 s windows (%)", "metrics", "bfr_qd_window", True),
     Column("train_s", "train (s)", "timing", "train_s", False),
     Column("control_step_us_median", "control (µs/step, median)", "timing", "control_step_us_median", False),
 )
@@ -203,10 +204,12 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
         "(joint 1 / joint 2 / …). "
         "Diverged runs are counted in the *diverged* column and excluded from every mean. "
         f"“{DASH}” means no value (e.g. a method without a learned model has no BFR).",
-        "- tracking RMSE, final: over the last part of the episode as the runner defines it; "
-        "ε_max: largest |p − p̂| over the episode; BFR q̇, simulated: the fine-tuned model's forward "
-        "simulation under the episode's torques against the plant; control: median wall time of one "
-        "control step.",
+        "- tracking RMSE, final: over the last half of the episode; "
+        "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, simulated: the final "
+        "(fine-tuned) model's forward simulation from the initial state under the episode's torques, "
+        "against the plant, over the whole episode (a simulation that fails scores 0); BFR q̇, windows: "
+        "the same, restarted from the plant's state every 0.25 s; control: median wall time of the "
+        "controller's work in one 10 ms control step.",
         "",
     ]
     header = ["task", "method", "seeds", "diverged"] + [c.title for c in COLUMNS]

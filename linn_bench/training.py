@@ -313,7 +313,8 @@ def train_and_save(task: str, method: str, seed: int, config: dict, results_dir:
     t0 = time.perf_counter()
     test = dataset.part("test")
     id_metrics = metrics.identification_metrics(model, test, task)
-    id_metrics["train_tau_mse"] = fit_info["train_loss"]
+    # The training loss is not the tau MSE for every model (LNN: qdd; DeLaN: variance-normalised).
+    id_metrics["train_tau_mse"] = float(np.mean(metrics.tau_metrics(model, dataset.part("train"))["test_tau_mse"]))
     metrics_s = time.perf_counter() - t0
     train_json = {
         "task": task, "method": m.model_method, "seed": int(seed), "config": sections,

@@ -22,12 +22,13 @@ remainder ``r = c − C(q, qd) qd`` as a v-independent term, so that ``torque(q,
 inverse dynamics exactly. For a mechanical L (quadratic in qd) ``r = 0`` and C is the usual
 Christoffel matrix. The NumPy control model differentiates the exported MLP up to third order by hand.
 
-Defaults follow the reference double-pendulum notebook: two hidden layers of 128 softplus units,
-Adam with lr 1e-3, and its layer-wise initialisation (``init = "lnn"``, see
-:func:`baselines._nets.make_mlp`). Measured here on two_joint-like data with large accelerations:
-with ``H⁺`` the first forward losses reach 1e5–1e8 (near-singular learned Hessians) and training
-stalls near the constant predictor with either initialisation, while the damped solve with
-``init = "default"`` trains — the instability the LINN paper attributes to the pseudoinverse.
+Defaults follow the reference (``lnn.py``, ``experiment_dblpend/train.py``): two hidden layers of
+128 softplus units on ``[q mod 2π, qd]`` (``wrap_angles``), ``H⁺``; the hyperparameter TOML adds
+Adam lr 1e-3 with a step schedule (1e-4 after a third, 1e-5 after two thirds), batch 100, no early
+stopping. The model's own default init is the reference's layer-wise ``init = "lnn"`` (see
+:func:`baselines._nets.make_mlp`); the TOML uses ``"default"``, which measured better (see
+``lnn.toml``). With ``H⁺`` the first forward losses reach 1e5–1e8 on data with large accelerations
+(near-singular learned Hessians): the instability the LINN paper attributes to the pseudoinverse.
 Like the reference, the model has no friction term: friction in the data is left unexplained.
 """
 

@@ -26,7 +26,12 @@ def test_config_uses_the_delan_character_tables_with_overrides():
     cfg = identify.resolve_identify_config("delan_character", "delan", {"train.epochs": 7})
     assert cfg["train"]["epochs"] == 7
     assert (cfg["train"]["lr"], cfg["train"]["batch_size"], cfg["train"]["weight_decay"]) == (1e-4, 512, 1e-5)
-    assert cfg["model"]["friction"] is False
+    assert (cfg["train"]["optimizer"], cfg["train"]["patience"], cfg["train"]["val_fraction"]) == ("adamw", 0, 0.0)
+    assert cfg["model"]["friction"] is False and cfg["model"]["input_transform"] == "cos_sin"
+    assert cfg["model"]["normalise_loss"] is True
+    lnn = identify.resolve_identify_config("delan_character", "lnn")
+    assert lnn["model"]["solver"] == "pinv" and lnn["model"]["wrap_angles"] is True
+    assert (lnn["train"]["batch_size"], lnn["train"]["lr_milestones"]) == (100, [1 / 3, 2 / 3])
 
 
 def test_short_run_writes_the_result(tmp_path):
@@ -35,6 +40,8 @@ def test_short_run_writes_the_result(tmp_path):
     stored = json.loads(path.read_text())
     assert stored["metrics"]["tau_sq_err_mean"] == pytest.approx(result["metrics"]["tau_sq_err_mean"])
     assert stored["n_train"] == 2459 and stored["n_test"] == 454
+    # the reference protocol: no validation split, every epoch on all 2,459 training samples
+    assert (stored["training"]["n_val"], stored["training"]["epochs"], stored["training"]["stopped_early"]) == (0, 2, False)
     assert len(stored["metrics"]["test_tau_mse"]) == 2
     # the authors' metric sums over joints: it is n times the per-joint mean
     assert stored["metrics"]["tau_sq_err_mean"] == pytest.approx(sum(stored["metrics"]["test_tau_mse"]))

@@ -148,14 +148,17 @@ def _geom_shape(model: mujoco.MjModel, g: int) -> rr.AsComponents | None:
     return None  # planes, meshes, height fields: not part of these arms
 
 
-def _log_arm(rec: rr.RecordingStream, episode: Episode) -> bool:
-    """Log the arm's geoms posed from the logged q; False (with a warning) when that is impossible."""
+def _log_arm(rec: rr.RecordingStream, episode: Episode) -> rrb.EyeControls3D | None:
+    """Log the arm's geoms posed from the logged q and return a camera that frames it.
+
+    None (with a warning) when the arm cannot be shown.
+    """
     task = episode.metadata.get("task")
     try:
         model = mujoco.MjModel.from_xml_path(str(mjcf_path(str(task))))
     except (FileNotFoundError, ValueError) as err:
         warnings.warn(f"{episode.path}: no 3-D arm ({err})", stacklevel=3)
-        return False
+        return None
     js = episode.channel("/joint_state")
     q = js["q"]
     if q.ndim != 2 or q.shape[1] != model.nq:
@@ -198,28 +201,37 @@ def _log_arm(rec: rr.RecordingStream, episode: Episode) -> bool:
                 mujoco.mj_kinematics(model, data)
                 path[k] = data.site_xpos[tip_id]
             rec.log("arm/reference_tip_path", rr.LineStrips3D([path], colors=[DESIRED], radii=[0.004]), static=True)
-    return True
+    return _camera(model)
 
 
-def build_blueprint(main: Iterable[rrb.View], more: Iterable[rrb.View], with_arm: bool) -> rrb.Blueprint:
-    """A 3-D view beside tabs of time-series grids."""
+def _camera(model: mujoco.MjModel) -> rrb.EyeControls3D:
+    """An orbital camera in front of the arm (−y side), framing its extent at the home pose, z up."""
+    target = np.asarray(model.stat.center, dtype=float)
+    position = target + np.array([0.5, -1.7, 0.5]) * float(model.stat.extent)
+    return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=position, look_target=target,
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def build_blueprint(main: Iterable[rrb.View], more: Iterable[rrb.View],
+                    camera: rrb.EyeControls3D | None) -> rrb.Blueprint:
+    """A 3-D view of the arm (when ``camera`` is given) beside tabs of time-series grids."""
     tabs = [rrb.Grid(*main, name="control", grid_columns=2)]
     more = list(more)
     if more:
         tabs.append(rrb.Grid(*more, name="more series", grid_columns=2))
     right = rrb.Tabs(*tabs)
-    if not with_arm:
+    if camera is None:
         return rrb.Blueprint(right, collapse_panels=False)
-    arm = rrb.Spatial3DView(name="arm", origin="arm")
+    arm = rrb.Spatial3DView(name="arm", origin="arm", eye_controls=camera)
     return rrb.Blueprint(rrb.Horizontal(arm, right, column_shares=[2, 3]))
 
 
 def _log_episode(rec: rr.RecordingStream, episode: Episode) -> rrb.Blueprint:
-    with_arm = _log_arm(rec, episode)
+    camera = _log_arm(rec, episode)
     entities = _log_series(rec, episode)
     n_joints = episode.channel("/joint_state")["q"].shape[1]
     main, more = _views(entities, n_joints)
-    return build_blueprint(main, more, with_arm)
+    return build_blueprint(main, more, camera)
 
 
 def _viewer_available() -> bool:

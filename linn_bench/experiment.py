@@ -14,7 +14,7 @@ import tasks
 from linn_bench import config as config_mod
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
-from linn_bench.fileio import atomic_write
+from linn_bench.fileio import atomic_write, jsonable
 from linn_bench.methods import get_method
 from linn_bench.metrics import bfr, simulate
 from linn_bench.runner import TrackingLog, run_tracking
@@ -107,7 +107,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
     if sim is not None and not sim.ok:
         result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
         result["metrics"]["sim_failure"] = sim.reason
-    atomic_write(out_dir / "result.json", lambda fh: fh.write(json.dumps(result, indent=2).encode()))
+    atomic_write(out_dir / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
     return result
 
 

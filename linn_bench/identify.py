@@ -12,7 +12,6 @@ their two_joint features). ``overrides`` are dotted ``model.*`` / ``train.*`` ke
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
+from linn_bench.fileio import jsonable
 from linn_bench.data.dataset import Dataset
 from linn_bench.errors import UsageError
 
@@ -133,7 +133,7 @@ def _identify(dataset_name: str, method: str, seed: int, results_dir: Path, cfg:
         "reference": REFERENCE_RESULTS.get(dataset_name, {}),
         "versions": checkpoint.versions(),
     }
-    result = _jsonable(result)
+    result = jsonable(result)
     checkpoint.write_json(result_path(dataset_name, method, seed, results_dir), result)
     return result
 
@@ -196,18 +196,6 @@ def inference_timing(model, test: Dataset, repeats: int = 5) -> dict[str, float]
     return {"us_per_inference_sample": 1e6 * statistics.median(batched),
             "us_per_inference_sample_numpy": 1e6 * statistics.median(inv),
             "us_per_control_step": 1e6 * statistics.median(step)}
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    return obj
 
 
 def format_identify_table(result: dict) -> str:

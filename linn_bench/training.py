@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from linn_bench.fileio import jsonable
 from linn_bench import checkpoint
 from linn_bench.data.dataset import Dataset
 from linn_bench.errors import UsageError
@@ -332,19 +333,8 @@ def train_and_save(task: str, method: str, seed: int, config: dict, results_dir:
     if previous.exists():
         os.replace(previous, folder / "train.previous.json")
     checkpoint.save(model, folder, method=m.model_method, task=task, extra={"seed": int(seed)})
-    checkpoint.write_json(folder / "train.json", _jsonable(train_json))
+    checkpoint.write_json(folder / "train.json", jsonable(train_json))
     return model, train_json
-
-
-def _jsonable(obj: Any) -> Any:
-    """Replace non-finite floats by None so that train.json is strict JSON."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
 
 
 def format_train_table(train_json: dict) -> str:

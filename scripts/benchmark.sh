@@ -18,3 +18,4 @@ for task in $tasks_; do
     done
   done
 done
+.venv/bin/linn-bench leaderboard --results-dir "$results"

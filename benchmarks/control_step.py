@@ -1,10 +1,10 @@
 """Controller cost per control step for every method, beside a bare MuJoCo step.
 
 Run: ``.venv/bin/python benchmarks/control_step.py [--tasks two_joint three_joint] [--results-dir DIR]``.
-Models are trained (or reused) under DIR. Prints one table: median and p99 µs of the controller's work
-(p̂, the control law and the update law) per 10 ms control step, from a 20 s tracking episode without
-recording, and, for scale, ten bare ``mj_step`` calls (one control period of physics at 1 ms) and one
-dm-control ``env.step``.
+Models are trained (or reused) under DIR; no result file is written. Prints one table: median and p99 µs
+of the controller's work (p̂, the control law and the update law) per 10 ms control step, over a 20 s
+tracking episode run without recording or metrics, and, for scale, ten bare ``mj_step`` calls (one
+control period of physics at 1 ms) and one dm-control ``env.step``.
 """
 
 from __future__ import annotations
@@ -20,8 +20,11 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
-from linn_bench import experiment  # noqa: E402
+from linn_bench import config, experiment  # noqa: E402
+from linn_bench.control import SlidingModeController  # noqa: E402
+from linn_bench.control.plant import MujocoPlantModel  # noqa: E402
 from linn_bench.methods import METHODS  # noqa: E402
+from linn_bench.runner import run_tracking  # noqa: E402
 
 
 def bare_physics_us(task: str, repeats: int = 2000) -> tuple[float, float]:
@@ -43,6 +46,20 @@ def bare_physics_us(task: str, repeats: int = 2000) -> tuple[float, float]:
     return float(np.median(raw) / 1e3), float(np.median(wrapped) / 1e3)
 
 
+def controller_for(task: str, method: str, results_dir: Path) -> tuple[dict, SlidingModeController]:
+    """The resolved config and controller of a method, as ``linn-bench run`` builds them."""
+    cfg = config.resolve(task, method, {"episode.record": False})
+    spec = METHODS[method]
+    if spec.learned:
+        model, _ = experiment.prepare_model(task, method, 0, cfg, results_dir, progress=False)
+        control_model = model.control_model()
+    elif method == "oracle":
+        control_model = MujocoPlantModel(tasks.load(task, "track").physics.model.ptr)
+    else:
+        control_model = None
+    return cfg, SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", default=["two_joint", "three_joint"])
@@ -54,11 +71,9 @@ def main() -> None:
         print(f"{task:<12} {'10 x mj_step':<13} {raw:>10.1f} {'':>9}  (one control period of bare physics)")
         print(f"{task:<12} {'env.step':<13} {wrapped:>10.1f} {'':>9}  (dm-control, 10 physics steps)")
         for method in METHODS:
-            result = experiment.run(task, method, 0, {"episode.record": False}, results_dir=args.results_dir,
-                                    progress=False)
-            t = result["timing"]
-            print(f"{task:<12} {method:<13} {t['control_step_us_median']:>10.1f} {t['control_step_us_p99']:>9.1f}  "
-                  f"{result['status']}")
+            log = run_tracking(task, *controller_for(task, method, args.results_dir), seed=0)
+            us = log.step_ns / 1e3
+            print(f"{task:<12} {method:<13} {np.median(us):>10.1f} {np.percentile(us, 99):>9.1f}  {log.status}")
 
 
 if __name__ == "__main__":

@@ -21,8 +21,6 @@ import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
 from linn_bench import config, experiment  # noqa: E402
-from linn_bench.control import SlidingModeController  # noqa: E402
-from linn_bench.control.plant import MujocoPlantModel  # noqa: E402
 from linn_bench.methods import METHODS  # noqa: E402
 from linn_bench.runner import run_tracking  # noqa: E402
 
@@ -46,20 +44,6 @@ def bare_physics_us(task: str, repeats: int = 2000) -> tuple[float, float]:
     return float(np.median(raw) / 1e3), float(np.median(wrapped) / 1e3)
 
 
-def controller_for(task: str, method: str, results_dir: Path) -> tuple[dict, SlidingModeController]:
-    """The resolved config and controller of a method, as ``linn-bench run`` builds them."""
-    cfg = config.resolve(task, method, {"episode.record": False})
-    spec = METHODS[method]
-    if spec.learned:
-        model, _ = experiment.prepare_model(task, method, 0, cfg, results_dir, progress=False)
-        control_model = model.control_model()
-    elif method == "oracle":
-        control_model = MujocoPlantModel(tasks.load(task, "track").physics.model.ptr)
-    else:
-        control_model = None
-    return cfg, SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", default=["two_joint", "three_joint"])
@@ -71,7 +55,9 @@ def main() -> None:
         print(f"{task:<12} {'10 x mj_step':<13} {raw:>10.1f} {'':>9}  (one control period of bare physics)")
         print(f"{task:<12} {'env.step':<13} {wrapped:>10.1f} {'':>9}  (dm-control, 10 physics steps)")
         for method in METHODS:
-            log = run_tracking(task, *controller_for(task, method, args.results_dir), seed=0)
+            cfg = config.resolve(task, method, {"episode.record": False})
+            controller, _, _ = experiment.build_controller(task, method, 0, cfg, args.results_dir, progress=False)
+            log = run_tracking(task, cfg, controller, seed=0)
             us = log.step_ns / 1e3
             print(f"{task:<12} {method:<13} {np.median(us):>10.1f} {np.percentile(us, 99):>9.1f}  {log.status}")
 

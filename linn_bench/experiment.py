@@ -38,6 +38,26 @@ def prepare_model(task: str, method: str, seed: int, cfg: dict, results_dir: Pat
     return training.train_and_save(task, spec.model_method, seed, cfg, results_dir, progress=progress)
 
 
+def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: Path, progress: bool = True):
+    """The sliding-mode controller of a method, its control model (None for pd) and the training time.
+
+    A learned method's model is trained now when the cache lacks it; the oracle gets the true plant,
+    perturbations included.
+    """
+    spec = get_method(method)
+    train_s = None
+    if spec.learned:
+        model, train_json = prepare_model(task, method, seed, cfg, results_dir, progress)
+        control_model = model.control_model()
+        train_s = train_json.get("timing", {}).get("train_s")
+    elif spec.name == "oracle":
+        env = tasks.load(task, "track", perturbation=tasks.PlantPerturbation(**cfg["plant"]))
+        control_model = MujocoPlantModel(env.physics.model.ptr)
+    else:
+        control_model = None
+    return SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD), control_model, train_s
+
+
 def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None = None,
         duration: float | None = None, results_dir: Path = Path("results"), progress: bool = True) -> dict:
     """Run one tracking episode of ``method`` on ``task`` and write its result files.
@@ -53,21 +73,9 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         from linn_bench.errors import UsageError
 
         raise UsageError(f"--duration must be a positive number of seconds, got {cfg['episode']['duration']}")
-    spec = get_method(method)
     out_dir = run_dir(results_dir, task, method, seed)
     out_dir.mkdir(parents=True, exist_ok=True)
-
-    train_s = None
-    if spec.learned:
-        model, train_json = prepare_model(task, method, seed, cfg, results_dir, progress)
-        control_model = model.control_model()
-        train_s = train_json.get("timing", {}).get("train_s")
-    elif spec.name == "oracle":
-        env = tasks.load(task, "track", perturbation=tasks.PlantPerturbation(**cfg["plant"]))
-        control_model = MujocoPlantModel(env.physics.model.ptr)
-    else:
-        control_model = None
-    controller = SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD)
+    controller, control_model, train_s = build_controller(task, method, seed, cfg, results_dir, progress)
 
     mcap_path = out_dir / "episode.mcap"
     recorder = None

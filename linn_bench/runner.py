@@ -43,7 +43,7 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
     begins; so is one whose physics went unstable, after which the arm is restarted at rest.
     """
     env = tasks.load(domain, plan.task, seed=seed, **plan.task_kwargs)
-    ts = env.reset()
+    obs = env.reset().observation
     n = env.physics.n_joints
     rows: dict[str, list] = {k: [] for k in ("t", "q0", "qd0", "tau", "q1", "qd1", "segment")}
     segment, restarts, steps = 0, 0, 0
@@ -53,14 +53,14 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
             raise RuntimeError(f"data collection kept only {len(rows['t'])} of {plan.n_samples} samples")
         steps += 1
         t = float(env.physics.data.time)
-        q0, qd0 = ts.observation["q"], ts.observation["qd"]
-        tau = np.asarray(plan.policy(t, ts.observation), dtype=float)
+        q0, qd0 = obs["q"], obs["qd"]
+        tau = np.asarray(plan.policy(t, obs), dtype=float)
         try:
-            ts = env.step(tau)
-            dropped = bool(ts.observation.get("restarted", [0.0])[0])
+            obs = env.step(tau).observation
+            dropped = bool(obs.get("restarted", [0.0])[0])
         except PhysicsError:
             env.physics.set_state_qqd(rng.uniform(-np.pi, np.pi, n), np.zeros(n))
-            ts = _observe(env)
+            obs = env.task.get_observation(env.physics)
             dropped = True
         if recorder is not None:
             recorder.record("/joint_state", t, {"q": q0, "qd": qd0})
@@ -70,15 +70,10 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
             restarts += 1
             segment += 1
             continue
-        for key, value in (("t", t), ("q0", q0), ("qd0", qd0), ("tau", tau), ("q1", ts.observation["q"]),
-                           ("qd1", ts.observation["qd"]), ("segment", segment)):
+        for key, value in (("t", t), ("q0", q0), ("qd0", qd0), ("tau", tau), ("q1", obs["q"]),
+                           ("qd1", obs["qd"]), ("segment", segment)):
             rows[key].append(value)
     return ExcitationLog(**{k: np.asarray(v) for k, v in rows.items()}, restarts=restarts)
-
-
-def _observe(env):
-    """A TimeStep-like holder of the current observation, after the state was set by hand."""
-    return dataclasses.make_dataclass("Obs", ["observation"])(env.task.get_observation(env.physics))
 
 
 @dataclasses.dataclass
@@ -147,7 +142,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
         t = k * dt
         q, qd = obs["q"], obs["qd"]
         t0 = perf()
-        info = ctrl_info = controller.compute(q, qd, obs["q_ref"], obs["qd_ref"], obs["qdd_ref"])
+        info = controller.compute(q, qd, obs["q_ref"], obs["qd_ref"], obs["qdd_ref"])
         t1 = perf()
         if predictor is not None:
             pred = simulate(predictor, q, qd, info.tau[None, :], dt, substeps=1)
@@ -172,7 +167,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
             norms = controller.weight_norms()
             if norms:
                 recorder.record("/adaptation", t, norms)
-        reason = _check_control(info, ctrl_info.H_hat)
+        reason = _check_control(info)
         if reason is None:
             try:
                 ts = env.step(info.tau)
@@ -195,8 +190,9 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
                        diverged_at_s=diverged_at, reason=reason, wall_s=wall)
 
 
-def _check_control(info, H_hat) -> str | None:
+def _check_control(info) -> str | None:
     """Why the controller's output cannot be applied, or None."""
+    H_hat = info.H_hat
     if not np.all(np.isfinite(info.tau)):
         return "non-finite torque"
     if H_hat is not None:

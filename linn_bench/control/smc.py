@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from linn_bench.models.base import AdaptiveControlModel, ControlModel
+from linn_bench.models.base import AdaptiveControlModel, ControlModel, softmax
 
 
 def sat(s: np.ndarray, gamma: float) -> np.ndarray:
@@ -138,7 +138,5 @@ class SlidingModeController:
             return {}
         out = {f"norm_{k}": float(np.linalg.norm(v)) for k, v in self.model.weights.items()}
         if self.model.convex:
-            w = self.model.weights["w_H"]
-            z = np.exp(w - w.max())
-            out["alpha"] = (z / z.sum()).tolist()
+            out["alpha"] = softmax(self.model.weights["w_H"]).tolist()
         return out

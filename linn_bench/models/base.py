@@ -128,16 +128,7 @@ class ControlModel(abc.ABC):
             SingularModelError: when ``H_hat`` is singular or the result is not finite.
         """
         zero = np.zeros(self.n_joints)
-        rest = self.torque(q, qd, zero, qd)  # C qd + G + F
-        H = self.mass_matrix(q, qd)
-        try:
-            qdd = np.linalg.solve(H, tau - rest)
-        except np.linalg.LinAlgError as err:
-            raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}") from err
-        if not np.all(np.isfinite(qdd)) or np.linalg.cond(H) > 1e12:
-            raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}")
-        return qdd
-
+        return solve_forward(self.mass_matrix(q, qd), tau - self.torque(q, qd, zero, qd), q)  # rest: C qd + G + F
 
 class AdaptiveControlModel(ControlModel):
     """A control model whose last layers are linear in weights that the update laws adapt.
@@ -175,12 +166,10 @@ class AdaptiveControlModel(ControlModel):
         """``H_hat, C_hat, G_hat, F_hat`` from bases and the current weights."""
         w = self.weights
         if self.convex:
-            alpha = _softmax(w["w_H"])
-            H = np.tensordot(alpha, basis["H_v"], axes=1)
+            H = np.tensordot(softmax(w["w_H"]), basis["H_v"], axes=1)
         else:
-            H = np.einsum("akb,k->ab", w["H"], basis["H"])
-        C = np.einsum("akb,k->ab", w["C"], basis["C"])
-        return H, C, w["G"] @ basis["G"], w["F"] @ basis["F"]
+            H = basis["H"] @ w["H"]  # (d,) @ (n, d, n) -> (n, n): sum_k W[a, k, b] phi[k]
+        return H, basis["C"] @ w["C"], w["G"] @ basis["G"], w["F"] @ basis["F"]
 
     def torque(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> np.ndarray:
         H, C, G, F = self.matrices(self.basis(q, qd))
@@ -189,7 +178,29 @@ class AdaptiveControlModel(ControlModel):
     def mass_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return self.matrices(self.basis(q, qd))[0]
 
+    def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Eq. (10) at one state, evaluating the bases once."""
+        H, C, G, F = self.matrices(self.basis(q, qd))
+        return solve_forward(H, tau - C @ qd - G - F, q)
 
-def _softmax(w: np.ndarray) -> np.ndarray:
+
+def solve_forward(H: np.ndarray, rhs: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``H⁻¹ rhs`` for a learned ``H`` at state ``q``.
+
+    Raises:
+        SingularModelError: when ``H`` is singular (condition number above 1e12) or the result is
+            not finite.
+    """
+    try:
+        qdd = np.linalg.solve(H, rhs)
+    except np.linalg.LinAlgError as err:
+        raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}") from err
+    if not np.all(np.isfinite(qdd)) or np.linalg.cond(H) > 1e12:
+        raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}")
+    return qdd
+
+
+def softmax(w: np.ndarray) -> np.ndarray:
+    """The convex weights ``α = softmax(w)`` of eq. (8)."""
     z = np.exp(w - np.max(w))
     return z / z.sum()

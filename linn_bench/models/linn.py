@@ -31,7 +31,7 @@ from torch import nn
 
 from linn_bench.errors import UsageError
 from linn_bench.models import features as feat
-from linn_bench.models.base import AdaptiveControlModel, Components, DynamicsModel, SingularModelError
+from linn_bench.models.base import AdaptiveControlModel, Components, DynamicsModel
 
 DTYPE = torch.float64
 VARIANTS = ("linear", "mlp", "convex")
@@ -313,23 +313,3 @@ class LINNControlModel(AdaptiveControlModel):
         idx = np.arange(n)
         L[:, idx, idx] = (_np_softplus(self._diag[0] @ h + self._diag[1]) + self._diag_min).reshape(V, n)
         return L @ L.transpose(0, 2, 1)
-
-    def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Eq. (10) at one state, evaluating the bases once (same checks as :meth:`ControlModel.forward`)."""
-        H, C, G, F = self.matrices(self.basis(q, qd))
-        try:
-            qdd = np.linalg.solve(H, tau - C @ qd - G - F)
-        except np.linalg.LinAlgError as err:
-            raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}") from err
-        if not np.all(np.isfinite(qdd)) or np.linalg.cond(H) > 1e12:
-            raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}")
-        return qdd
-
-    def matrices(self, basis: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        w = self.weights
-        if self.convex:
-            z = np.exp(w["w_H"] - w["w_H"].max())
-            H = np.tensordot(z / z.sum(), basis["H_v"], axes=1)
-        else:
-            H = basis["H"] @ w["H"]  # (d,) @ (n, d, n) -> (n, n): sum_k W[a, k, b] phi[k]
-        return H, basis["C"] @ w["C"], w["G"] @ basis["G"], w["F"] @ basis["F"]

@@ -14,10 +14,12 @@ import tasks
 from linn_bench import config as config_mod
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
+from linn_bench.failures import FAILURES_KEY, first_failure
 from linn_bench.fileio import atomic_write, jsonable
 from linn_bench.methods import get_method
 from linn_bench.metrics import bfr, simulate
 from linn_bench.runner import TrackingLog, run_tracking
+from linn_bench.summary import format_summary  # noqa: F401  (the run summary lives there)
 
 
 def run_dir(results_dir: Path, task: str, method: str, seed: int) -> Path:
@@ -113,7 +115,8 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         "files": {"result": "result.json", "episode": "episode.mcap" if recorder is not None else None},
     }
     if sim is not None and not sim.ok:
-        result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
+        # the start of the failing step: the same time as metrics.failures (linn_bench.failures)
+        result["metrics"]["sim_failed_at_s"] = round(float(log.t[sim.failed_at]), 6)
         result["metrics"]["sim_failure"] = sim.reason
     atomic_write(out_dir / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
     return result
@@ -127,12 +130,14 @@ def _simulate_final(control_model, cfg: dict, log: TrackingLog):
                     tasks.CONTROL_PERIOD)
 
 
-def windowed_simulation(control_model, log: TrackingLog, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+def windowed_simulation(control_model, log: TrackingLog, window_s: float,
+                        reasons: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The model simulated under the episode's torques, restarted from the plant's state every window.
 
     An open-loop simulation of an unstable plant (the three_joint arm balances its links above the
     shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
     seconds gives a multi-step prediction score that still separates good models from bad ones.
+    The reason of each window that failed is appended to ``reasons`` when it is given.
     """
     dt = tasks.CONTROL_PERIOD
     step = max(1, int(round(window_s / dt)))
@@ -141,6 +146,8 @@ def windowed_simulation(control_model, log: TrackingLog, window_s: float) -> tup
         b = min(a + step, len(log.t))
         sim = simulate(control_model, log.q[a], log.qd[a], log.tau[a:b], dt)
         q_hat[a:b], qd_hat[a:b] = sim.q, sim.qd
+        if reasons is not None and not sim.ok:
+            reasons.append(sim.reason)
     return q_hat, qd_hat
 
 
@@ -164,42 +171,23 @@ def episode_metrics(log: TrackingLog, sim, control_model, window_s: float) -> di
     }
     keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
     if has_model:
-        q_win, qd_win = windowed_simulation(control_model, log, window_s)
+        window_reasons: list[str] = []
+        q_win, qd_win = windowed_simulation(control_model, log, window_s, window_reasons)
         pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
                  (log.q_next, q_win), (log.qd_next, qd_win))
-        for key, (x, x_hat) in zip(keys, pairs):
-            out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
+        why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2 + [
+            window_reasons[0] if window_reasons else "windowed simulation failed"] * 2
+        failures: dict[str, Any] = {}
+        for key, (x, x_hat), reason in zip(keys, pairs, why):
+            failure = first_failure(log.t[valid], x_hat[valid], reason)
+            if failure is not None:  # a metric that could not be computed has no value, not a 0
+                out[key] = None
+                failures[key] = failure.as_json()
+            else:
+                out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
         out["sim_window_s"] = window_s
+        out[FAILURES_KEY] = failures
     else:
         for key in keys:
             out[key] = None
     return out
-
-
-def format_summary(result: dict) -> str:
-    """A small table of a run's headline figures for the terminal."""
-    m, t = result["metrics"], result["timing"]
-
-    def fmt(values, spec: str) -> str:
-        return "—" if values is None else " / ".join(format(v, spec) for v in values)
-
-    status = result["status"] if result["status"] == "ok" else f"diverged at t = {result['diverged_at_s']:.2f} s ({result.get('diverge_reason')})"
-    rows = [
-        ("task / method / seed", f"{result['task']} / {result['method']} / {result['seed']}"),
-        ("status", status),
-        ("tracking_rmse_final (rad)", fmt(m["tracking_rmse_final"], ".3e")),
-        ("max_abs_error (rad)", fmt(m["max_abs_error"], ".3e")),
-        ("eps_max (N m)", fmt(m["eps_max"], ".3g")),
-        ("tau_rms (N m)", fmt(m["tau_rms"], ".3g")),
-        ("chattering (N m/step)", fmt(m["chattering"], ".3g")),
-        ("bfr_q_onestep (%)", fmt(m["bfr_q_onestep"], ".2f")),
-        ("bfr_qd_onestep (%)", fmt(m["bfr_qd_onestep"], ".2f")),
-        ("bfr_q_sim (%)", fmt(m["bfr_q_sim"], ".2f")),
-        ("bfr_qd_sim (%)", fmt(m["bfr_qd_sim"], ".2f")),
-        (f"bfr_qd_window (%, {m.get('sim_window_s', 1.0):g} s)", fmt(m["bfr_qd_window"], ".2f")),
-        ("train_s", "—" if t["train_s"] is None else f"{t['train_s']:.2f}"),
-        ("control µs/step (median, p99)", f"{t['control_step_us_median']:.1f}, {t['control_step_us_p99']:.1f}"),
-        ("episode wall s", f"{t['episode_wall_s']:.2f}"),
-    ]
-    width = max(len(r[0]) for r in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)

@@ -83,7 +83,7 @@ def describe(failure: Failure) -> str:
 
 
 def describe_many(failures: Sequence[Failure], total: int) -> str:
-    """Several runs' failures of one metric: ``failed in 3/3 seeds (singular Ĥ; at 0.13–3.58 s)``.
+    """Several runs' failures of one metric: ``failed in 3/3 seeds at 0.13–3.58 s: singular Ĥ``.
 
     A single failure among a single run reads as :func:`describe`.
     """
@@ -95,8 +95,8 @@ def describe_many(failures: Sequence[Failure], total: int) -> str:
     times = sorted(f.at_s for f in failures if f.at_s is not None)
     when = ""
     if times:
-        when = f"; at {times[0]:.2f} s" if times[0] == times[-1] else f"; at {times[0]:.2f}–{times[-1]:.2f} s"
-    return f"failed in {len(failures)}/{total} seeds ({', '.join(reasons)}{when})"
+        when = f" at {times[0]:.2f} s" if times[0] == times[-1] else f" at {times[0]:.2f}–{times[-1]:.2f} s"
+    return f"failed in {len(failures)}/{total} seeds{when}: {', '.join(reasons)}"
 
 
 def metric_failures(result: Mapping[str, Any]) -> dict[str, Failure]:

@@ -5,7 +5,11 @@ Reads ``<results_dir>/runs/<task>/<method>/seed<k>/result.json`` (DESIGN §6) an
 Each cell is the mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge;
 a diverged run is counted but its metrics are left out. Per-joint metrics are shown joint by joint.
 A metric that is null in a result (e.g. ``pd`` has no model, so no BFR) is left out of that cell's
-mean, and a cell with no value at all shows "—".
+mean, and a cell with no value at all shows "—". A metric that could not be computed (its
+simulation failed; :mod:`linn_bench.failures`) is never averaged as a number: the cell says so
+(``failed at 3.58 s (singular Ĥ)``, or ``failed in 2/3 seeds at 0.52–1.32 s: singular Ĥ`` beside the other seeds' mean),
+and the CSV has a ``<metric>_status`` column (``ok``, ``n/a``, ``failed``, ``partly failed``) and a
+``<metric>_failure`` column with the same words as the Markdown cell.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from linn_bench.errors import UsageError
+from linn_bench.failures import Failure, describe_many, metric_failures
 from linn_bench.recording import package_versions, write_bytes_atomically
 
 DASH = "—"
@@ -67,6 +72,7 @@ class Row:
         seeds: seeds of every run found (diverged included).
         diverged: how many of them diverged.
         stats: column key → per joint (or a single) ``(mean, std, n)``; NaN where nothing was left.
+        failures: column key → the failures of that metric in the runs that did not diverge.
     """
 
     task: str
@@ -74,6 +80,12 @@ class Row:
     seeds: list[int]
     diverged: int
     stats: dict[str, list[tuple[float, float, int]]]
+    failures: dict[str, list[Failure]] = dataclasses.field(default_factory=dict)
+
+    @property
+    def n_kept(self) -> int:
+        """Runs whose metrics count (those that did not diverge)."""
+        return len(self.seeds) - self.diverged
 
 
 def _load(path: Path) -> dict[str, Any]:
@@ -93,6 +105,23 @@ def _values(result: dict[str, Any], column: Column) -> list[float] | None:
         return None
     items = value if isinstance(value, list) else [value]
     return [np.nan if v is None else float(v) for v in items]
+
+
+def column_samples(results: Sequence[dict[str, Any]], column: Column) -> tuple[list[list[float]], list[Failure]]:
+    """The column's values over ``results`` and the failures of the runs where it could not be computed.
+
+    A failed metric contributes no value, whatever number an older result file stored for it.
+    """
+    samples, failures = [], []
+    for result in results:
+        failure = metric_failures(result).get(column.name) if column.section == "metrics" else None
+        if failure is not None:
+            failures.append(failure)
+            continue
+        values = _values(result, column)
+        if values is not None:
+            samples.append(values)
+    return samples, failures
 
 
 def _stats(samples: list[list[float]]) -> list[tuple[float, float, int]]:
@@ -146,12 +175,12 @@ def collect(results_dir: Path) -> list[Row]:
     for (task, method) in sorted(groups, key=lambda key: (key[0], _method_order(key[1]))):
         results = groups[(task, method)]
         ok = [r for r in results if r.get("status") != "diverged"]
-        stats = {}
+        stats, failed = {}, {}
         for column in COLUMNS:
-            samples = [v for v in (_values(r, column) for r in ok) if v is not None]
+            samples, failed[column.key] = column_samples(ok, column)
             stats[column.key] = _stats(samples) or ([] if column.per_joint else [(np.nan, np.nan, 0)])
         rows.append(Row(task, method, sorted(int(r.get("seed", -1)) for r in results),
-                        len(results) - len(ok), stats))
+                        len(results) - len(ok), stats, failed))
     return rows
 
 
@@ -159,7 +188,39 @@ def _fmt(x: float) -> str:
     return DASH if not np.isfinite(x) else f"{x:.4g}"
 
 
+def _escape(text: str) -> str:
+    """A Markdown table cell's text (a ``|`` would end the cell)."""
+    return text.replace("|", "\\|")
+
+
+def status_of(stats: list[tuple[float, float, int]], failures: Sequence[Failure]) -> str:
+    """``ok``, ``n/a`` (no value and no failure), ``failed`` (no value, some failure) or ``partly failed``."""
+    has_value = bool(stats) and any(n > 0 for _, _, n in stats)
+    if failures:
+        return "partly failed" if has_value else "failed"
+    return "ok" if has_value else "n/a"
+
+
+def cell(stats: list[tuple[float, float, int]], failures: Sequence[Failure] = (), kept: int = 0) -> str:
+    """One Markdown cell: the numbers, and what failed (never a failure as a number).
+
+    Args:
+        stats: per joint ``(mean, std, n)`` over the runs that have a value.
+        failures: the runs where the metric could not be computed.
+        kept: runs that did not diverge (the denominator of ``failed in k/n seeds``).
+    """
+    failed = describe_many(list(failures), max(kept, len(failures))) if failures else ""
+    numbers = _numbers(stats)
+    if numbers == DASH:
+        return failed or DASH
+    return f"{numbers} ({failed})" if failed else numbers
+
+
 def _cell(stats: list[tuple[float, float, int]]) -> str:
+    return cell(stats)
+
+
+def _numbers(stats: list[tuple[float, float, int]]) -> str:
     if not stats or all(n == 0 for _, _, n in stats):
         return DASH
     parts = []
@@ -198,16 +259,19 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
         f"- Made by: `{command}`",
         f"- Date: {when.isoformat(timespec='seconds')}",
         f"- Machine: {machine_description()}",
-        f"- From {n_runs} result files (`runs/<task>/<method>/seed<k>/result.json`).",
+        f"- From {n_runs} result file{'' if n_runs == 1 else 's'} (`runs/<task>/<method>/seed<k>/result.json`).",
         "- Each cell: mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge; "
         "a single value when only one seed is left. Per-joint quantities are listed joint by joint "
         "(joint 1 / joint 2 / …). "
         "Diverged runs are counted in the *diverged* column and excluded from every mean. "
-        f"“{DASH}” means no value (e.g. a method without a learned model has no BFR).",
+        f"“{DASH}” means no value (e.g. a method without a learned model has no BFR). "
+        "A metric that could not be computed is never counted as a number: “failed at 3.58 s (singular Ĥ)” "
+        "gives the simulation time at which its simulation failed and why; “failed in k/n seeds at …: …” beside "
+        "a mean says that the mean is over the other seeds.",
         "- tracking RMSE, final: over the last half of the episode; "
         "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, simulated: the final "
         "(fine-tuned) model's forward simulation from the initial state under the episode's torques, "
-        "against the plant, over the whole episode (a simulation that fails scores 0); BFR q̇, windows: "
+        "against the plant, over the whole episode; BFR q̇, windows: "
         "the same, restarted from the plant's state every 0.25 s; control: median wall time of the "
         "controller's work in one 10 ms control step.",
         "",
@@ -217,16 +281,20 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
     lines.append("| " + " | ".join(["---"] * 2 + ["---:"] * (len(header) - 2)) + " |")
     for row in rows:
         cells = [row.task, row.method, str(len(row.seeds)), str(row.diverged)]
-        cells += [_cell(row.stats[c.key]) for c in COLUMNS]
+        cells += [_escape(cell(row.stats[c.key], row.failures.get(c.key, ()), row.n_kept)) for c in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
 def render_csv(rows: Sequence[Row]) -> str:
     """The ``leaderboard.csv`` text: one column per quantity, joint and statistic."""
-    width = {c.key: max((len(r.stats[c.key]) for r in rows), default=0) for c in COLUMNS}
+    # every per-joint quantity gets as many joint columns as the widest row has joints, so that a
+    # metric that failed everywhere keeps its (empty) columns
+    joints = max((len(r.stats[c.key]) for r in rows for c in COLUMNS if c.per_joint), default=0)
+    width = {c.key: joints if c.per_joint else 1 for c in COLUMNS}
     fields = ["task", "method", "n_seeds", "n_diverged", "seeds"]
     for c in COLUMNS:
+        fields += [f"{c.key}_status", f"{c.key}_n_failed", f"{c.key}_failure"]
         if c.per_joint:
             for j in range(1, width[c.key] + 1):
                 fields += [f"{c.key}_j{j}_mean", f"{c.key}_j{j}_std", f"{c.key}_j{j}_n"]
@@ -240,6 +308,10 @@ def render_csv(rows: Sequence[Row]) -> str:
                                   "n_diverged": row.diverged, "seeds": " ".join(map(str, row.seeds))}
         record.update({f: 0 for f in fields if f.endswith("_n")})
         for c in COLUMNS:
+            failures = row.failures.get(c.key, [])
+            record[f"{c.key}_status"] = status_of(row.stats[c.key], failures)
+            record[f"{c.key}_n_failed"] = len(failures)
+            record[f"{c.key}_failure"] = describe_many(failures, max(row.n_kept, len(failures))) if failures else ""
             for j, (mean, std, n) in enumerate(row.stats[c.key], start=1):
                 prefix = f"{c.key}_j{j}" if c.per_joint else c.key
                 record[f"{prefix}_mean"] = repr(mean) if np.isfinite(mean) else ""

@@ -44,6 +44,16 @@ def _positive(text: str) -> float:
     return value
 
 
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes a port number 0..65535 (0 = any free port), got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"takes a port number 0..65535 (0 = any free port), got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command."""
     from linn_bench.methods import METHODS, dynamics_methods
@@ -86,7 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="build a Rerun recording of an episode")
     p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
     p.add_argument("--save", type=Path, default=None, metavar="FILE.rrd")
-    p.add_argument("--web", action="store_true", help="serve the web viewer")
+    p.add_argument("--web", action="store_true", help="serve the web viewer and print the URL to open")
+    p.add_argument("--port", type=_port, default=9090, help="--web: the viewer's HTTP port (default 9090, 0 = any free)")
+    p.add_argument("--grpc-port", type=_port, default=9876,
+                   help="--web: the port the viewer reads the recording from (default 9876, 0 = any free)")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="--web: address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 shares it)")
     p = sub.add_parser("leaderboard", help="aggregate every result.json into LEADERBOARD.md and leaderboard.csv")
     common(p, seed=False)
     p = sub.add_parser("plot", help="PNG figures of a run in the paper's style")
@@ -168,7 +183,12 @@ def _cmd_identify(args: argparse.Namespace) -> None:
 def _cmd_replay(args: argparse.Namespace) -> None:
     from linn_bench import replay
 
-    out = replay.replay(args.path, save=args.save, web=args.web)
+    given = [flag for flag, value, default in (("--port", args.port, 9090), ("--grpc-port", args.grpc_port, 9876),
+                                               ("--bind", args.bind, "127.0.0.1")) if value != default]
+    if given and not args.web:
+        raise UsageError(f"replay: {', '.join(given)} go with --web")
+    out = replay.replay(args.path, save=args.save, web=args.web, bind=args.bind, port=args.port,
+                        grpc_port=args.grpc_port)
     if out is not None:
         print(f"wrote {out}")
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import io
 import json
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +85,11 @@ def fit_suptitle(fig: Figure, text: str) -> None:
     while size > MIN_TITLE_SIZE and title.get_window_extent(renderer).width > width:
         size -= 0.5
         title.set_fontsize(size)
+    wide = title.get_window_extent(renderer).width
+    if wide > width:  # still too wide at the smallest font: wrap it
+        lines = text.split("\n")
+        chars = max(10, int(max(len(line) for line in lines) * width / wide) - 1)
+        title.set_text("\n".join(part for line in lines for part in textwrap.wrap(line, chars) or [""]))
 
 
 def _plant_limits(x: np.ndarray) -> tuple[float, float]:

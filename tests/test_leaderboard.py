@@ -99,3 +99,64 @@ def test_broken_result_is_usage_error(tmp_path: Path) -> None:
     (folder / "result.json").write_text("{not json")
     with pytest.raises(UsageError, match="result.json"):
         write_leaderboard(tmp_path, "linn-bench leaderboard")
+
+
+def _failed(seed: int, at_s: float, rmse: list, legacy: bool = False) -> dict:
+    result = _result("two_joint", "linn-aug", seed, rmse=rmse, bfr=None)
+    reason = "forward model failed: learned H is singular at q = [1e145, 2e146]"
+    if legacy:  # an older file: zeros, and the failure under sim_failed_*
+        result["metrics"].update(bfr_qd_sim=[0.0, 0.0], bfr_q_sim=[0.0, 0.0], sim_failed_at_s=at_s, sim_failure=reason)
+    else:
+        result["metrics"]["failures"] = {"bfr_qd_sim": {"at_s": at_s, "reason": reason},
+                                         "bfr_q_sim": {"at_s": at_s, "reason": reason}}
+    return result
+
+
+def _md_row(md: Path, task: str, method: str) -> list[str]:
+    for line in md.read_text().splitlines():
+        cells = [c.strip() for c in line.strip("|").split(" | ")]
+        if cells[:2] == [task, method]:
+            return cells
+    raise AssertionError(f"no row {task} {method}")
+
+
+@pytest.mark.parametrize("legacy", [False, True])
+def test_a_failed_metric_is_never_a_number(tmp_path: Path, legacy: bool) -> None:
+    _put(tmp_path, _failed(0, 3.58, [0.001, 0.002], legacy))
+    md, table = write_leaderboard(tmp_path, "linn-bench leaderboard")
+    assert "From 1 result file (" in md.read_text()
+    header = _md_row(md, "task", "method")
+    cell = _md_row(md, "two_joint", "linn-aug")[header.index("BFR q̇, simulated (%)")]
+    assert cell == "failed at 3.58 s (singular Ĥ)"
+    row = _rows(table)[("two_joint", "linn-aug")]
+    assert row["bfr_qd_sim_status"] == "failed" and row["bfr_qd_sim_n_failed"] == "1"
+    assert row["bfr_qd_sim_failure"] == "failed at 3.58 s (singular Ĥ)"
+    assert row["bfr_qd_sim_j1_mean"] == "" and row["bfr_qd_sim_j1_n"] == "0"  # no 0 for a failure
+    assert row["tracking_rmse_final_status"] == "ok"
+
+
+def test_partly_failed_mean_is_over_the_others(tmp_path: Path) -> None:
+    _put(tmp_path, _failed(0, 3.58, [0.001, 0.002]))
+    _put(tmp_path, _result("two_joint", "linn-aug", 1, rmse=[0.001, 0.002], bfr=[90.0, 80.0]))
+    _put(tmp_path, _result("two_joint", "linn-aug", 2, rmse=[0.001, 0.002], bfr=[94.0, 60.0]))
+    _put(tmp_path, _result("two_joint", "pd", 0, rmse=[0.05, 0.07], bfr=None, train_s=None))
+    md, table = write_leaderboard(tmp_path, "linn-bench leaderboard")
+    assert "From 4 result files" in md.read_text()
+    header = _md_row(md, "task", "method")
+    cell = _md_row(md, "two_joint", "linn-aug")[header.index("BFR q̇, simulated (%)")]
+    assert cell.endswith("(failed in 1/3 seeds at 3.58 s: singular Ĥ)") and cell.startswith("92 ± 2.828 / 70 ± 14.14")
+    row = _rows(table)[("two_joint", "linn-aug")]
+    assert row["bfr_qd_sim_status"] == "partly failed" and float(row["bfr_qd_sim_j1_mean"]) == pytest.approx(92.0)
+    assert row["bfr_qd_sim_j1_n"] == "2"
+    pd = _rows(table)[("two_joint", "pd")]
+    assert pd["bfr_qd_sim_status"] == "n/a" and pd["bfr_qd_sim_failure"] == ""
+    assert _md_row(md, "two_joint", "pd")[header.index("BFR q̇, simulated (%)")] == "—"
+
+
+def test_pipes_in_a_reason_do_not_break_the_table(tmp_path: Path) -> None:
+    result = _result("two_joint", "linn", 0, rmse=[0.001, 0.002], bfr=None)
+    result["metrics"]["failures"] = {"bfr_qd_sim": {"at_s": 1.0, "reason": "custom | reason"}}
+    _put(tmp_path, result)
+    md, _ = write_leaderboard(tmp_path, "linn-bench leaderboard")
+    line = next(l for l in md.read_text().splitlines() if l.startswith("| two_joint"))
+    assert line.count(" | ") == len(_md_row(md, "task", "method")) - 1

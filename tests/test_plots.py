@@ -1,16 +1,19 @@
-"""The paper-style figures are valid PNG files."""
+"""The paper-style figures: valid PNG files that read at a glance, a failed simulation shown as one."""
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from PIL import Image
 
 from linn_bench.errors import UsageError
-from linn_bench.plots import bfr, plot
-from linn_bench.recording import EpisodeRecorder
+from linn_bench.plots import bfr, load_result, plot, simulation_figure, tracking_figure
+from linn_bench.recording import EpisodeRecorder, read_episode
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -70,3 +73,73 @@ def test_bfr_matches_definition() -> None:
 def test_bad_path_is_usage_error(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="episode.mcap"):
         plot(tmp_path)
+
+
+def _failed_episode(run_dir: Path, fail_at: int = 200, steps: int = 400, with_result: bool = True) -> float:
+    """An episode whose model simulation diverges (to ±50 rad/s) and fails after sample ``fail_at``.
+
+    Returns:
+        The failure time: the start of the failing step.
+    """
+    dt = 0.01
+    t = np.arange(steps) * dt
+    qd = np.stack([0.1 * np.cos(t), 0.1 * np.sin(t)], axis=1)
+    qd_hat = qd + np.exp(t)[:, None] * 1e-6 * np.array([[50.0, -50.0]]) * np.exp(8)
+    qd_hat[fail_at:] = np.nan
+    with EpisodeRecorder(run_dir / "episode.mcap", {"task": "two_joint", "method": "linn", "seed": 0}) as rec:
+        for k in range(steps):
+            rec.record("/joint_state", t[k], {"q": np.sin(t[k]) * np.ones(2), "qd": qd[k]})
+            rec.record("/command", t[k], {"tau": np.ones(2)})
+        # as experiment.run records it: sample k (the step from t[k]) is stamped at its end, t[k] + dt
+        rec.record_columns("/simulation", t[:-1] + dt, {"q": qd_hat[:-1], "qd": qd_hat[:-1]})
+    at = float(t[fail_at])  # the step from t[fail_at] failed: its sample, stamped t[fail_at] + dt, is NaN
+    if with_result:
+        failure = {"at_s": at, "reason": "forward model failed: learned H is singular at q = [1e145, 2e146]"}
+        (run_dir / "result.json").write_text(json.dumps({
+            "task": "two_joint", "method": "linn", "seed": 0, "status": "ok",
+            "metrics": {"bfr_qd_sim": None, "bfr_q_sim": None,
+                        "failures": {"bfr_qd_sim": failure, "bfr_q_sim": failure}}}))
+    return at
+
+
+def _texts(fig) -> list[str]:
+    texts = [fig._suptitle.get_text()]
+    for ax in fig.axes:
+        texts += [ax.get_title()] + [t.get_text() for t in ax.get_legend().get_texts()]
+    return texts
+
+
+@pytest.mark.parametrize("with_result", [True, False])
+def test_failed_simulation_is_never_a_number(tmp_path: Path, with_result: bool) -> None:
+    at = _failed_episode(tmp_path, with_result=with_result)
+    episode = read_episode(tmp_path / "episode.mcap")
+    fig, fits = simulation_figure(episode, load_result(tmp_path / "episode.mcap"))
+    assert fits is None
+    title = fig._suptitle.get_text()
+    assert f"failed at {at:.2f} s" in title and "%" not in title and "BFR =" not in title
+    if with_result:
+        assert "(singular Ĥ)" in title
+    for text in _texts(fig):
+        assert "BFR =" not in text and "%" not in text
+    for ax in fig.axes:  # the y-range is the plant's (±0.1 rad/s plus a margin), not the model's ±50
+        lo, hi = ax.get_ylim()
+        assert -0.13 < lo < -0.09 and 0.09 < hi < 0.13
+        assert any("leaves the frame at" in t.get_text() for t in ax.texts)
+    plt.close(fig)
+
+
+def test_titles_fit_and_every_panel_has_units_and_a_legend(tmp_path: Path) -> None:
+    _failed_episode(tmp_path)
+    episode = read_episode(tmp_path / "episode.mcap")
+    result = load_result(tmp_path / "episode.mcap")
+    episode.metadata["task"] = "a_task_with_a_long_name_to_push_the_title_past_the_figure_edge" * 2
+    for fig in (simulation_figure(episode, result)[0], tracking_figure(episode, result)):
+        fig.canvas.draw()
+        box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
+        assert box.x0 >= 0 and box.x1 <= fig.bbox.width and box.y1 <= fig.bbox.height
+        for ax in fig.axes:
+            assert ax.get_legend() is not None
+            assert re.search(r"\((rad|rad/s|N m)\)", ax.get_ylabel())
+            if ax.get_subplotspec().is_last_row():
+                assert ax.get_xlabel() == "t (s)"
+        plt.close(fig)

@@ -12,7 +12,7 @@ import rerun.chunk as rc
 from linn_bench.assets import mjcf_path
 from linn_bench.errors import UsageError
 from linn_bench.recording import EpisodeRecorder
-from linn_bench.replay import replay
+from linn_bench.replay import JOINT_COLORS, build_blueprint, camera_for, replay, tint
 
 STEPS = 150
 DT = 0.01
@@ -99,3 +99,49 @@ def test_bad_input(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(UsageError, match="--save"):
         replay(tmp_path)
+
+
+def _series_lines(table, entity: str) -> tuple[str, int]:
+    """(name, colour as 0xRRGGBBAA) of an entity's static SeriesLines."""
+    names = [r for r in table.column(f"{entity}:SeriesLines:names").to_pylist() if r]
+    colors = [r for r in table.column(f"{entity}:SeriesLines:colors").to_pylist() if r]
+    return names[0][0], colors[0][0]
+
+
+def test_one_colour_per_joint_and_units(tmp_path: Path) -> None:
+    _episode(tmp_path)
+    table = _table(replay(tmp_path, save=tmp_path / "r.rrd"))
+    measured = ("joint_state/q", "sliding/e", "sliding/s", "command/tau", "model/p")
+    counterpart = ("reference/q", "model/p_hat")
+    for j in (1, 2):
+        colours = {_series_lines(table, f"/series/{k}/{j}")[1] for k in measured}
+        assert colours == {int.from_bytes(bytes([*JOINT_COLORS[j - 1], 255]), "big")}, colours
+        light = {_series_lines(table, f"/series/{k}/{j}")[1] for k in counterpart}
+        assert light == {int.from_bytes(bytes([*tint(JOINT_COLORS[j - 1]), 255]), "big")}
+    assert JOINT_COLORS[0] != JOINT_COLORS[1]
+    expected = {"joint_state/q/1": "q₁ (rad)", "reference/q/2": "q_d₂ (rad)", "command/tau/1": "τ₁ (N m)",
+                "sliding/s/2": "s₂ (rad/s)", "model/p_hat/1": "p̂₁ (N m)", "joint_state/qd/1": "q̇₁ (rad/s)"}
+    for entity, name in expected.items():
+        assert _series_lines(table, f"/series/{entity}")[0] == name
+
+
+def test_camera_is_elevated_and_frames_the_swept_space() -> None:
+    rng = np.random.default_rng(0)
+    points = rng.uniform([-1.0, -0.1, -2.0], [2.0, 0.1, 0.5], size=(500, 3))
+    eye = camera_for(points).as_component_batches()
+    values = {b.component_descriptor().component.split(":")[-1]: b.as_arrow_array().to_pylist()[0] for b in eye}
+    position, target = np.array(values["position"]), np.array(values["look_target"])
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    np.testing.assert_allclose(target, (lo + hi) / 2, atol=1e-5)
+    view = position - target
+    elevation = np.degrees(np.arcsin(view[2] / np.linalg.norm(view)))
+    assert 20 <= elevation <= 60
+    radius = np.linalg.norm(hi - lo) / 2  # the bounding sphere is seen within 20° of the view axis,
+    assert np.degrees(np.arcsin(radius / np.linalg.norm(view))) <= 20.0  # so a narrow 3-D view holds all of it
+
+
+def test_time_panel_starts_paused_at_zero() -> None:
+    blueprint = build_blueprint([], [], None)
+    panels = [p for p in blueprint.panels if p.blueprint_path() == "time_panel"] if hasattr(blueprint, "panels") else []
+    time_panel = panels[0] if panels else blueprint.time_panel
+    assert time_panel.timeline == "time" and str(time_panel.play_state).lower().endswith("paused")

@@ -186,7 +186,7 @@ def _cmd_replay(args: argparse.Namespace) -> None:
     given = [flag for flag, value, default in (("--port", args.port, 9090), ("--grpc-port", args.grpc_port, 9876),
                                                ("--bind", args.bind, "127.0.0.1")) if value != default]
     if given and not args.web:
-        raise UsageError(f"replay: {', '.join(given)} go with --web")
+        raise UsageError(f"replay: {', '.join(given)} only apply to --web")
     out = replay.replay(args.path, save=args.save, web=args.web, bind=args.bind, port=args.port,
                         grpc_port=args.grpc_port)
     if out is not None:

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from linn_bench.errors import UsageError
+from linn_bench.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
 TASKS = ("two_joint", "three_joint")
 IDENTIFY_DATASETS = ("delan_character",)
@@ -97,11 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
     p.add_argument("--save", type=Path, default=None, metavar="FILE.rrd")
     p.add_argument("--web", action="store_true", help="serve the web viewer and print the URL to open")
-    p.add_argument("--port", type=_port, default=9090, help="--web: the viewer's HTTP port (default 9090, 0 = any free)")
-    p.add_argument("--grpc-port", type=_port, default=9876,
-                   help="--web: the port the viewer reads the recording from (default 9876, 0 = any free)")
-    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
-                   help="--web: address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 shares it)")
+    p.add_argument("--port", type=_port, default=DEFAULT_WEB_PORT,
+                   help=f"--web: the viewer's HTTP port (default {DEFAULT_WEB_PORT}, 0 = any free)")
+    p.add_argument("--grpc-port", type=_port, default=DEFAULT_GRPC_PORT,
+                   help=f"--web: the port the viewer reads the recording from (default {DEFAULT_GRPC_PORT}, 0 = any free)")
+    p.add_argument("--bind", default=DEFAULT_BIND, metavar="ADDRESS",
+                   help=f"--web: address to listen on (default {DEFAULT_BIND}: this machine only; 0.0.0.0 shares it)")
     p = sub.add_parser("leaderboard", help="aggregate every result.json into LEADERBOARD.md and leaderboard.csv")
     common(p, seed=False)
     p = sub.add_parser("plot", help="PNG figures of a run in the paper's style")
@@ -183,8 +185,9 @@ def _cmd_identify(args: argparse.Namespace) -> None:
 def _cmd_replay(args: argparse.Namespace) -> None:
     from linn_bench import replay
 
-    given = [flag for flag, value, default in (("--port", args.port, 9090), ("--grpc-port", args.grpc_port, 9876),
-                                               ("--bind", args.bind, "127.0.0.1")) if value != default]
+    given = [flag for flag, value, default in (("--port", args.port, DEFAULT_WEB_PORT),
+                                               ("--grpc-port", args.grpc_port, DEFAULT_GRPC_PORT),
+                                               ("--bind", args.bind, DEFAULT_BIND)) if value != default]
     if given and not args.web:
         raise UsageError(f"replay: {', '.join(given)} only apply to --web")
     out = replay.replay(args.path, save=args.save, web=args.web, bind=args.bind, port=args.port,

@@ -7,7 +7,8 @@ a diverged run is counted but its metrics are left out. Per-joint metrics are sh
 A metric that is null in a result (e.g. ``pd`` has no model, so no BFR) is left out of that cell's
 mean, and a cell with no value at all shows "—". A metric that could not be computed (its
 simulation failed; :mod:`linn_bench.failures`) is never averaged as a number: the cell says so
-(``failed at 3.58 s (singular Ĥ)``, or ``failed in 2/3 seeds at 0.52–1.32 s: singular Ĥ`` beside the other seeds' mean),
+(``failed at 3.58 s (singular Ĥ)``, or ``failed in 2/3 seeds at 0.52–1.32 s: singular Ĥ`` beside
+the other seeds' mean),
 and the CSV has a ``<metric>_status`` column (``ok``, ``n/a``, ``failed``, ``partly failed``) and a
 ``<metric>_failure`` column with the same words as the Markdown cell.
 """

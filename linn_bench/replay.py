@@ -159,12 +159,14 @@ def _views(entities: dict[tuple[str, str], list[str]], n_joints: int) -> tuple[l
             continue
         for j in range(n_joints):
             contents = [_entity(*key, j) for key in (actual, desired) if key in entities]
-            main.append(rrb.TimeSeriesView(plot_legend=LEGEND, name=f"{title}, joint {j + 1}", origin="/", contents=contents))
+            main.append(rrb.TimeSeriesView(plot_legend=LEGEND, name=f"{title}, joint {j + 1}", origin="/",
+                                           contents=contents))
         used |= {actual, desired}
     for title, topic, field in _GROUPS:
         keys = [k for k in entities if k[0] == topic and (field is None or k[1] == field)]
         if keys:
-            main.append(rrb.TimeSeriesView(plot_legend=LEGEND, name=title, origin="/", contents=[p for k in keys for p in entities[k]]))
+            main.append(rrb.TimeSeriesView(plot_legend=LEGEND, name=title, origin="/",
+                                           contents=[p for k in keys for p in entities[k]]))
             used |= set(keys)
     more: list[rrb.View] = []
     title, actual, desired = _PAIRS[2]
@@ -341,7 +343,8 @@ def serve_web(rec: rr.RecordingStream, name: str, episode: Episode, viewer: WebV
             rec.send_recording_name(name)
             rec.send_blueprint(_log_episode(rec, episode))
             rec.flush()
-            where = "this machine only" if is_loopback(viewer.bind) else f"every host that reaches {viewer.bind}"
+            where = ("this machine only" if is_loopback(viewer.bind) else
+                     f"the network (listening on {viewer.bind}: whoever reaches this machine can open it)")
             print(f"serving {episode.path} to {where}\nopen {viewer.url}\nCtrl-C to stop", flush=True)
             while viewer.alive():
                 time.sleep(0.5)

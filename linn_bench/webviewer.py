@@ -14,6 +14,7 @@ is the URL that works.
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import os
 import shutil
@@ -86,10 +87,12 @@ def claim_port(host: str, port: int, what: str) -> int:
         try:
             sock.bind((host, port))
         except OSError as err:
-            if port == 0:
-                raise UsageError(f"replay --web: cannot listen on {host} ({err.strerror}); check --bind") from err
-            raise UsageError(f"replay --web: {what} {port} on {host} is taken ({err.strerror}); "
-                             f"choose another with {what} N (0 = any free port)") from err
+            reason = err.strerror or str(err)
+            if err.errno in (errno.EADDRINUSE, errno.EACCES) and port != 0:
+                raise UsageError(f"replay --web: {what} {port} on {host} is not available ({reason}); "
+                                 f"choose another with {what} N (0 = any free port)") from err
+            raise UsageError(f"replay --web: cannot listen on {host!r} ({reason}); --bind takes an address "
+                             "of this machine, e.g. 127.0.0.1 (default) or 0.0.0.0") from err
         return int(sock.getsockname()[1])
 
 

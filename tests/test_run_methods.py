@@ -32,7 +32,10 @@ def test_every_method_runs_and_writes_its_files(task, method, session_results):
         assert len(on_disk["metrics"][key]) == n
     for key in BFRS:
         value = on_disk["metrics"][key]
-        assert (value is None) == (method == "pd")
+        failed = key in on_disk["metrics"].get("failures", {})  # could not be computed: null, not a 0
+        assert (value is None) == (method == "pd" or failed)
+        if failed:
+            assert on_disk["metrics"]["failures"][key]["reason"]
         if value is not None:
             assert len(value) == n and all(0.0 <= v <= 100.0 for v in value)
     assert on_disk["timing"]["control_step_us_median"] > 0

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import os
-import select
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -84,14 +85,17 @@ def test_web_listens_on_loopback_only(tmp_path: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-c", code, "replay", str(run_dir), "--web", "--port", "0",
                              "--grpc-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout], daemon=True).start()
         url, deadline, said = None, time.monotonic() + 120, []
         while url is None and time.monotonic() < deadline and proc.poll() is None:
-            ready, _, _ = select.select([proc.stdout], [], [], 1.0)
-            if ready:
-                line = proc.stdout.readline()
-                said.append(line)
-                if line.startswith("open http://"):
-                    url = line.split()[1]
+            try:
+                line = lines.get(timeout=1.0)
+            except queue.Empty:
+                continue
+            said.append(line)
+            if line.startswith("open http://"):
+                url = line.split()[1]
         assert url is not None, f"no URL printed: {said} {proc.stderr.read() if proc.poll() is not None else ''}"
         assert url.startswith("http://127.0.0.1:")
         sockets = [s for pid in _descendants(proc.pid) for s in listening(pid)]
@@ -123,7 +127,9 @@ def test_ports_are_checked() -> None:
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
-        with pytest.raises(UsageError, match="is taken"):
+        with pytest.raises(UsageError, match="is not available"):
             claim_port("127.0.0.1", taken.getsockname()[1], "--port")
+    with pytest.raises(UsageError, match="--bind takes an address"):
+        claim_port("nonsense.invalid", 9090, "--port")
     with pytest.raises(UsageError, match="0..65535"):
         claim_port("127.0.0.1", 70000, "--port")

@@ -25,22 +25,23 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _seed(text: str) -> int:
+    from linn_bench.paths import SEED_LIMIT
+
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed takes a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed takes a whole number >= 0, got {text!r}")
+        value = -1
+    if not 0 <= value < SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"--seed takes a whole number in [0, 2^32) = [0, {SEED_LIMIT}), got {text!r}")
     return value
 
 
-def _positive(text: str) -> float:
+def _seconds(text: str) -> float:
+    """A number of seconds; its range is checked with the rest of the configuration (``episode.duration``)."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"takes a positive number of seconds, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"takes a positive number of seconds, got {text!r}")
+        raise argparse.ArgumentTypeError(f"takes a number of seconds, got {text!r}") from None
     return value
 
 
@@ -73,7 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run a tracking episode (collects and trains when needed)")
     p.add_argument("task", choices=TASKS)
     p.add_argument("--method", required=True, choices=list(METHODS))
-    p.add_argument("--duration", type=_positive, default=None, help="episode length in seconds (default 20)")
+    p.add_argument("--duration", type=_seconds, default=None, help="episode length in seconds (default 20)")
+    p.add_argument("--name", default=None, help="name the run's configuration folder instead of its hash")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config key, VALUE as JSON (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -88,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save", type=Path, default=None, metavar="FILE.rrd")
     p.add_argument("--web", action="store_true", help="serve the web viewer")
     p = sub.add_parser("leaderboard", help="aggregate every result.json into LEADERBOARD.md and leaderboard.csv")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--all", action="store_true", help="every configuration, not only the defaults")
+    which.add_argument("--config", metavar="HASH", default=None, help="only runs of this configuration hash (or --name)")
     common(p, seed=False)
     p = sub.add_parser("plot", help="PNG figures of a run in the paper's style")
     p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
@@ -136,11 +141,15 @@ def _cmd_collect(args: argparse.Namespace) -> None:
 def _cmd_train(args: argparse.Namespace) -> None:
     from linn_bench import config, training
 
+    from linn_bench import experiment, paths
+    from linn_bench.methods import get_method
+
     cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
-    cached = training.load_trained(args.task, args.method, args.seed, cfg, args.results_dir)
-    _, train_json = cached if cached is not None else training.train_and_save(
-        args.task, args.method, args.seed, cfg, args.results_dir)
+    experiment.check_writable_dir(args.results_dir)
+    _, train_json, reused = training.ensure_trained(args.task, args.method, args.seed, cfg, args.results_dir)
     print(training.format_train_table(train_json))
+    folder = paths.model_dir(args.results_dir, args.task, get_method(args.method).model_method, args.seed, cfg)
+    print(f"model {'reused from the cache' if reused else 'trained and cached'}: {folder}/")
 
 
 def _cmd_config(args: argparse.Namespace) -> None:
@@ -153,9 +162,13 @@ def _cmd_run(args: argparse.Namespace) -> None:
     from linn_bench import config, experiment
 
     result = experiment.run(args.task, args.method, args.seed, config.parse_set(args.set), args.duration,
-                            args.results_dir, progress=not args.quiet)
+                            args.results_dir, progress=not args.quiet, name=args.name)
     print(experiment.format_summary(result))
-    print(f"wrote {experiment.run_dir(args.results_dir, args.task, args.method, args.seed)}/")
+    cache = result.get("model_cache")
+    if cache is not None:
+        print(f"model {'reused from the cache' if cache['reused'] else 'trained and cached'}: "
+              f"{Path(args.results_dir) / cache['dir']}/")
+    print(f"wrote {Path(args.results_dir) / result['run_dir']}/ (configuration {result['config_hash']})")
 
 
 def _cmd_identify(args: argparse.Namespace) -> None:
@@ -176,7 +189,8 @@ def _cmd_replay(args: argparse.Namespace) -> None:
 def _cmd_leaderboard(args: argparse.Namespace) -> None:
     from linn_bench import leaderboard
 
-    md, csv = leaderboard.write_leaderboard(args.results_dir, " ".join(["linn-bench", *sys.argv[1:]]))
+    md, csv = leaderboard.write_leaderboard(args.results_dir, " ".join(["linn-bench", *sys.argv[1:]]),
+                                            every=args.all, config=args.config)
     print(f"wrote {md} and {csv}")
 
 
@@ -205,7 +219,27 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("linn-bench: interrupted", file=sys.stderr)
         return 130
+    except OSError as err:
+        print(f"linn-bench: error: {describe_os_error(err)}", file=sys.stderr)
+        return 2
     return 0
+
+
+def describe_os_error(err: OSError) -> str:
+    """One line for an operating-system error: what failed, on which path, and what to do."""
+    import errno
+
+    where = " -> ".join(str(f) for f in (err.filename, err.filename2) if f is not None)
+    what = err.strerror or str(err) or type(err).__name__
+    hint = {
+        errno.ENOSPC: "free some space or pass another --results-dir",
+        errno.EDQUOT: "free some space or pass another --results-dir",
+        errno.EACCES: "pass a directory you can write to",
+        errno.EROFS: "pass a directory you can write to",
+        errno.ENOTDIR: "a file is where a directory belongs",
+        errno.EISDIR: "a directory is where a file belongs",
+    }.get(err.errno, "")
+    return f"{what}{': ' + where if where else ''}" + (f" ({hint})" if hint else "")
 
 
 if __name__ == "__main__":

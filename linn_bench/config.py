@@ -93,10 +93,22 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None) -> 
     for key, value in overrides.items():
         _set(cfg, key, value, n)
     cfg["data"] = resolve_data_config(task, cfg["data"])
+    _check_episode(cfg["episode"])
     _check_plant(cfg["plant"])
     if cfg["control"]["leak"] not in LEAK_MODES:
         raise UsageError(f"control.leak must be one of: {', '.join(LEAK_MODES)}; got {cfg['control']['leak']!r}")
     return cfg
+
+
+MAX_DURATION = 600.0
+
+
+def _check_episode(episode: dict) -> None:
+    d = episode["duration"]
+    if not (isinstance(d, (int, float)) and not isinstance(d, bool) and np.isfinite(d)
+            and tasks.CONTROL_PERIOD <= d <= MAX_DURATION):
+        raise UsageError(f"episode.duration (--duration) must be a number of seconds in "
+                         f"[{tasks.CONTROL_PERIOD:g}, {MAX_DURATION:g}] (one control step to {MAX_DURATION:g} s), got {d!r}")
 
 
 def _check_plant(plant: dict) -> None:

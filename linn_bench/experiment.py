@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-import sys
-import time
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -12,42 +12,51 @@ import numpy as np
 
 import tasks
 from linn_bench import config as config_mod
+from linn_bench import paths
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
-from linn_bench.fileio import atomic_write, jsonable
+from linn_bench.errors import UsageError
+from linn_bench.fileio import atomic_write, file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
 from linn_bench.methods import get_method
 from linn_bench.metrics import bfr, simulate
 from linn_bench.runner import TrackingLog, run_tracking
 
-
-def run_dir(results_dir: Path, task: str, method: str, seed: int) -> Path:
-    """``results/runs/<task>/<method>/seed<k>/``."""
-    return Path(results_dir) / "runs" / task / method / f"seed{seed}"
+EPISODE_FILE = "episode.mcap"
+PARTIAL_EPISODE_FILE = "episode.partial.mcap"
 
 
-def prepare_model(task: str, method: str, seed: int, cfg: dict, results_dir: Path, progress: bool = True):
-    """The trained model of a learned method (trained now when the cache lacks it), and its train.json."""
+def run_dir(results_dir: Path, task: str, method: str, seed: int, cfg: dict, name: str | None = None) -> Path:
+    """``results/runs/<task>/<method>/<name or config hash>/seed<k>/`` (:func:`linn_bench.paths.run_dir`)."""
+    return paths.run_dir(results_dir, task, method, seed, cfg, name)
+
+
+def prepare_model(task: str, method: str, seed: int, cfg: dict, results_dir: Path, progress: bool = True,
+                  report: dict | None = None):
+    """The trained model of a learned method (trained now when the cache lacks it), and its train.json.
+
+    ``report``, when given, receives ``model_dir`` (relative to ``results_dir``) and ``model_reused``.
+    """
     from linn_bench import training
 
     spec = get_method(method)
-    cached = training.load_trained(task, spec.model_method, seed, cfg, results_dir)
-    if cached is not None:
-        return cached
-    if progress:
-        print(f"training {spec.model_method} on {task} (seed {seed}) ...", file=sys.stderr, flush=True)
-    return training.train_and_save(task, spec.model_method, seed, cfg, results_dir, progress=progress)
+    model, train_json, reused = training.ensure_trained(task, method, seed, cfg, results_dir, progress)
+    if report is not None:
+        folder = paths.model_dir(results_dir, task, spec.model_method, seed, cfg)
+        report.update(model_dir=paths.relative(folder, results_dir), model_reused=reused)
+    return model, train_json
 
 
-def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: Path, progress: bool = True):
+def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: Path, progress: bool = True,
+                     report: dict | None = None):
     """The sliding-mode controller of a method, its control model (None for pd) and the training time.
 
-    A learned method's model is trained now when the cache lacks it; the oracle gets the true plant,
-    perturbations included.
+    A learned method's model is trained now when the cache lacks it (``report`` receives whether it
+    was reused, see :func:`prepare_model`); the oracle gets the true plant, perturbations included.
     """
     spec = get_method(method)
     train_s = None
     if spec.learned:
-        model, train_json = prepare_model(task, method, seed, cfg, results_dir, progress)
+        model, train_json = prepare_model(task, method, seed, cfg, results_dir, progress, report)
         control_model = model.control_model()
         train_s = train_json.get("timing", {}).get("train_s")
     elif spec.name == "oracle":
@@ -58,65 +67,139 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
     return SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD), control_model, train_s
 
 
+def check_writable_dir(directory: Path, option: str = "--results-dir") -> None:
+    """Create ``directory`` (and its parents) and check that files can be written into it.
+
+    Raises:
+        UsageError: naming the path when a file is where a directory belongs, or it cannot be written.
+    """
+    directory = Path(directory)
+    for parent in (directory, *directory.parents):
+        if parent.exists() and not parent.is_dir():
+            raise UsageError(f"{parent} is a file, but {option} needs a directory there")
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot create {err.filename or directory} ({err.strerror or err}); "
+                         f"{option} must be a writable directory") from None
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise UsageError(f"cannot write into {directory} (permission denied); {option} must be a writable directory")
+
+
 def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None = None,
-        duration: float | None = None, results_dir: Path = Path("results"), progress: bool = True) -> dict:
-    """Run one tracking episode of ``method`` on ``task`` and write its result files.
+        duration: float | None = None, results_dir: Path = Path("results"), progress: bool = True,
+        name: str | None = None) -> dict:
+    """Run one tracking episode of ``method`` on ``task`` and write its run directory.
+
+    The whole configuration is resolved and checked first. The run directory is
+    ``runs/<task>/<method>/<name or config hash>/seed<k>/`` (:mod:`linn_bench.paths`); the run is
+    written into a temporary directory beside it and swapped in whole when it is complete, so the
+    directory only ever holds one run's files and a run that fails or is interrupted never replaces
+    a complete one. The recording of such a run is kept as ``seed<k>.partial/episode.partial.mcap``,
+    its ``"end"`` record saying how it ended.
+
+    Args:
+        task, method: a registered arm and method.
+        seed: in [0, 2^32).
+        overrides: dotted keys to values, as ``--set`` gives them.
+        duration: episode length in seconds (``episode.duration``).
+        results_dir: root of the results tree.
+        progress: progress output on stderr.
+        name: a name for the run's configuration folder instead of its hash.
 
     Returns:
-        The result dictionary also written to ``result.json``.
+        The result dictionary also written to ``result.json``; it carries ``config_hash``,
+        ``run_dir`` (relative to ``results_dir``), ``name`` and ``model_cache`` (learned methods:
+        the model's cache folder and whether it was reused).
     """
+    seed = paths.check_seed(seed)
+    if name is not None:
+        paths.check_name(name)
     overrides = dict(overrides or {})
     if duration is not None:
-        overrides["episode.duration"] = float(duration)
+        overrides["episode.duration"] = duration
     cfg = config_mod.resolve(task, method, overrides)
-    if cfg["episode"]["duration"] <= 0:
-        from linn_bench.errors import UsageError
+    results_dir = Path(results_dir)
+    final = paths.run_dir(results_dir, task, method, seed, cfg, name)
+    check_writable_dir(results_dir)
+    if final.exists() and not final.is_dir():
+        raise UsageError(f"{final} is a file, but the run needs a directory there")
+    check_writable_dir(final.parent)
+    report: dict[str, Any] = {}
+    controller, control_model, train_s = build_controller(task, method, seed, cfg, results_dir, progress, report)
 
-        raise UsageError(f"--duration must be a positive number of seconds, got {cfg['episode']['duration']}")
-    out_dir = run_dir(results_dir, task, method, seed)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    controller, control_model, train_s = build_controller(task, method, seed, cfg, results_dir, progress)
-
-    mcap_path = out_dir / "episode.mcap"
+    remove_stale_temps(final.parent)
+    tmp = temp_path(final)
+    tmp.mkdir()
+    config_hash = paths.config_hash(cfg)
     recorder = None
-    if cfg["episode"]["record"]:
-        from linn_bench.recording import EpisodeRecorder
-
-        recorder = EpisodeRecorder(mcap_path, {"task": task, "method": method, "seed": seed, "config": cfg})
     try:
+        if cfg["episode"]["record"]:
+            from linn_bench.recording import EpisodeRecorder
+
+            recorder = EpisodeRecorder(tmp / EPISODE_FILE, {"task": task, "method": method, "seed": seed,
+                                                           "config_hash": config_hash, "name": name, "config": cfg})
         log = run_tracking(task, cfg, controller, seed, recorder=recorder, predictor=control_model)
         sim = _simulate_final(control_model, cfg, log)
         if recorder is not None and sim is not None:
             recorder.record_columns("/simulation", log.t + tasks.CONTROL_PERIOD, {"q": sim.q, "qd": sim.qd})
-    except BaseException as err:
         if recorder is not None:
-            recorder.close(status="exception", error=f"{type(err).__name__}: {err}")
+            recorder.close(status="complete" if log.status == "ok" else "diverged")
+        result = {
+            "task": task,
+            "method": method,
+            "seed": seed,
+            "config_hash": config_hash,
+            "name": name,
+            "run_dir": paths.relative(final, results_dir),
+            "status": log.status,
+            "diverged_at_s": log.diverged_at_s,
+            "diverge_reason": log.reason,
+            "config": cfg,
+            "metrics": episode_metrics(log, sim, control_model, cfg["episode"]["sim_window_s"]),
+            "timing": {
+                "train_s": train_s,
+                "episode_wall_s": log.wall_s,
+                "control_step_us_median": float(np.median(log.step_ns) / 1e3),
+                "control_step_us_p99": float(np.percentile(log.step_ns, 99) / 1e3),
+            },
+            "model_cache": ({"dir": report["model_dir"], "reused": report["model_reused"]} if report else None),
+            "files": {"result": "result.json", "episode": EPISODE_FILE if recorder is not None else None},
+        }
+        if sim is not None and not sim.ok:
+            result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
+            result["metrics"]["sim_failure"] = sim.reason
+        atomic_write(tmp / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
+        with file_lock(lock_path(final)):
+            replace_dir(tmp, final)
+            shutil.rmtree(paths.partial_dir(final), ignore_errors=True)
+    except BaseException as err:
+        if recorder is not None and not recorder.closed:
+            interrupted = isinstance(err, (KeyboardInterrupt, SystemExit))
+            try:
+                recorder.close(status="interrupted" if interrupted else "exception",
+                               error=f"{type(err).__name__}: {err}")
+            except Exception:  # noqa: BLE001 - e.g. a full disk: keep the first error
+                pass
+        _keep_partial(tmp, final)
         raise
-    if recorder is not None:
-        recorder.close(status="complete" if log.status == "ok" else "diverged")
-
-    result = {
-        "task": task,
-        "method": method,
-        "seed": seed,
-        "status": log.status,
-        "diverged_at_s": log.diverged_at_s,
-        "diverge_reason": log.reason,
-        "config": cfg,
-        "metrics": episode_metrics(log, sim, control_model, cfg["episode"]["sim_window_s"]),
-        "timing": {
-            "train_s": train_s,
-            "episode_wall_s": log.wall_s,
-            "control_step_us_median": float(np.median(log.step_ns) / 1e3),
-            "control_step_us_p99": float(np.percentile(log.step_ns, 99) / 1e3),
-        },
-        "files": {"result": "result.json", "episode": "episode.mcap" if recorder is not None else None},
-    }
-    if sim is not None and not sim.ok:
-        result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
-        result["metrics"]["sim_failure"] = sim.reason
-    atomic_write(out_dir / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
     return result
+
+
+def _keep_partial(tmp: Path, final: Path) -> None:
+    """Move a failed run's partial recording to ``seed<k>.partial/``; drop the rest of its temporary folder."""
+    try:
+        if tmp.is_dir() and (tmp / PARTIAL_EPISODE_FILE).is_file():
+            for entry in tmp.iterdir():
+                if entry.name != PARTIAL_EPISODE_FILE:
+                    entry.unlink()
+            with file_lock(lock_path(final)):
+                partial = paths.partial_dir(final)
+                replace_dir(tmp, partial)
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _simulate_final(control_model, cfg: dict, log: TrackingLog):

@@ -1,7 +1,17 @@
-"""The leaderboard: every run's ``result.json`` aggregated into one row per task × method.
+"""The leaderboard: every run's ``result.json`` aggregated into one row per task × method × configuration.
 
-Reads ``<results_dir>/runs/<task>/<method>/seed<k>/result.json`` (DESIGN §6) and writes
-``LEADERBOARD.md`` (for people) and ``leaderboard.csv`` (for scripts) into ``results_dir``.
+Reads ``<results_dir>/runs/<task>/<method>/<config hash or name>/seed<k>/result.json`` (and result
+files of the earlier layout, ``runs/<task>/<method>/seed<k>/result.json``, whose configuration hash
+is computed from the configuration they store) and writes ``LEADERBOARD.md`` (for people) and
+``leaderboard.csv`` (for scripts) into ``results_dir``.
+
+Runs are grouped by task, method and configuration hash: different configurations are never
+averaged. The default view shows, for each task × method, only the runs of its default configuration
+(the hash of ``config.resolve(task, method)`` with no overrides) and names the hashes it used;
+``every=True`` (``leaderboard --all``) shows every configuration, ``config=HASH`` (``--config``) one.
+A result file that cannot be read or is not a result is skipped with a one-line warning on stderr.
+Methods that ignore the seed (``Method.seed_independent``: pd, oracle) show the one value their runs
+share instead of a spread over seeds.
 Each cell is the mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge;
 a diverged run is counted but its metrics are left out. Per-joint metrics are shown joint by joint.
 A metric that is null in a result (e.g. ``pd`` has no model, so no BFR) is left out of that cell's
@@ -17,14 +27,16 @@ import io
 import json
 import os
 import platform
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from linn_bench import paths
 from linn_bench.errors import UsageError
-from linn_bench.recording import package_versions, write_bytes_atomically
+from linn_bench.fileio import package_versions, write_bytes_atomically
 
 DASH = "—"
 
@@ -60,13 +72,17 @@ COLUMNS = (
 
 @dataclasses.dataclass
 class Row:
-    """One task × method: its runs and the aggregate of each column.
+    """One task × method × configuration: its runs and the aggregate of each column.
 
     Attributes:
         task, method: the row's key.
         seeds: seeds of every run found (diverged included).
         diverged: how many of them diverged.
         stats: column key → per joint (or a single) ``(mean, std, n)``; NaN where nothing was left.
+        config_hash: the configuration hash of every run in the row.
+        names: the ``--name`` labels its runs were given, if any.
+        default: True when it is the task × method's default configuration.
+        seed_independent: True for a method whose runs do not depend on the seed.
     """
 
     task: str
@@ -74,16 +90,103 @@ class Row:
     seeds: list[int]
     diverged: int
     stats: dict[str, list[tuple[float, float, int]]]
+    config_hash: str = ""
+    names: tuple[str, ...] = ()
+    default: bool = False
+    seed_independent: bool = False
 
 
-def _load(path: Path) -> dict[str, Any]:
+@dataclasses.dataclass
+class Board:
+    """What :func:`collect` found.
+
+    Attributes:
+        rows: the rows shown, in task, method order.
+        hidden: configuration groups left out of the view (not default / not the one asked for).
+        skipped: result files skipped as unreadable, with the reason.
+        every, config: the view asked for.
+    """
+
+    rows: list[Row]
+    hidden: list[tuple[str, str, str, int]]
+    skipped: list[tuple[Path, str]]
+    every: bool = False
+    config: str | None = None
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr."""
+    print(f"linn-bench: warning: {message}", file=sys.stderr, flush=True)
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def check_result(result: Any) -> str:
+    """What makes ``result`` unusable as a result.json, or "" when it is one."""
+    if not isinstance(result, dict):
+        return "not a JSON object"
+    for key in ("task", "method", "status"):
+        if not isinstance(result.get(key), str) or not result[key]:
+            return f"{key} is not a name"
+    seed = result.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < paths.SEED_LIMIT:
+        return f"seed {seed!r} is not a whole number in [0, 2^32)"
+    for section in ("metrics", "timing"):
+        if not isinstance(result.get(section, {}), dict):
+            return f"{section} is not an object"
+    for column in COLUMNS:
+        value = (result.get(column.section) or {}).get(column.name)
+        items = value if isinstance(value, list) else [value]
+        if column.per_joint != isinstance(value, list) and value is not None:
+            return f"{column.section}.{column.name} is not {'a list' if column.per_joint else 'a number'}"
+        if not all(v is None or _is_num(v) for v in items):
+            return f"{column.section}.{column.name} holds something other than numbers"
+    given = result.get("config_hash")
+    if given is None and not isinstance(result.get("config"), dict):
+        return "it has neither config_hash nor config"
+    if given is not None and not isinstance(given, str):
+        return "config_hash is not a string"
+    return ""
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    """A result file, or None (with a one-line warning) when it cannot be used."""
     try:
-        result = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise UsageError(f"cannot read {path}: {err}") from err
-    if not isinstance(result, dict) or "status" not in result:
-        raise UsageError(f"{path} is not a linn-bench result.json (it needs task, method, seed, status)")
+        result = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as err:
+        warn(f"skipping {path}: cannot read it as JSON ({type(err).__name__})")
+        return None
+    problem = check_result(result)
+    if problem:
+        warn(f"skipping {path}: not a linn-bench result.json ({problem})")
+        return None
+    if result.get("config_hash") is None:
+        try:
+            result["config_hash"] = paths.config_hash(result["config"])
+        except (TypeError, ValueError) as err:
+            warn(f"skipping {path}: its config cannot be hashed ({err})")
+            return None
     return result
+
+
+def default_hash(task: str, method: str) -> str | None:
+    """The configuration hash of ``task`` × ``method`` with no overrides; None if they are not registered."""
+    from linn_bench import config
+
+    try:
+        return paths.config_hash(config.resolve(task, method))
+    except (UsageError, KeyError):
+        return None
+
+
+def seed_independent(method: str) -> bool:
+    """Whether the registry marks ``method`` as ignoring the seed."""
+    from linn_bench.methods import METHODS
+
+    spec = METHODS.get(method)
+    return bool(spec is not None and spec.seed_independent)
 
 
 def _values(result: dict[str, Any], column: Column) -> list[float] | None:
@@ -123,50 +226,73 @@ def _method_order(method: str) -> tuple[int, str]:
     return (names.index(method), "") if method in names else (len(names), method)
 
 
-def collect(results_dir: Path) -> list[Row]:
-    """Aggregate every ``runs/<task>/<method>/seed<k>/result.json`` under ``results_dir``.
+def collect(results_dir: Path, every: bool = False, config: str | None = None) -> Board:
+    """Aggregate the result files under ``results_dir`` into rows of one task × method × configuration.
+
+    Args:
+        results_dir: the folder holding ``runs/``.
+        every: show every configuration, not only each task × method's default.
+        config: show only this configuration hash (or ``--name``).
 
     Raises:
-        UsageError: when there is no result file, or one cannot be read.
+        UsageError: when there is no readable result file, or none in the view asked for.
     """
-    files = sorted(Path(results_dir).glob("runs/*/*/seed*/result.json"))
+    files = sorted({p for pattern in paths.RESULT_GLOBS for p in Path(results_dir).glob(pattern)})
     if not files:
         raise UsageError(
-            f"no result files under {results_dir}/runs/<task>/<method>/seed<k>/result.json; "
+            f"no result files under {results_dir}/runs/<task>/<method>/<config>/seed<k>/result.json; "
             "run `linn-bench run TASK --method METHOD` first or pass --results-dir"
         )
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    skipped = []
     for path in files:
         result = _load(path)
-        task = str(result.get("task") or path.parts[-4])
-        method = str(result.get("method") or path.parts[-3])
-        groups.setdefault((task, method), []).append(result)
+        if result is None:
+            skipped.append((path, "unreadable"))
+            continue
+        groups.setdefault((result["task"], result["method"], result["config_hash"]), []).append(result)
+    if not groups:
+        raise UsageError(f"none of the {len(files)} result files under {results_dir}/runs is readable")
 
-    rows = []
-    for (task, method) in sorted(groups, key=lambda key: (key[0], _method_order(key[1]))):
-        results = groups[(task, method)]
+    defaults = {key[:2]: default_hash(*key[:2]) for key in groups}
+    rows, hidden = [], []
+    for key in sorted(groups, key=lambda k: (k[0], _method_order(k[1]), k[2] != defaults[k[:2]], k[2])):
+        task, method, chash = key
+        results = groups[key]
+        names = tuple(sorted({r["name"] for r in results if isinstance(r.get("name"), str)}))
+        is_default = chash == defaults[(task, method)]
+        shown = (chash == config or config in names) if config is not None else (every or is_default)
+        if not shown:
+            hidden.append((task, method, chash, len(results)))
+            continue
         ok = [r for r in results if r.get("status") != "diverged"]
         stats = {}
         for column in COLUMNS:
             samples = [v for v in (_values(r, column) for r in ok) if v is not None]
             stats[column.key] = _stats(samples) or ([] if column.per_joint else [(np.nan, np.nan, 0)])
-        rows.append(Row(task, method, sorted(int(r.get("seed", -1)) for r in results),
-                        len(results) - len(ok), stats))
-    return rows
+        rows.append(Row(task, method, sorted(int(r["seed"]) for r in results), len(results) - len(ok), stats,
+                        config_hash=chash, names=names, default=is_default,
+                        seed_independent=seed_independent(method)))
+    if not rows:
+        which = f"configuration {config!r}" if config is not None else "a default configuration"
+        raise UsageError(f"no result files of {which} under {results_dir}/runs; "
+                         "`linn-bench leaderboard --all` lists every configuration")
+    return Board(rows, hidden, skipped, every, config)
 
 
 def _fmt(x: float) -> str:
     return DASH if not np.isfinite(x) else f"{x:.4g}"
 
 
-def _cell(stats: list[tuple[float, float, int]]) -> str:
+def _cell(stats: list[tuple[float, float, int]], single: bool = False) -> str:
+    """Per-joint ``mean ± std``; only the mean when ``single`` (a seed-independent method's metric)."""
     if not stats or all(n == 0 for _, _, n in stats):
         return DASH
     parts = []
     for mean, std, n in stats:
         if n == 0:
             parts.append(DASH)
-        elif n == 1:
+        elif n == 1 or single:
             parts.append(_fmt(mean))
         else:
             parts.append(f"{_fmt(mean)} ± {_fmt(std)}")
@@ -189,7 +315,26 @@ def machine_description() -> str:
     return f"{_cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; {versions}"
 
 
-def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) -> str:
+def _configurations(rows: Sequence[Row], board: Board | None) -> list[str]:
+    """Header lines naming the configurations shown and those left out."""
+    if board is None:
+        return []
+    view = ("every configuration" if board.every else f"configuration {board.config}" if board.config
+            else "each task × method's default configuration (`config.resolve` with no overrides)")
+    used = ", ".join(f"{r.task}/{r.method} `{r.config_hash}`" for r in rows)
+    lines = [f"- Configurations: {view}; rows use {used}."]
+    if board.hidden:
+        lines.append(f"- Not shown: {len(board.hidden)} other configuration(s) "
+                     f"({sum(h[3] for h in board.hidden)} runs); `linn-bench leaderboard --all` lists them.")
+    if board.skipped:
+        lines.append(f"- Skipped {len(board.skipped)} unreadable result file(s).")
+    if any(r.seed_independent for r in rows):
+        lines.append("- Methods marked *seed-independent* (no learned model, no random draw) give the same "
+                     "metrics for every seed: their metric cells are that one value, not a spread over seeds.")
+    return lines
+
+
+def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, board: Board | None = None) -> str:
     """The ``LEADERBOARD.md`` text: a header saying how it was made, then the table."""
     n_runs = sum(len(r.seeds) for r in rows)
     lines = [
@@ -198,7 +343,8 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
         f"- Made by: `{command}`",
         f"- Date: {when.isoformat(timespec='seconds')}",
         f"- Machine: {machine_description()}",
-        f"- From {n_runs} result files (`runs/<task>/<method>/seed<k>/result.json`).",
+        f"- From {n_runs} result files (`runs/<task>/<method>/<config>/seed<k>/result.json`).",
+        *_configurations(rows, board),
         "- Each cell: mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge; "
         "a single value when only one seed is left. Per-joint quantities are listed joint by joint "
         "(joint 1 / joint 2 / …). "
@@ -212,12 +358,14 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
         "controller's work in one 10 ms control step.",
         "",
     ]
-    header = ["task", "method", "seeds", "diverged"] + [c.title for c in COLUMNS]
+    header = ["task", "method", "config", "seeds", "diverged"] + [c.title for c in COLUMNS]
     lines.append("| " + " | ".join(header) + " |")
-    lines.append("| " + " | ".join(["---"] * 2 + ["---:"] * (len(header) - 2)) + " |")
+    lines.append("| " + " | ".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + " |")
     for row in rows:
-        cells = [row.task, row.method, str(len(row.seeds)), str(row.diverged)]
-        cells += [_cell(row.stats[c.key]) for c in COLUMNS]
+        label = row.config_hash + (f" ({', '.join(row.names)})" if row.names else "")
+        seeds = f"{len(row.seeds)}, seed-independent" if row.seed_independent else str(len(row.seeds))
+        cells = [row.task, row.method, label, seeds, str(row.diverged)]
+        cells += [_cell(row.stats[c.key], row.seed_independent and c.section == "metrics") for c in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -225,7 +373,8 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
 def render_csv(rows: Sequence[Row]) -> str:
     """The ``leaderboard.csv`` text: one column per quantity, joint and statistic."""
     width = {c.key: max((len(r.stats[c.key]) for r in rows), default=0) for c in COLUMNS}
-    fields = ["task", "method", "n_seeds", "n_diverged", "seeds"]
+    fields = ["task", "method", "config_hash", "names", "default", "seed_independent", "n_seeds", "n_diverged",
+              "seeds"]
     for c in COLUMNS:
         if c.per_joint:
             for j in range(1, width[c.key] + 1):
@@ -236,7 +385,9 @@ def render_csv(rows: Sequence[Row]) -> str:
     writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        record: dict[str, Any] = {"task": row.task, "method": row.method, "n_seeds": len(row.seeds),
+        record: dict[str, Any] = {"task": row.task, "method": row.method, "config_hash": row.config_hash,
+                                  "names": " ".join(row.names), "default": row.default,
+                                  "seed_independent": row.seed_independent, "n_seeds": len(row.seeds),
                                   "n_diverged": row.diverged, "seeds": " ".join(map(str, row.seeds))}
         record.update({f: 0 for f in fields if f.endswith("_n")})
         for c in COLUMNS:
@@ -249,24 +400,29 @@ def render_csv(rows: Sequence[Row]) -> str:
     return buf.getvalue()
 
 
-def write_leaderboard(results_dir: Path, command: str) -> tuple[Path, Path]:
+def write_leaderboard(results_dir: Path, command: str, every: bool = False,
+                      config: str | None = None) -> tuple[Path, Path]:
     """Write ``LEADERBOARD.md`` and ``leaderboard.csv`` into ``results_dir`` (atomically).
 
     Args:
         results_dir: the folder holding ``runs/``.
         command: the command line that made the table, quoted in its header.
+        every, config: the view (see :func:`collect`).
 
     Returns:
         The paths of the Markdown and the CSV file.
 
     Raises:
-        UsageError: when there are no result files, or one cannot be read.
+        UsageError: when there is no readable result file in the view.
     """
     results_dir = Path(results_dir)
-    rows = collect(results_dir)
+    if results_dir.exists() and not results_dir.is_dir():
+        raise UsageError(f"{results_dir} is a file, but --results-dir needs a directory")
+    board = collect(results_dir, every=every, config=config)
+    rows = board.rows
     when = datetime.datetime.now(datetime.timezone.utc)
     md_path, csv_path = results_dir / "LEADERBOARD.md", results_dir / "leaderboard.csv"
-    md, table = render_markdown(rows, command, when), render_csv(rows)
+    md, table = render_markdown(rows, command, when, board), render_csv(rows)
     write_bytes_atomically(md_path, md.encode())
     write_bytes_atomically(csv_path, table.encode())
     return md_path, csv_path

@@ -23,6 +23,8 @@ class Method:
         trained_as: the method whose trained model this one uses (``linn-offline`` uses ``linn``'s).
         adaptive: whether the controller adapts the last-layer weights online by default.
         hyperparams: name of the TOML file holding the defaults.
+        seed_independent: True when a run does not depend on the seed (no learned model, no random
+            draw): the leaderboard shows one value for it, not a spread over seeds.
     """
 
     name: str
@@ -31,6 +33,7 @@ class Method:
     trained_as: str | None = None
     adaptive: bool = False
     hyperparams: str | None = None
+    seed_independent: bool = False
 
     @property
     def learned(self) -> bool:
@@ -68,8 +71,9 @@ METHODS: dict[str, Method] = {
         Method("delan", "Deep Lagrangian Network (Lutter et al. 2019), offline, in the same SMC",
                "baselines.delan:build", hyperparams="delan"),
         Method("oracle", "SMC with p from MuJoCo's true M, bias and friction (upper bound)", None,
-               hyperparams="oracle"),
-        Method("pd", "SMC feedback K_v s with no model (lower bound)", None, hyperparams="pd"),
+               hyperparams="oracle", seed_independent=True),
+        Method("pd", "SMC feedback K_v s with no model (lower bound)", None, hyperparams="pd",
+               seed_independent=True),
     )
 }
 

@@ -7,11 +7,14 @@ zstd-compressed and closed every ``flush_every`` messages, so a run that is kill
 complete chunks are readable. The run configuration goes into an MCAP metadata record named ``"run"``;
 an ``"end"`` record written on close says whether the episode ended cleanly.
 
-File life cycle: the recorder writes to ``<path>.tmp`` and renames it to ``path`` when closed. When the
-``with`` block ends in an exception the file is still finished (summary, footer, an ``"end"`` record
-with ``status = "exception"``) and renamed, because a partial episode is still a result; the runner
-decides what to make of it. A process that is killed leaves ``<path>.tmp`` behind, which
-:func:`read_episode` reads with a warning.
+File life cycle: the recorder writes to a temporary name unique to the process
+(``.<name>.<pid>.<random>.tmp`` beside ``path``, see :func:`linn_bench.fileio.temp_path`). Closed
+with a status in :data:`COMPLETE_STATUSES` (``"complete"``, ``"diverged"``: the episode ran to its
+end) it is renamed to ``path``; closed with any other status (``"exception"``, ``"interrupted"``, or
+when the ``with`` block ends in an exception) the file is still finished (summary, footer, an ``"end"``
+record naming the status and the error) but renamed to the partial name (``episode.partial.mcap`` for
+``episode.mcap``), so that a cut-short episode never replaces a complete recording. A process that is
+killed leaves its temporary file, which :func:`read_episode` reads with a warning.
 
 Values are JSON numbers. Non-finite values (a diverged run) are written as ``null`` so that every
 message is strict JSON; the reader turns ``null`` back into NaN (the sign of an infinity is lost).
@@ -19,6 +22,7 @@ message is strict JSON; the reader turns ``null`` back into NaN (the sign of an 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -34,10 +38,13 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from linn_bench.errors import UsageError
-from linn_bench.fileio import TMP_SUFFIX, package_versions, write_bytes_atomically  # noqa: F401
+from linn_bench.fileio import TMP_SUFFIX, package_versions, temp_path, write_bytes_atomically  # noqa: F401
 
 RUN_METADATA = "run"
 END_METADATA = "end"
+#: End statuses of an episode that ran to its end; the file gets its final name.
+COMPLETE_STATUSES = ("complete", "diverged")
+PARTIAL_SUFFIX = ".partial"
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -101,7 +108,8 @@ class EpisodeRecorder:
                 rec.record("/joint_state", t, {"q": q, "qd": qd})
 
     Args:
-        path: the final file name; the file is written to ``<path>.tmp`` and renamed on close.
+        path: the final file name; the file is written to a temporary name unique to this process
+            and renamed on close (to :func:`partial_path` of it when the episode was cut short).
         metadata: the run configuration (task, method, seed, resolved config, ...). Each value is
             stored JSON-encoded in the ``"run"`` metadata record; ``"versions"`` is filled in from
             :func:`package_versions` unless given.
@@ -114,9 +122,11 @@ class EpisodeRecorder:
             raise UsageError(f"flush_every must be a positive number of messages, got {flush_every}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp_path = self.path.with_name(self.path.name + TMP_SUFFIX)
+        self.tmp_path = temp_path(self.path)
+        self.partial_path = partial_path(self.path)
+        self.final_path = self.path
         self.flush_every = int(flush_every)
-        self._file = open(self.tmp_path, "wb")
+        self._file = open(self.tmp_path, "xb")
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="linn-bench")
         run = dict(metadata)
@@ -209,18 +219,25 @@ class EpisodeRecorder:
         self._writer.flush()
         self._unflushed = 0
 
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` has run."""
+        return self._closed
+
     def close(self, status: str = "complete", error: str | None = None) -> Path:
-        """Finish the file (``"end"`` record, summary, footer) and rename it to :attr:`path`.
+        """Finish the file (``"end"`` record, summary, footer) and give it its name.
 
         Args:
-            status: ``"complete"`` for a clean end, ``"exception"`` when the episode was cut short.
+            status: ``"complete"`` or ``"diverged"`` when the episode ran to its end (the file is
+                renamed to :attr:`path`); ``"exception"`` or ``"interrupted"`` when it was cut short
+                (renamed to :attr:`partial_path`, leaving any file at :attr:`path` alone).
             error: what cut it short, if anything.
 
         Returns:
             The final path. Closing twice is harmless.
         """
         if self._closed:
-            return self.path
+            return self.final_path
         self._closed = True
         try:
             self._writer.flush()
@@ -231,10 +248,21 @@ class EpisodeRecorder:
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
-        finally:
+        except BaseException:
             self._file.close()
-        os.replace(self.tmp_path, self.path)
-        return self.path
+            with contextlib.suppress(OSError):
+                os.unlink(self.tmp_path)
+            raise
+        self._file.close()
+        self.final_path = self.path if status in COMPLETE_STATUSES else self.partial_path
+        os.replace(self.tmp_path, self.final_path)
+        return self.final_path
+
+
+def partial_path(path: Path) -> Path:
+    """The name of a cut-short recording of ``path``: ``episode.mcap`` -> ``episode.partial.mcap``."""
+    path = Path(path)
+    return path.with_name(path.stem + PARTIAL_SUFFIX + path.suffix)
 
 
 @dataclasses.dataclass
@@ -275,20 +303,26 @@ def find_episode(path: Path) -> Path:
     """Resolve PATH given on the command line to an episode file.
 
     Args:
-        path: an ``episode.mcap`` (any ``.mcap`` file, or a leftover ``.mcap.tmp``), or a run
-            directory holding ``episode.mcap`` (or, after a killed run, only ``episode.mcap.tmp``).
+        path: an episode file (``.mcap``, or a temporary ``.tmp`` left by a killed run), or a run
+            directory holding ``episode.mcap`` — or, failing that, ``episode.partial.mcap`` or a
+            temporary recording (a run that was cut short or killed).
 
     Raises:
         UsageError: when ``path`` is neither.
     """
     path = Path(path)
     if path.is_dir():
-        for name in (EPISODE_FILE, EPISODE_FILE + TMP_SUFFIX):
+        for name in (EPISODE_FILE, partial_path(Path(EPISODE_FILE)).name, EPISODE_FILE + TMP_SUFFIX):
             if (path / name).is_file():
                 return path / name
+        temps = sorted(path.glob(f".{EPISODE_FILE}.*{TMP_SUFFIX}"))
+        if temps:
+            return temps[-1]
         raise UsageError(f"{path} holds no {EPISODE_FILE}; pass an episode.mcap or a run directory holding one")
-    if path.is_file() and (path.suffix == ".mcap" or path.name.endswith(".mcap" + TMP_SUFFIX)):
+    if path.is_file() and (path.suffix == ".mcap" or path.name.endswith(TMP_SUFFIX)):
         return path
+    if not path.exists():
+        raise UsageError(f"no such file or directory: {path}; pass an episode.mcap or a run directory holding one")
     raise UsageError(f"{path} is not an episode.mcap or a run directory holding one")
 
 

@@ -26,11 +26,10 @@ Every random draw comes from ``seed``: parameters are re-initialised under ``tor
 inside ``torch.random.fork_rng`` (the global RNG is left untouched) and batches are shuffled by a
 ``torch.Generator`` seeded with it, so the same seed gives identical weights.
 
-Cache: :func:`train_and_save` writes ``<results>/models/<task>/<method>/seed<k>/`` (checkpoint plus
-``train.json``) and reuses it only when the stored ``model``, ``train`` and ``data`` config sections
-equal the requested ones. Otherwise it retrains and replaces the folder's files, each atomically
-(temporary file + ``os.replace``; ``train.json`` is written last, so a folder without it is
-incomplete and is retrained). The previous ``train.json`` is kept as ``train.previous.json``.
+Cache: :func:`ensure_trained` keeps one entry per data + model + train configuration and seed,
+``<results>/models/<task>/<method>/<hash>/seed<k>/`` (checkpoint plus ``train.json``;
+:func:`linn_bench.paths.model_dir`), trains under a file lock, writes a new entry into a temporary
+folder that is swapped in whole, and rebuilds an entry that is damaged.
 """
 
 from __future__ import annotations
@@ -38,7 +37,7 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -47,8 +46,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from linn_bench.fileio import jsonable
-from linn_bench import checkpoint
+from linn_bench import checkpoint, paths
+from linn_bench.fileio import file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
 from linn_bench.data.dataset import Dataset
 from linn_bench.errors import UsageError
 from linn_bench.models.base import DynamicsModel
@@ -244,9 +243,9 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
 # The cache under results/models
 
 
-def model_dir(task: str, method: str, seed: int, results_dir: str | Path) -> Path:
-    """``<results_dir>/models/<task>/<method>/seed<k>``."""
-    return Path(results_dir) / "models" / task / method / f"seed{int(seed)}"
+def model_dir(task: str, method: str, seed: int, results_dir: str | Path, config: dict) -> Path:
+    """``<results_dir>/models/<task>/<method>/<hash of data+model+train>/seed<k>`` (:func:`paths.model_dir`)."""
+    return paths.model_dir(Path(results_dir), task, method, seed, config)
 
 
 def _sections(config: dict) -> dict[str, Any]:
@@ -257,58 +256,113 @@ def _sections(config: dict) -> dict[str, Any]:
     return json.loads(json.dumps({k: config[k] for k in ("model", "train", "data")}, sort_keys=True))
 
 
+def _warn(message: str) -> None:
+    print(f"linn-bench: warning: {message}", file=sys.stderr, flush=True)
+
+
+def _load_entry(folder: Path, task: str, model_method: str, sections: dict,
+                report: bool) -> tuple[DynamicsModel, dict] | None:
+    """The model cached in ``folder``, or None when there is none or it is damaged (reported when ``report``)."""
+    if not folder.exists():
+        return None
+    try:
+        try:
+            train_json = json.loads((folder / "train.json").read_text())
+        except FileNotFoundError:
+            raise UsageError(f"model cache {folder} is incomplete (no train.json)") from None
+        except (OSError, ValueError) as err:
+            raise UsageError(f"model cache {folder}/train.json is unreadable ({type(err).__name__})") from None
+        if not isinstance(train_json, dict) or train_json.get("config") != sections:
+            raise UsageError(f"model cache {folder}/train.json does not match its configuration")
+        model = checkpoint.load(folder, method=model_method, task=task)
+    except UsageError as err:
+        if report:
+            _warn(f"damaged model cache: {err}; training again")
+        return None
+    return model, train_json
+
+
 def load_trained(task: str, method: str, seed: int, config: dict,
                  results_dir: str | Path) -> tuple[DynamicsModel, dict] | None:
-    """The cached model of ``method`` for this run, or None when there is none for this config.
+    """The cached model of ``method`` for this configuration, or None when there is none (or it is damaged).
 
     ``method`` may be one that reuses another's model (``linn-offline`` -> ``linn``).
-
-    Raises:
-        UsageError: when the cached files match the config but the checkpoint is damaged.
     """
     from linn_bench.methods import get_method
 
     model_method = get_method(method).model_method
-    folder = model_dir(task, model_method, seed, results_dir)
-    try:
-        train_json = json.loads((folder / "train.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if train_json.get("config") != _sections(config):
-        return None
-    model = checkpoint.load(folder, method=model_method, task=task)
-    return model, train_json
+    folder = model_dir(task, model_method, seed, results_dir, config)
+    return _load_entry(folder, task, model_method, _sections(config), report=False)
 
 
-def train_and_save(task: str, method: str, seed: int, config: dict, results_dir: str | Path,
-                   progress: bool = True) -> tuple[DynamicsModel, dict]:
-    """Train ``method``'s model for ``task`` (or reuse the cached one) and save it with train.json.
+def ensure_trained(task: str, method: str, seed: int, cfg: dict, results_dir: str | Path,
+                   progress: bool = True) -> tuple[DynamicsModel, dict, bool]:
+    """The trained model of ``method`` for this configuration: reused from the cache, or trained now.
+
+    The cache holds one entry per data + model + train configuration and seed
+    (:func:`linn_bench.paths.model_dir`). Training happens under a file lock beside the entry, and the
+    cache is looked at again once the lock is held, so two processes never train the same model at
+    once and the second reuses the first's. A damaged entry (checkpoint truncated or corrupted,
+    ``train.json`` missing, unreadable or not matching) is reported in one line on stderr and rebuilt.
+    A new entry is written into a temporary folder and swapped in whole.
 
     Args:
         task: the arm.
         method: a learned method (``linn-offline`` trains / reuses ``linn``).
         seed: run seed (dataset and training).
-        config: the run's resolved config; ``config["model"]``, ``["train"]`` and ``["data"]`` are used.
+        cfg: the run's resolved config; ``cfg["model"]``, ``["train"]`` and ``["data"]`` are used.
         results_dir: root of the results tree.
-        progress: progress bars on stderr.
+        progress: progress output on stderr.
 
     Returns:
-        The model (eval mode) and the train.json dict: ``task``, ``method``, ``seed``, ``config``
-        (model / train / data), ``timing`` (``train_s``, ``seconds_per_epoch``, ``metrics_s``),
-        ``training`` (solver, epochs, losses) and ``metrics`` (:mod:`linn_bench.metrics` on the test part).
+        ``(model, train_json, reused)``: the model (eval mode), the train.json dict (``task``,
+        ``method``, ``seed``, ``config`` (model / train / data), ``timing``, ``training``, ``metrics``)
+        and whether it came from the cache.
     """
-    from linn_bench import metrics
-    from linn_bench.data import get_dataset
     from linn_bench.methods import get_method
 
     m = get_method(method)
     if not m.learned:
         raise UsageError(f"method {method!r} has no learned model to train")
-    cached = load_trained(task, method, seed, config, results_dir)
-    if cached is not None:
-        return cached
-    sections = _sections(config)
-    dataset = get_dataset(task, config["data"], seed, Path(results_dir), progress=progress)
+    sections = _sections(cfg)
+    folder = model_dir(task, m.model_method, seed, results_dir, cfg)
+    found = _load_entry(folder, task, m.model_method, sections, report=False)
+    if found is not None:
+        return (*found, True)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(lock_path(folder)):
+        found = _load_entry(folder, task, m.model_method, sections, report=True)
+        if found is not None:
+            return (*found, True)
+        remove_stale_temps(folder.parent)
+        if progress:
+            print(f"training {m.model_method} on {task} (seed {seed}) ...", file=sys.stderr, flush=True)
+        model, train_json = _train(task, m, seed, cfg, sections, Path(results_dir), progress)
+        tmp = temp_path(folder)
+        try:
+            checkpoint.save(model, tmp, method=m.model_method, task=task, extra={"seed": int(seed)})
+            checkpoint.write_json(tmp / "train.json", jsonable(train_json))
+            replace_dir(tmp, folder)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return model, train_json, False
+
+
+def train_and_save(task: str, method: str, seed: int, config: dict, results_dir: str | Path,
+                   progress: bool = True) -> tuple[DynamicsModel, dict]:
+    """:func:`ensure_trained` without the ``reused`` flag."""
+    model, train_json, _ = ensure_trained(task, method, seed, config, results_dir, progress)
+    return model, train_json
+
+
+def _train(task: str, m, seed: int, config: dict, sections: dict, results_dir: Path,
+           progress: bool) -> tuple[DynamicsModel, dict]:
+    """Collect (or reuse) the dataset, fit the model and score it; nothing is written but the dataset."""
+    from linn_bench import metrics
+    from linn_bench.data import get_dataset
+
+    dataset = get_dataset(task, config["data"], seed, results_dir, progress=progress)
     model = m.build_model(task, dataset.n_joints, config["model"])
     fit_info = fit(model, dataset, config["train"], seed, progress=progress)
     t0 = time.perf_counter()
@@ -319,6 +373,7 @@ def train_and_save(task: str, method: str, seed: int, config: dict, results_dir:
     metrics_s = time.perf_counter() - t0
     train_json = {
         "task": task, "method": m.model_method, "seed": int(seed), "config": sections,
+        "config_hash": paths.model_key(config),
         "n_joints": dataset.n_joints, "n_test": test.n_samples,
         "training": {k: fit_info[k] for k in ("solver", "epochs", "n_train", "n_val", "train_loss",
                                               "best_val_loss", "stopped_early")},
@@ -327,13 +382,6 @@ def train_and_save(task: str, method: str, seed: int, config: dict, results_dir:
         "metrics": id_metrics,
         "versions": checkpoint.versions(),
     }
-    folder = model_dir(task, m.model_method, seed, results_dir)
-    folder.mkdir(parents=True, exist_ok=True)
-    previous = folder / "train.json"
-    if previous.exists():
-        os.replace(previous, folder / "train.previous.json")
-    checkpoint.save(model, folder, method=m.model_method, task=task, extra={"seed": int(seed)})
-    checkpoint.write_json(folder / "train.json", jsonable(train_json))
     return model, train_json
 
 

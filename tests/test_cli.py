@@ -34,7 +34,7 @@ def test_list_names_tasks_and_methods(capsys):
         (["run", "two_joint", "--method", "pd", "--set", "plant.payload_kg=-2"], "payload_kg must be"),
         (["run", "two_joint", "--method", "pd", "--set", "data.preset=chirp"], "choose from: paper, workspace"),
         (["run", "two_joint", "--method", "pd", "--set", "noequals"], "KEY=VALUE"),
-        (["run", "two_joint", "--method", "pd", "--duration", "-3"], "positive number"),
+        (["run", "two_joint", "--method", "pd", "--duration", "-3"], "episode.duration (--duration) must be"),
         (["collect", "two_joint", "--seed", "x"], "--seed takes a whole number"),
         (["config", "two_joint", "--method", "linn", "--set", "control.leak=\"sideways\""], "control.leak must be one of"),
     ],

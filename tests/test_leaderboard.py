@@ -54,7 +54,7 @@ def _rows(csv_path: Path) -> dict[tuple[str, str], dict[str, str]]:
 
 
 def test_mean_std_exclude_diverged(results: Path) -> None:
-    md, table = write_leaderboard(results, "linn-bench leaderboard")
+    md, table = write_leaderboard(results, "linn-bench leaderboard", every=True)
     assert md == results / "LEADERBOARD.md" and table == results / "leaderboard.csv"
     rows = _rows(table)
     linn = rows[("two_joint", "linn")]
@@ -70,7 +70,7 @@ def test_mean_std_exclude_diverged(results: Path) -> None:
 
 
 def test_nulls_and_single_seeds(results: Path) -> None:
-    md, table = write_leaderboard(results, "linn-bench leaderboard")
+    md, table = write_leaderboard(results, "linn-bench leaderboard", every=True)
     rows = _rows(table)
     pd = rows[("two_joint", "pd")]
     assert pd["bfr_qd_sim_j1_mean"] == "" and pd["train_s_mean"] == "" and pd["train_s_n"] == "0"
@@ -93,9 +93,59 @@ def test_no_results_is_usage_error(tmp_path: Path) -> None:
         write_leaderboard(tmp_path, "linn-bench leaderboard")
 
 
-def test_broken_result_is_usage_error(tmp_path: Path) -> None:
+def test_broken_result_is_skipped_with_one_warning(tmp_path: Path, capsys) -> None:
     folder = tmp_path / "runs" / "two_joint" / "linn" / "seed0"
     folder.mkdir(parents=True)
     (folder / "result.json").write_text("{not json")
-    with pytest.raises(UsageError, match="result.json"):
+    with pytest.raises(UsageError, match="none of the 1 result files"):
         write_leaderboard(tmp_path, "linn-bench leaderboard")
+    assert capsys.readouterr().err.count("skipping") == 1
+    _put(tmp_path, _result("two_joint", "pd", 0, rmse=[0.05, 0.07]))
+    write_leaderboard(tmp_path, "linn-bench leaderboard", every=True)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "skipping" in err[0] and "linn/seed0/result.json" in err[0]
+    assert set(_rows(tmp_path / "leaderboard.csv")) == {("two_joint", "pd")}
+
+
+def _put_new(root: Path, result: dict, chash: str) -> None:
+    folder = root / "runs" / result["task"] / result["method"] / chash / f"seed{result['seed']}"
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(json.dumps({**result, "config_hash": chash}))
+
+
+def test_configurations_are_never_averaged_and_the_default_view_shows_the_defaults(tmp_path: Path) -> None:
+    from linn_bench import config, paths
+
+    default = paths.config_hash(config.resolve("two_joint", "linn"))
+    for seed, rmse in enumerate((0.001, 0.003)):
+        _put_new(tmp_path, _result("two_joint", "linn", seed, rmse=[rmse, rmse]), default)
+    for seed in range(2):
+        _put_new(tmp_path, _result("two_joint", "linn", seed, rmse=[0.5, 0.5]), "0123456789")
+    # the earlier layout, with a stored config equal to the default: the same group
+    old = _result("two_joint", "linn", 2, rmse=[0.002, 0.002])
+    old["config"] = config.resolve("two_joint", "linn")
+    _put(tmp_path, old)
+    md, table = write_leaderboard(tmp_path, "linn-bench leaderboard")
+    rows = list(csv.DictReader(open(table)))
+    assert len(rows) == 1 and rows[0]["config_hash"] == default and rows[0]["n_seeds"] == "3"
+    assert float(rows[0]["tracking_rmse_final_j1_mean"]) == pytest.approx(0.002)
+    text = md.read_text()
+    assert default in text and "Not shown: 1 other configuration" in text
+    _, table = write_leaderboard(tmp_path, "linn-bench leaderboard --all", every=True)
+    rows = {r["config_hash"]: r for r in csv.DictReader(open(table))}
+    assert set(rows) == {default, "0123456789"}
+    assert float(rows["0123456789"]["tracking_rmse_final_j1_mean"]) == pytest.approx(0.5)
+    _, table = write_leaderboard(tmp_path, "x", config="0123456789")
+    assert [r["config_hash"] for r in csv.DictReader(open(table))] == ["0123456789"]
+    with pytest.raises(UsageError, match="no result files of configuration"):
+        write_leaderboard(tmp_path, "x", config="fedcba9876")
+
+
+def test_seed_independent_methods_show_one_value(tmp_path: Path) -> None:
+    for seed in range(3):
+        _put(tmp_path, _result("two_joint", "pd", seed, rmse=[0.05, 0.07], train_s=None, us=2.0 + seed))
+    md, table = write_leaderboard(tmp_path, "x", every=True)
+    line = next(l for l in md.read_text().splitlines() if l.startswith("| two_joint | pd "))
+    assert "3, seed-independent" in line and "0.05 / 0.07 |" in line and "± 0 " not in line
+    assert "3 ± 1" in line  # timing still varies from run to run and keeps its spread
+    assert next(csv.DictReader(open(table)))["seed_independent"] == "True"

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from linn_bench.errors import UsageError
-from linn_bench.recording import EpisodeRecorder, package_versions, read_episode
+from linn_bench.recording import find_episode, EpisodeRecorder, package_versions, read_episode
 
 DT = 0.01
 
@@ -36,7 +36,7 @@ def _write(path: Path, steps: int = 300, flush_every: int = 100) -> dict[str, np
 def test_round_trip_values_and_timestamps(tmp_path: Path) -> None:
     path = tmp_path / "episode.mcap"
     ref = _write(path)
-    assert path.is_file() and not (tmp_path / "episode.mcap.tmp").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["episode.mcap"]  # no temporary left
     ep = read_episode(path)
     assert ep.complete and ep.end is not None and ep.end["status"] == "complete"
     js = ep.channel("/joint_state")
@@ -119,20 +119,26 @@ def test_killed_writer_leaves_readable_tmp_file(tmp_path: Path) -> None:
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
-    tmp = tmp_path / "episode.mcap.tmp"
-    assert tmp.is_file() and not path.exists()
+    temps = list(tmp_path.glob(".episode.mcap.*.tmp"))
+    assert len(temps) == 1 and str(proc.pid) in temps[0].name and not path.exists()
+    tmp = temps[0]
+    assert find_episode(tmp_path) == tmp
     with pytest.warns(UserWarning, match="recovered 90 messages"):
         ep = read_episode(tmp)
     np.testing.assert_array_equal(ep.channel("/joint_state")["q"][:, 0], np.arange(90.0))
 
 
-def test_exception_still_finishes_and_renames(tmp_path: Path) -> None:
+def test_exception_still_finishes_and_keeps_it_as_partial(tmp_path: Path) -> None:
     path = tmp_path / "episode.mcap"
+    _write(path)
+    before = path.read_bytes()
     with pytest.raises(RuntimeError):
         with EpisodeRecorder(path, {"task": "two_joint"}) as rec:
             rec.record("/joint_state", 0.0, {"q": [1.0, 2.0]})
             raise RuntimeError("plant diverged")
-    ep = read_episode(path)
+    assert path.read_bytes() == before  # the complete recording is not replaced by the cut-short one
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["episode.mcap", "episode.partial.mcap"]
+    ep = read_episode(tmp_path / "episode.partial.mcap")
     assert ep.complete and ep.end is not None
     assert ep.end["status"] == "exception" and "plant diverged" in ep.end["error"]
 

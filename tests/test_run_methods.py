@@ -25,7 +25,7 @@ def test_every_method_runs_and_writes_its_files(task, method, session_results):
         overrides.update({"train.epochs": 2})  # a short fit: this test is about the plumbing
     result = experiment.run(task, method, 0, overrides, results_dir=session_results, progress=False)
     n = tasks.DOMAINS[task].N_JOINTS
-    out = experiment.run_dir(session_results, task, method, 0)
+    out = session_results / result["run_dir"]
     on_disk = json.loads((out / "result.json").read_text())
     assert on_disk["status"] in ("ok", "diverged") and on_disk["method"] == method and on_disk["task"] == task
     for key in PER_JOINT:

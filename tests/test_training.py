@@ -72,7 +72,7 @@ def test_bad_train_config(cfg: dict, match: str) -> None:
 
 
 def test_train_and_save_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Writes results/models/<task>/<method>/seed<k>/, reuses it for the same config, retrains otherwise."""
+    """Writes results/models/<task>/<method>/<hash>/seed<k>/, reuses it for the same config, adds an entry otherwise."""
     calls = []
 
     def fake_get_dataset(task, data_config, seed, results_dir, progress=True):
@@ -85,19 +85,24 @@ def test_train_and_save_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     config = {"model": {"variant": "linear", "features": "augmented"}, "train": {"solver": "lstsq"},
               "data": {"preset": "paper"}, "control": {"ignored": 1}}
     model, info = training.train_and_save("two_joint", "linn-aug", 3, config, tmp_path, progress=False)
-    folder = tmp_path / "models" / "two_joint" / "linn-aug" / "seed3"
+    from linn_bench import paths
+
+    folder = tmp_path / "models" / "two_joint" / "linn-aug" / paths.model_key(config) / "seed3"
     stored = json.loads((folder / "train.json").read_text())
     assert stored["config"] == {k: config[k] for k in ("model", "train", "data")}
     assert {"metrics", "timing"} <= set(stored) and stored["metrics"]["test_tau_mse"][0] < 1e-12
     assert (folder / "model.safetensors").is_file()
     again, info2 = training.load_trained("two_joint", "linn-aug", 3, config, tmp_path)
     assert info2 == stored and len(calls) == 1
-    training.train_and_save("two_joint", "linn-aug", 3, config, tmp_path, progress=False)
+    assert training.ensure_trained("two_joint", "linn-aug", 3, config, tmp_path, progress=False)[2] is True
     assert len(calls) == 1  # cached
     changed = {**config, "train": {"solver": "adam", "epochs": 2}}
     assert training.load_trained("two_joint", "linn-aug", 3, changed, tmp_path) is None
-    training.train_and_save("two_joint", "linn-aug", 3, changed, tmp_path, progress=False)
-    assert len(calls) == 2 and (folder / "train.previous.json").is_file()
+    assert training.ensure_trained("two_joint", "linn-aug", 3, changed, tmp_path, progress=False)[2] is False
+    assert len(calls) == 2
+    # one entry per configuration: switching back reuses the first, without training again
+    assert training.ensure_trained("two_joint", "linn-aug", 3, config, tmp_path, progress=False)[2] is True
+    assert len(calls) == 2 and (folder / "train.json").is_file()
     table = training.format_train_table(info)
     assert "test_tau_mse" in table and "joint 2" in table and "timing.train_s" in table
 

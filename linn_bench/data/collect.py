@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
-import json
 import sys
 import time
 from pathlib import Path
@@ -14,9 +12,10 @@ import tasks
 from linn_bench.data.dataset import Dataset
 from linn_bench.data.presets import default_data_config, plan_episodes
 from linn_bench.errors import UsageError
-from linn_bench.fileio import package_versions
+from linn_bench import paths
+from linn_bench.fileio import file_lock, lock_path, package_versions, remove_stale_temps
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = paths.DATASET_FORMAT
 
 
 def resolve_data_config(task: str, data_config: dict | None) -> dict:
@@ -35,19 +34,45 @@ def resolve_data_config(task: str, data_config: dict | None) -> dict:
 
 
 def config_hash(task: str, cfg: dict, seed: int) -> str:
-    """Short stable hash of what determines a dataset."""
-    blob = json.dumps({"task": task, "cfg": cfg, "seed": seed, "format": FORMAT_VERSION}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+    """Short stable hash of what determines a dataset (:func:`linn_bench.paths.dataset_key`)."""
+    return paths.dataset_key(task, cfg, seed)
 
 
 def dataset_path(task: str, cfg: dict, seed: int, results_dir: Path) -> Path:
-    """Where the cached dataset of this configuration lives."""
-    return Path(results_dir) / "datasets" / task / f"{cfg['preset']}-seed{seed}-{config_hash(task, cfg, seed)}.npz"
+    """Where the cached dataset of this configuration lives (:func:`linn_bench.paths.dataset_path`)."""
+    return paths.dataset_path(results_dir, task, cfg, seed)
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr."""
+    print(f"linn-bench: warning: {message}", file=sys.stderr, flush=True)
+
+
+def load_cached(task: str, cfg: dict, seed: int, path: Path) -> Dataset | None:
+    """The dataset cached at ``path``, None when there is none; a damaged one is reported and removed."""
+    if not path.is_file() and not path.with_suffix(".json").is_file():
+        return None
+    try:
+        dataset = Dataset.load(path)
+        if dataset.meta.get("config") != cfg or dataset.meta.get("task") != task or dataset.meta.get("seed") != seed:
+            raise ValueError(f"cannot read dataset {path}: its metadata does not match its configuration")
+    except ValueError as err:
+        reason = str(err).replace("\n", " ")
+        warn(f"damaged dataset cache ({reason}); collecting it again")
+        for stale in (path, path.with_suffix(".json")):
+            stale.unlink(missing_ok=True)
+        return None
+    return dataset
 
 
 def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Path, progress: bool = True,
                 record: bool = True) -> Dataset:
     """Return the dataset of this configuration, collecting it only when the cache lacks it.
+
+    Two processes that need the same dataset at once do not both collect it: the cache entry is
+    guarded by a file lock beside it, and the cache is looked at again once the lock is held. A
+    damaged entry (unreadable ``.npz``, bad CRC, metadata missing or not matching) is reported in
+    one line on stderr and collected again.
 
     Args:
         task: ``two_joint`` or ``three_joint``.
@@ -59,15 +84,19 @@ def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Pat
     """
     cfg = resolve_data_config(task, data_config)
     path = dataset_path(task, cfg, seed, results_dir)
-    if path.is_file() and path.with_suffix(".json").is_file():
-        try:
-            return Dataset.load(path)
-        except ValueError:
-            pass  # damaged cache: collect again
-    if progress:
-        print(f"collecting {task} dataset ({cfg['preset']} preset, seed {seed}) ...", file=sys.stderr, flush=True)
-    dataset = collect(task, cfg, seed, mcap_dir=path.parent / path.stem if record else None)
-    dataset.save(path)
+    dataset = load_cached(task, cfg, seed, path)
+    if dataset is not None:
+        return dataset
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(lock_path(path)):
+        dataset = load_cached(task, cfg, seed, path)  # another process may have collected it meanwhile
+        if dataset is not None:
+            return dataset
+        remove_stale_temps(path.parent)
+        if progress:
+            print(f"collecting {task} dataset ({cfg['preset']} preset, seed {seed}) ...", file=sys.stderr, flush=True)
+        dataset = collect(task, cfg, seed, mcap_dir=path.parent / path.stem if record else None)
+        dataset.save(path)
     return dataset
 
 

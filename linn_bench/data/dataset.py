@@ -93,17 +93,44 @@ class Dataset:
 
     @classmethod
     def load(cls, path: str | Path) -> "Dataset":
-        """Read a dataset written by :meth:`save`.
+        """Read a dataset written by :meth:`save`, checking that it is whole.
 
         Raises:
-            ValueError: when the file is not a linn-bench dataset or is damaged.
+            ValueError: when the file is not a linn-bench dataset or is damaged (unreadable or
+                truncated ``.npz``, a bad CRC, arrays of mismatched lengths, metadata that is not JSON
+                or lacks ``split``, a split outside the data).
         """
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as npz:
-                arrays = {f: npz[f] for f in ARRAY_FIELDS}
+                arrays = {f: np.asarray(npz[f]) for f in ARRAY_FIELDS}
             meta = json.loads(path.with_suffix(".json").read_text())
-        except (OSError, KeyError, ValueError, json.JSONDecodeError) as err:
-            raise ValueError(f"cannot read dataset {path}: {err}") from err
+        except Exception as err:  # zipfile.BadZipFile, zlib.error, EOFError, OSError, KeyError, ValueError, ...
+            raise ValueError(f"cannot read dataset {path}: {type(err).__name__}: {err}") from err
+        problem = _check(arrays, meta)
+        if problem:
+            raise ValueError(f"cannot read dataset {path}: {problem}")
         split = meta.pop("split")
-        return cls(**arrays, split=split, meta=meta)
+        return cls(**arrays, split={k: [int(a), int(b)] for k, (a, b) in split.items()}, meta=meta)
+
+
+def _check(arrays: dict[str, np.ndarray], meta: Any) -> str:
+    """What is wrong with loaded arrays and metadata, or "" when they form a dataset."""
+    if not isinstance(meta, dict):
+        return "its metadata is not a JSON object"
+    n = arrays["q"].shape[0] if arrays["q"].ndim == 2 else -1
+    if n < 0:
+        return "array q is not (N, n_joints)"
+    for f in ARRAY_FIELDS:
+        if arrays[f].shape[:1] != (n,) or not np.issubdtype(arrays[f].dtype, np.number):
+            return f"array {f} has shape {arrays[f].shape}, expected {n} rows of numbers"
+        if f not in ("t", "segment") and arrays[f].shape != arrays["q"].shape:
+            return f"array {f} has shape {arrays[f].shape}, expected {arrays['q'].shape}"
+    split = meta.get("split")
+    if not isinstance(split, dict) or not split:
+        return "its metadata has no split"
+    for name, rows in split.items():
+        if (not isinstance(rows, list) or len(rows) != 2 or not all(isinstance(r, int) for r in rows)
+                or not 0 <= rows[0] <= rows[1] <= n):
+            return f"split {name!r} = {rows!r} is not a row range within 0..{n}"
+    return ""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import tomllib
 from functools import cache
 from importlib import resources
@@ -66,16 +67,20 @@ def task_defaults(task: str) -> dict:
     }
 
 
-def resolve(task: str, method: str, overrides: dict[str, Any] | None = None) -> dict:
-    """The full configuration of a run of ``method`` on ``task``.
+def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, build_model: bool = True) -> dict:
+    """The full configuration of a run of ``method`` on ``task``, checked whole (see :func:`validate`).
 
     Args:
         task: a registered arm.
         method: a registered method.
         overrides: dotted keys to values, as given by ``--set``.
+        build_model: also build the (untrained) model from the ``model`` section, so that every
+            model option is checked by the builder that will use it. Only the leaderboard, which
+            resolves the defaults, turns it off.
 
     Raises:
-        UsageError: for an unknown task, method or key, or a value of the wrong type.
+        UsageError: for an unknown task, method or key, or a value of the wrong type or out of range,
+            naming the key and what is allowed.
     """
     if task not in tasks.DOMAINS:
         raise UsageError(f"unknown task {task!r}; choose from: {', '.join(tasks.DOMAINS)}")
@@ -93,29 +98,233 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None) -> 
     for key, value in overrides.items():
         _set(cfg, key, value, n)
     cfg["data"] = resolve_data_config(task, cfg["data"])
-    _check_episode(cfg["episode"])
-    _check_plant(cfg["plant"])
-    if cfg["control"]["leak"] not in LEAK_MODES:
-        raise UsageError(f"control.leak must be one of: {', '.join(LEAK_MODES)}; got {cfg['control']['leak']!r}")
+    validate(task, method, cfg, build_model=build_model)
     return cfg
 
 
+#: The longest episode a run accepts (s).
 MAX_DURATION = 600.0
+#: Sane bounds on the controller's settings: (low, high, low included). A gain outside them is a typo
+#: (or an overflow waiting to happen, e.g. kappa = 1e300 in the update law's leak).
+CONTROL_RANGES: dict[str, tuple[float, float, bool]] = {
+    "Lambda": (0.0, 1e4, False), "Kv": (0.0, 1e6, False), "eps_N": (0.0, 1e6, True),
+    "gamma": (0.0, 1e3, False), "f": (0.0, 1e6, True), "kappa": (0.0, 1e3, True),
+    "normalize_mu": (0.0, 1e6, True),
+}
+#: Model options that are sizes, with their least value; lists of sizes are layer widths (each >= 1).
+MODEL_SIZES = {"width": 1, "depth": 1, "V": 1, "hidden": 1, "base_hidden": 1, "cg_hidden": 1}
+#: Model options that are real numbers: (low, high, low included).
+MODEL_RANGES: dict[str, tuple[float, float, bool]] = {
+    "diagonal_epsilon": (0.0, 1e3, False), "diagonal_shift": (-1e3, 1e3, True), "damping": (0.0, 1e3, True),
+    "diag_min": (0.0, 1e3, True),
+}
+#: Largest control period accepted (s); ``control.period`` must be a multiple of the physics step.
+MAX_CONTROL_PERIOD = 1.0
 
 
-def _check_episode(episode: dict) -> None:
-    d = episode["duration"]
-    if not (isinstance(d, (int, float)) and not isinstance(d, bool) and np.isfinite(d)
-            and tasks.CONTROL_PERIOD <= d <= MAX_DURATION):
-        raise UsageError(f"episode.duration (--duration) must be a number of seconds in "
-                         f"[{tasks.CONTROL_PERIOD:g}, {MAX_DURATION:g}] (one control step to {MAX_DURATION:g} s), got {d!r}")
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _show(value: Any) -> str:
+    try:
+        return json.dumps(value)
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def _interval(lo: float, hi: float, lo_closed: bool) -> str:
+    return f"{'[' if lo_closed else '('}{lo:g}, {hi:g}]"
+
+
+def check_range(key: str, value: Any, lo: float, hi: float, lo_closed: bool = True, integer: bool = False) -> None:
+    """``value`` must be a finite number (an integer if ``integer``) in the interval.
+
+    Raises:
+        UsageError: naming ``key`` and the interval.
+    """
+    ok = (_is_num(value) and math.isfinite(value) and (not integer or isinstance(value, int))
+          and (value >= lo if lo_closed else value > lo) and value <= hi)
+    if not ok:
+        kind = "an integer" if integer else "a finite number"
+        raise UsageError(f"{key} must be {kind} in {_interval(lo, hi, lo_closed)}, got {_show(value)}")
+
+
+def check_joints(key: str, value: Any, n: int, lo: float = -math.inf, hi: float = math.inf,
+                 lo_closed: bool = True) -> None:
+    """``value`` must be a list of ``n`` finite numbers, each in the interval.
+
+    Raises:
+        UsageError: naming ``key``, the length and the interval.
+    """
+    ok = (isinstance(value, list) and len(value) == n
+          and all(_is_num(v) and math.isfinite(v) and (v >= lo if lo_closed else v > lo) and v <= hi for v in value))
+    if not ok:
+        where = "" if (lo, hi) == (-math.inf, math.inf) else f", each in {_interval(lo, hi, lo_closed)}"
+        raise UsageError(f"{key} must be a list of {n} finite numbers (one per joint){where}, got {_show(value)}")
+
+
+def _check_finite(node: Any, key: str) -> None:
+    """Every number anywhere in ``node`` must be finite (NaN and infinities are refused)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _check_finite(v, f"{key}.{k}" if key else k)
+    elif isinstance(node, list):
+        if any(_is_num(v) and not math.isfinite(v) for v in _flat(node)):
+            raise UsageError(f"{key} must hold finite numbers (NaN and infinities are not allowed), got {_show(node)}")
+    elif _is_num(node) and not math.isfinite(node):
+        raise UsageError(f"{key} must be finite (NaN and infinities are not allowed), got {_show(node)}")
 
 
 def _check_plant(plant: dict) -> None:
+    for key in ("payload_kg", "mass_scale", "friction_scale"):
+        if not _is_num(plant.get(key)):
+            raise UsageError(f"plant.{key} must be a number, got {_show(plant.get(key))}")
     try:
         tasks.PlantPerturbation(**plant)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    check_range("plant.payload_kg", plant["payload_kg"], 0.0, 1e3)
+    check_range("plant.mass_scale", plant["mass_scale"], 0.0, 1e3, lo_closed=False)
+    check_range("plant.friction_scale", plant["friction_scale"], 0.0, 1e3)
+
+
+def control_period(cfg: dict) -> float:
+    """The run's control period: ``control.period`` when the configuration has it, else the task constant."""
+    return float(cfg.get("control", {}).get("period", tasks.CONTROL_PERIOD))
+
+
+def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> None:
+    """Check a resolved configuration whole, before any data is collected or any model trained.
+
+    Every number must be finite; per-joint values have one entry per joint; ranges: see
+    :data:`CONTROL_RANGES`, :data:`MAX_DURATION` and the data checks of
+    :func:`linn_bench.data.collect.check_data_config`. The ``model`` and ``train`` sections are
+    checked by building the model and resolving the train options; ``control.adapt = true`` needs a
+    model that adapts online.
+
+    Raises:
+        UsageError: one line naming the key and what is allowed.
+    """
+    n = tasks.DOMAINS[task].N_JOINTS
+    _check_finite(cfg, "")
+    for key in sorted(PER_JOINT):
+        section, leaf = key.split(".")
+        if leaf in cfg[section]:
+            check_joints(key, cfg[section][leaf], n)
+    _check_control(cfg["control"], n)
+    _check_episode(cfg["episode"], control_period(cfg))
+    _check_plant(cfg["plant"])
+    _check_reference(cfg)
+    if build_model:
+        _check_model(task, method, cfg, n)
+
+
+def _check_episode(episode: dict, period: float) -> None:
+    d = episode["duration"]
+    if not (_is_num(d) and math.isfinite(d) and period - 1e-12 <= d <= MAX_DURATION):
+        raise UsageError(f"episode.duration (--duration) must be a number of seconds in [{period:g}, {MAX_DURATION:g}] "
+                         f"(one control step to {MAX_DURATION:g} s), got {_show(d)}")
+    check_range("episode.q_bound", episode["q_bound"], 0.0, 1e3, lo_closed=False)
+    check_range("episode.sim_window_s", episode["sim_window_s"], 0.0, MAX_DURATION, lo_closed=False)
+    if not isinstance(episode.get("record"), bool):
+        raise UsageError(f"episode.record must be true or false, got {_show(episode.get('record'))}")
+
+
+def _check_control(control: dict, n: int) -> None:
+    for key, (lo, hi, closed) in CONTROL_RANGES.items():
+        if key not in control:
+            continue
+        if key in ("Lambda", "Kv", "eps_N"):
+            check_joints(f"control.{key}", control[key], n, lo, hi, closed)
+        else:
+            check_range(f"control.{key}", control[key], lo, hi, closed)
+    for key in ("robust", "adapt"):
+        if not isinstance(control.get(key), bool):
+            raise UsageError(f"control.{key} must be true or false, got {_show(control.get(key))}")
+    if control["leak"] not in LEAK_MODES:
+        raise UsageError(f"control.leak must be one of: {', '.join(LEAK_MODES)}; got {control['leak']!r}")
+    if "period" in control:
+        period, step = control["period"], tasks.PHYSICS_TIMESTEP
+        ok = (_is_num(period) and math.isfinite(period) and step - 1e-12 <= period <= MAX_CONTROL_PERIOD
+              and abs(period / step - round(period / step)) < 1e-6)
+        if not ok:
+            raise UsageError(f"control.period must be a positive multiple of the {step:g} s physics step, "
+                             f"at most {MAX_CONTROL_PERIOD:g} s, got {_show(period)}")
+
+
+def _check_reference(cfg: dict) -> None:
+    check_joints("reference.omega", cfg["reference"]["omega"], len(cfg["reference"]["omega"]), 0.0, 1e3)
+
+
+def _check_model(task: str, method: str, cfg: dict, n: int) -> None:
+    """Build the model and resolve the train options, so that every option is checked up front."""
+    from linn_bench.models.base import AdaptiveControlModel
+
+    spec = get_method(method)
+    adapt = cfg["control"]["adapt"]
+    if not spec.learned:
+        if cfg["model"] or cfg["train"]:
+            raise UsageError(f"method {method!r} has no learned model; it takes no model.* or train.* options")
+        if adapt:
+            raise UsageError(f"control.adapt = true needs a model that adapts online; {method!r} has none "
+                             f"(adaptive methods: {', '.join(m for m in _adaptive_methods())})")
+        return
+    model = check_learned(task, method, cfg["model"], cfg["train"], n)
+    if adapt and not isinstance(model.control_model(), AdaptiveControlModel):
+        raise UsageError(f"control.adapt = true needs a model that adapts online; {method!r} does not "
+                         f"(adaptive methods: {', '.join(_adaptive_methods())})")
+
+
+def check_learned(task: str, method: str, model_cfg: dict, train_cfg: dict, n: int):
+    """Check a learned method's ``model`` and ``train`` options; return the (untrained) model built from them.
+
+    Raises:
+        UsageError: naming the option and what is allowed.
+    """
+    _check_finite({"model": model_cfg, "train": train_cfg}, "")
+    model = build_model_config(task, method, model_cfg, n)
+    from linn_bench.training import resolve_train_config
+
+    train = resolve_train_config(train_cfg)
+    if train["solver"] == "lstsq" and not getattr(model, "linear_in_weights", False):
+        raise UsageError(f"train.solver 'lstsq' needs a model linear in its weights; {method} with these "
+                         f"model options is not (use train.solver = \"adam\")")
+    return model
+
+
+def _adaptive_methods() -> list[str]:
+    from linn_bench.methods import METHODS
+
+    return [m.name for m in METHODS.values() if m.adaptive]
+
+
+def build_model_config(task: str, method: str, model_cfg: dict, n: int):
+    """Build ``method``'s untrained model from ``model_cfg``: the check of every model option.
+
+    Raises:
+        UsageError: naming the option the builder refused and what it allows.
+    """
+    spec = get_method(method)
+    for key, value in model_cfg.items():
+        if key in MODEL_SIZES:
+            low = MODEL_SIZES[key]
+            if isinstance(value, list):
+                if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in value):
+                    raise UsageError(f"model.{key} must be a list of positive integers (layer widths), got {_show(value)}")
+            else:
+                check_range(f"model.{key}", value, low, 4096, True, True)
+        elif key in MODEL_RANGES:
+            check_range(f"model.{key}", value, *MODEL_RANGES[key])
+    try:
+        return spec.build_model(task, n, model_cfg)
+    except UsageError:
+        raise
+    except (ValueError, TypeError, KeyError, RuntimeError, ArithmeticError) as err:
+        message = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        key = next((k for k in sorted(model_cfg, key=len, reverse=True) if k in message), None)
+        where = f"model.{key}" if key else f"the model options of {method}"
+        raise UsageError(f"{where}: {message}") from None
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:

@@ -76,6 +76,9 @@ def resolve_identify_config(dataset_name: str, method: str, overrides: dict | No
         if section not in cfg or not name or "." in name:
             raise UsageError(f"identify accepts model.* and train.* overrides, not {key!r}")
         cfg[section][name] = value
+    import tasks
+
+    config.check_learned(arm, method, cfg["model"], cfg["train"], tasks.DOMAINS[arm].N_JOINTS)
     return cfg
 
 

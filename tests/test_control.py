@@ -153,12 +153,13 @@ def test_a_broken_model_gives_status_diverged_not_a_crash():
 
 def test_a_diverged_run_is_recorded_and_exits_zero(tmp_path, capsys):
     code = main(["run", "two_joint", "--method", "pd", "--duration", "3", "--results-dir", str(tmp_path), "--quiet",
-                 "--set", "control.Kv=[-200,-200]"])
+                 "--set", "episode.q_bound=0.3"])  # pd sags under gravity past 0.3 rad
     assert code == 0
     assert "diverged at t =" in capsys.readouterr().out
-    result = json.loads((tmp_path / "runs" / "two_joint" / "pd" / "seed0" / "result.json").read_text())
+    run_dir = next((tmp_path / "runs" / "two_joint" / "pd").glob("*/seed0"))
+    result = json.loads((run_dir / "result.json").read_text())
     assert result["status"] == "diverged" and 0 < result["diverged_at_s"] < 3.0
-    assert (tmp_path / "runs" / "two_joint" / "pd" / "seed0" / "episode.mcap").is_file()
+    assert (run_dir / "episode.mcap").is_file()
 
 
 def test_normalised_update_law_divides_the_gain_by_the_regressor_norm():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -30,7 +31,76 @@ def resolve_data_config(task: str, data_config: dict | None) -> dict:
     if unknown:
         raise UsageError(f"unknown data key(s) {', '.join(unknown)} for {task}/{base['preset']}; "
                          f"allowed: {', '.join(sorted(base))}")
-    return {**base, **data_config}
+    cfg = {**base, **data_config}
+    check_data_config(task, cfg)
+    return cfg
+
+
+#: Range of each known data key: (low, high, low included, integer). Lists are checked element-wise.
+DATA_RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "n_samples": (2, 1_000_000, True, True),
+    "bit_period": (tasks.CONTROL_PERIOD, 10.0, True, False),
+    "qd_bound": (0.0, 1e3, False, False),
+    "noise_std_q": (0.0, 10.0, True, False),
+    "noise_std_qd": (0.0, 100.0, True, False),
+    "setpoint_period": (tasks.CONTROL_PERIOD, 1e3, True, False),
+    "nominal_mass_scale": (0.0, 100.0, False, False),
+}
+#: Per-joint data keys: (low, high).
+DATA_JOINT_RANGES: dict[str, tuple[float, float]] = {
+    "setpoint_range": (0.0, 10.0), "kp": (0.0, 1e5), "kd": (0.0, 1e4), "prbs_amplitude": (0.0, 1e4),
+    "offset_deg": (-360.0, 360.0), "amplitude_deg": (0.0, 360.0), "dither_amplitude": (0.0, 1e4),
+}
+
+
+def check_data_config(task: str, cfg: dict) -> None:
+    """Check a resolved data configuration: finite numbers, ranges, shapes, a split that leaves both parts.
+
+    ``bit_period`` is at least one 10 ms sample, ``0 < n_train < n_samples``, ``levels`` is
+    ``n_joints`` × 2, per-joint keys have one entry per joint, ``test_periods`` are among ``periods``
+    and leave at least one for training.
+
+    Raises:
+        UsageError: naming the key and what is allowed.
+    """
+    from linn_bench.config import check_joints, check_range
+
+    n = tasks.DOMAINS[task].N_JOINTS
+    for key, value in cfg.items():
+        if key in DATA_RANGES:
+            lo, hi, closed, integer = DATA_RANGES[key]
+            check_range(f"data.{key}", value, lo, hi, closed, integer)
+        elif key in DATA_JOINT_RANGES:
+            check_joints(f"data.{key}", value, n, *DATA_JOINT_RANGES[key])
+    if "n_train" in cfg:
+        if not isinstance(cfg.get("n_samples"), int):
+            raise UsageError("data.n_train needs data.n_samples")
+        n_train = cfg["n_train"]
+        if not (isinstance(n_train, int) and not isinstance(n_train, bool) and 0 < n_train < cfg["n_samples"]):
+            raise UsageError(f"data.n_train must be a whole number with 0 < n_train < data.n_samples = "
+                             f"{cfg['n_samples']}, got {json.dumps(n_train)}")
+    if "levels" in cfg:
+        levels = cfg["levels"]
+        ok = (isinstance(levels, list) and len(levels) == n
+              and all(isinstance(row, list) and len(row) == 2 for row in levels)
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and abs(v) <= 1e4
+                      for row in levels for v in row))
+        if not ok:
+            raise UsageError(f"data.levels must be {n} pairs [low, high] of finite torques (N m, |x| <= 1e4), "
+                             f"one per joint, got {json.dumps(levels)}")
+    if "periods" in cfg:
+        periods = cfg["periods"]
+        if not (isinstance(periods, list) and periods
+                and all(isinstance(p, (int, float)) and not isinstance(p, bool) and np.isfinite(p)
+                        and 2 * tasks.CONTROL_PERIOD <= p <= 600 for p in periods)):
+            raise UsageError(f"data.periods must be a non-empty list of periods in [{2 * tasks.CONTROL_PERIOD:g}, 600] s, "
+                             f"got {json.dumps(periods)}")
+        tests = cfg.get("test_periods", [])
+        if not (isinstance(tests, list) and all(t in periods for t in tests)):
+            raise UsageError(f"data.test_periods must be a list of some of data.periods {json.dumps(periods)}, "
+                             f"got {json.dumps(tests)}")
+        if all(p in tests for p in periods):
+            raise UsageError(f"data.test_periods {json.dumps(tests)} leave no period of data.periods for training")
 
 
 def config_hash(task: str, cfg: dict, seed: int) -> str:

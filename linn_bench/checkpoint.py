@@ -96,7 +96,13 @@ def load(directory: str | Path, *, method: str | None = None, task: str | None =
         tensors = load_file(str(tensor_path))
     except (SafetensorError, OSError, ValueError) as err:
         raise UsageError(f"cannot read checkpoint tensors {tensor_path}: {err}") from None
-    model = get_method(meta["method"]).build_model(meta["task"], int(meta["n_joints"]), meta["model_config"])
+    try:
+        model = get_method(meta["method"]).build_model(meta["task"], int(meta["n_joints"]), meta["model_config"])
+    except UsageError as err:
+        raise UsageError(f"checkpoint {directory} cannot be rebuilt: {err}") from None
+    except (KeyError, TypeError, ValueError, ArithmeticError, RuntimeError) as err:
+        raise UsageError(f"checkpoint {directory}: {CONFIG_FILE} does not describe a model "
+                         f"({type(err).__name__}: {err})") from None
     expected = model.state_dict()
     if set(expected) != set(tensors):
         missing, unexpected = sorted(set(expected) - set(tensors)), sorted(set(tensors) - set(expected))

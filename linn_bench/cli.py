@@ -208,12 +208,25 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``linn-bench`` console script; returns the exit code."""
+    """Entry point of the ``linn-bench`` console script; returns the exit code.
+
+    SIGTERM is handled like Ctrl-C, so that a terminated run keeps its earlier result and its partial
+    recording just as an interrupted one does.
+    """
+    import signal
+
+    def _terminate(signum, frame):  # noqa: ARG001 - signal handler signature
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        previous = None
     try:
         args = build_parser().parse_args(argv)
         COMMANDS[args.command](args)
     except UsageError as err:
-        message = str(err)
+        message = " ".join(str(err).split())
         print(message if message.startswith("linn-bench") else f"linn-bench: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -222,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"linn-bench: error: {describe_os_error(err)}", file=sys.stderr)
         return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 0
 
 

@@ -208,3 +208,38 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [jsonable(v) for v in obj]
     return obj
+
+
+def write_all_or_none(files: dict[Path, bytes], stale: tuple[Path, ...] = ()) -> list[Path]:
+    """Write several files so that either all of them are replaced or none is.
+
+    Every file is first written in full to its own temporary name; only when all are written are
+    they renamed into place, and then the ``stale`` paths (files of an earlier set that this one does
+    not have) are removed. A failure while writing (a full disk, say) leaves the earlier files as
+    they were and no temporary behind.
+
+    Returns:
+        The paths written, in the order given.
+    """
+    temps: list[tuple[Path, Path]] = []
+    try:
+        for path, data in files.items():
+            tmp = temp_path(Path(path))
+            temps.append((tmp, Path(path)))
+            with open(tmp, "xb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.chmod(tmp, 0o666 & ~_umask())
+    except BaseException:
+        for tmp, _ in temps:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+    for tmp, path in temps:
+        os.replace(tmp, path)
+    for path in stale:
+        if Path(path) not in files:
+            with contextlib.suppress(FileNotFoundError):
+                Path(path).unlink()
+    return [path for _, path in temps]

@@ -22,6 +22,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from linn_bench.errors import UsageError  # noqa: E402
 from linn_bench.metrics import bfr  # noqa: E402
+from linn_bench.fileio import write_all_or_none  # noqa: E402
 from linn_bench.recording import Episode, find_episode, read_episode, write_bytes_atomically  # noqa: E402
 
 PLANT_STYLE = {"color": "tab:blue", "linewidth": 1.4}
@@ -36,11 +37,19 @@ def _title(episode: Episode) -> str:
     return ", ".join(parts) or episode.path.name
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
     plt.close(fig)
-    return write_bytes_atomically(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    return write_bytes_atomically(path, _png(fig))
+
+
+#: Every figure :func:`plot` may write; one it does not write this time is removed as stale.
+FIGURES = ("tracking.png", "simulation.png")
 
 
 def tracking_figure(episode: Episode) -> Figure:
@@ -120,9 +129,12 @@ def plot(path: Path, out_dir: Path | None = None) -> list[Path]:
     episode_path = find_episode(path)
     episode = read_episode(episode_path)
     out = Path(out_dir) if out_dir is not None else episode_path.parent
-    out.mkdir(parents=True, exist_ok=True)
-    written = [_save(tracking_figure(episode), out / "tracking.png")]
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out} is a file, but --out-dir needs a directory")
+    figures = {out / "tracking.png": _png(tracking_figure(episode))}
     if "/simulation" in episode.channels and len(episode.channels["/simulation"]["t"]):
         fig, _ = simulation_figure(episode)
-        written.append(_save(fig, out / "simulation.png"))
-    return written
+        figures[out / "simulation.png"] = _png(fig)
+    out.mkdir(parents=True, exist_ok=True)
+    # all figures or none, and none left from an earlier episode
+    return write_all_or_none(figures, stale=tuple(out / name for name in FIGURES))

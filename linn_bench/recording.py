@@ -391,7 +391,14 @@ def read_episode(path: Path) -> Episode:
     for topic, items in messages.items():
         items.sort(key=lambda item: item[0])
         total += len(items)
-        decoded = [json.loads(data) for _, data in items]
+        try:
+            decoded = [json.loads(data) for _, data in items]
+        except (ValueError, UnicodeDecodeError):
+            raise UsageError(f"{path}: channel {topic} holds messages that are not JSON "
+                             "(not an episode written by linn-bench)") from None
+        if not all(isinstance(d, dict) for d in decoded):
+            raise UsageError(f"{path}: channel {topic} holds messages that are not JSON objects "
+                             "(not an episode written by linn-bench)")
         arrays: dict[str, np.ndarray] = {"t": np.array([ns for ns, _ in items], dtype=np.int64) / 1e9}
         fields = list(decoded[0]) if decoded else []
         for field in fields:

@@ -30,7 +30,8 @@ import rerun.blueprint as rrb
 
 from linn_bench.assets import mjcf_path
 from linn_bench.errors import UsageError
-from linn_bench.recording import TMP_SUFFIX, Episode, find_episode, read_episode
+from linn_bench.fileio import temp_path
+from linn_bench.recording import Episode, find_episode, read_episode
 
 TIMELINE = "time"
 ACTUAL = (31, 119, 180)
@@ -272,7 +273,7 @@ def replay(path: Path, save: Path | None = None, web: bool = False) -> Path | No
     if save is not None:
         save = Path(save)
         save.parent.mkdir(parents=True, exist_ok=True)
-        tmp = save.with_name(f".{save.name}{TMP_SUFFIX}")
+        tmp = temp_path(save)
         try:
             rec.save(tmp)
             rec.send_recording_name(name)

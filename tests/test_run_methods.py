@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench import experiment
+from linn_bench import config, experiment
 from linn_bench.methods import METHODS
 from linn_bench.recording import read_episode
 
@@ -41,9 +41,66 @@ def test_every_method_runs_and_writes_its_files(task, method, session_results):
     assert steps == (100 if result["status"] == "ok" else steps)
     for topic in ("/joint_state", "/reference", "/command", "/sliding", "/model"):
         assert len(episode.channels[topic]["t"]) == steps
-    # The recorded command is what the controller computed: tau = p_hat + K_v s (no robust term here).
+    # The recorded command is what the controller computed: tau = p_hat + K_v s - v, v = -eps_N sat(s).
     control = on_disk["config"]["control"]
-    if not control["robust"]:
-        expected = episode.channels["/model"]["p_hat"] + np.asarray(control["Kv"]) * episode.channels["/sliding"]["s"]
-        np.testing.assert_allclose(episode.channels["/command"]["tau"], expected, rtol=1e-9, atol=1e-9)
+    s = episode.channels["/sliding"]["s"]
+    expected = episode.channels["/model"]["p_hat"] + np.asarray(control["Kv"]) * s
+    if control["robust"]:
+        expected = expected + np.asarray(control["eps_N"]) * _sat(s, control["gamma"])
+    np.testing.assert_allclose(episode.channels["/command"]["tau"], expected, rtol=1e-9, atol=1e-9)
+    if method == "oracle":
+        assert max(on_disk["metrics"]["eps_max"]) <= 1e-9 * max(on_disk["metrics"]["tau_rms"])
     assert episode.metadata["config"] == on_disk["config"]
+
+
+# --- properties of the methods, on short episodes ------------------------------------------------
+
+SMALL = {"data.n_samples": 300, "data.n_train": 250}
+
+
+def _sat(s: np.ndarray, gamma: float) -> np.ndarray:
+    """The paper's switching function, written out here independently of the controller."""
+    return np.where(s >= 0, 1.0 - np.exp(-s / gamma), -(1.0 - np.exp(s / gamma)))
+
+
+@pytest.mark.parametrize("task", tasks.domain_names())
+def test_the_oracle_has_no_model_mismatch(task, tmp_path):
+    result = experiment.run(task, "oracle", 0, {"episode.duration": 0.5}, results_dir=tmp_path, progress=False)
+    assert result["status"] == "ok"
+    scale = max(result["metrics"]["tau_rms"])
+    assert scale > 1.0  # the arm is really pushed
+    assert max(result["metrics"]["eps_max"]) <= 1e-9 * scale  # p_hat is the true p, to round-off
+    episode = read_episode(tmp_path / result["run_dir"] / "episode.mcap")
+    assert np.max(np.abs(episode.channels["/model"]["eps"])) <= 1e-9 * scale
+
+
+@pytest.mark.parametrize("method,extra", [("pd", {}), ("linn", SMALL), ("oracle", {})])
+def test_torque_is_p_hat_plus_kv_s_plus_the_robust_term(method, extra, tmp_path):
+    """tau = p_hat + K_v s - v with v = -eps_N sat(s), the robust term on."""
+    overrides = {**extra, "episode.duration": 0.5, "control.robust": True, "control.eps_N": [3.0, 1.5],
+                 "control.gamma": 0.05}
+    result = experiment.run("two_joint", method, 0, overrides, results_dir=tmp_path, progress=False)
+    episode = read_episode(tmp_path / result["run_dir"] / "episode.mcap")
+    s = episode.channels["/sliding"]["s"]
+    p_hat = episode.channels["/model"]["p_hat"]
+    robust = np.array([3.0, 1.5]) * _sat(s, 0.05)
+    assert np.max(np.abs(robust)) > 0.1  # the robust term is really there
+    expected = p_hat + np.array(result["config"]["control"]["Kv"]) * s + robust
+    np.testing.assert_allclose(episode.channels["/command"]["tau"], expected, rtol=1e-9, atol=1e-9)
+    if method == "pd":
+        assert np.all(p_hat == 0.0)
+
+
+def test_linn_offline_keeps_its_weights_and_linn_adapts_them(tmp_path):
+    from linn_bench.runner import run_tracking
+
+    changed = {}
+    for method in ("linn-offline", "linn"):
+        cfg = config.resolve("two_joint", method, {**SMALL, "episode.duration": 0.5})
+        controller, model, _ = experiment.build_controller("two_joint", method, 0, cfg, tmp_path, progress=False)
+        before = {k: v.copy() for k, v in model.weights.items()}
+        log = run_tracking("two_joint", cfg, controller, 0, predictor=model)
+        assert log.status == "ok" and len(log.t) == 50
+        changed[method] = max(float(np.max(np.abs(model.weights[k] - before[k]))) for k in before)
+    assert changed["linn-offline"] == 0.0
+    assert changed["linn"] > 0.0

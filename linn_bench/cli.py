@@ -71,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("task", choices=TASKS)
     p.add_argument("--method", required=True, choices=list(METHODS))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--hash", action="store_true", help="print only the configuration hash (the run's folder name)")
     p = sub.add_parser("run", help="run a tracking episode (collects and trains when needed)")
     p.add_argument("task", choices=TASKS)
     p.add_argument("--method", required=True, choices=list(METHODS))
@@ -155,7 +156,10 @@ def _cmd_train(args: argparse.Namespace) -> None:
 def _cmd_config(args: argparse.Namespace) -> None:
     from linn_bench import config
 
-    print(json.dumps(config.resolve(args.task, args.method, config.parse_set(args.set)), indent=2))
+    from linn_bench import paths
+
+    cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
+    print(paths.config_hash(cfg) if args.hash else json.dumps(cfg, indent=2))
 
 
 def _cmd_run(args: argparse.Namespace) -> None:

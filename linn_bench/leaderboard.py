@@ -292,8 +292,8 @@ def _cell(stats: list[tuple[float, float, int]], single: bool = False) -> str:
     for mean, std, n in stats:
         if n == 0:
             parts.append(DASH)
-        elif n == 1 or single:
-            parts.append(_fmt(mean))
+        elif n == 1 or (single and not std > 1e-9 * max(1.0, abs(mean))):
+            parts.append(_fmt(mean))  # a seed-independent value shows no spread (one that varies still does)
         else:
             parts.append(f"{_fmt(mean)} ± {_fmt(std)}")
     return " / ".join(parts)

@@ -249,7 +249,9 @@ def test_full_disk_keeps_the_earlier_result(seeded: Path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("content", [b"\x00\xff random bytes", b'{"task": "two_joint", "method": "pd", "seed": "zero"}',
                                      b'{"task": "two_joint", "method": "pd", "seed": 0, "status": "ok", "config": {},'
-                                     b' "metrics": {"eps_max": 3}}', b"[1, 2, 3]"])
+                                     b' "metrics": {"eps_max": 3}}', b"[1, 2, 3]",
+                                     b'{"task": "two_joint", "method": "pd", "seed": 0, "status": "ok", "config": {},'
+                                     b' "metrics": [1, 2]}', b'{"task": "two_joint", "method": "pd", "seed": 0}'])
 def test_leaderboard_skips_a_malformed_result_with_one_warning(seeded: Path, tmp_path: Path, content, capsys):
     import shutil
 

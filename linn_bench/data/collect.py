@@ -118,8 +118,11 @@ def warn(message: str) -> None:
     print(f"linn-bench: warning: {message}", file=sys.stderr, flush=True)
 
 
-def load_cached(task: str, cfg: dict, seed: int, path: Path) -> Dataset | None:
-    """The dataset cached at ``path``, None when there is none; a damaged one is reported and removed."""
+def load_cached(task: str, cfg: dict, seed: int, path: Path, repair: bool = False) -> Dataset | None:
+    """The dataset cached at ``path``, None when there is none or it is damaged.
+
+    With ``repair`` (only under the entry's lock) a damaged entry is reported in one line and removed.
+    """
     if not path.is_file() and not path.with_suffix(".json").is_file():
         return None
     try:
@@ -127,10 +130,11 @@ def load_cached(task: str, cfg: dict, seed: int, path: Path) -> Dataset | None:
         if dataset.meta.get("config") != cfg or dataset.meta.get("task") != task or dataset.meta.get("seed") != seed:
             raise ValueError(f"cannot read dataset {path}: its metadata does not match its configuration")
     except ValueError as err:
-        reason = str(err).replace("\n", " ")
-        warn(f"damaged dataset cache ({reason}); collecting it again")
-        for stale in (path, path.with_suffix(".json")):
-            stale.unlink(missing_ok=True)
+        if repair:
+            reason = " ".join(str(err).split())
+            warn(f"damaged dataset cache ({reason}); collecting it again")
+            for stale in (path, path.with_suffix(".json")):
+                stale.unlink(missing_ok=True)
         return None
     return dataset
 
@@ -159,7 +163,7 @@ def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Pat
         return dataset
     path.parent.mkdir(parents=True, exist_ok=True)
     with file_lock(lock_path(path)):
-        dataset = load_cached(task, cfg, seed, path)  # another process may have collected it meanwhile
+        dataset = load_cached(task, cfg, seed, path, repair=True)  # another process may have collected it meanwhile
         if dataset is not None:
             return dataset
         remove_stale_temps(path.parent)
@@ -185,9 +189,13 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
             recorder = _open_recorder(mcap_dir / f"episode{index}.mcap", task, seed, cfg, plan.label)
         try:
             log = runner.run_excitation(task, plan, seed=seed + 1000 * index, recorder=recorder)
-        finally:
+        except BaseException as err:
             if recorder is not None:
-                recorder.close()
+                status = "interrupted" if isinstance(err, (KeyboardInterrupt, SystemExit)) else "exception"
+                recorder.close(status=status, error=f"{type(err).__name__}: {err}")
+            raise
+        if recorder is not None:
+            recorder.close()
         log.segment = log.segment + seg_offset
         seg_offset = int(log.segment.max()) + 1 if len(log.segment) else seg_offset
         logs.append(log)

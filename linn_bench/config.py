@@ -207,13 +207,13 @@ def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> Non
         UsageError: one line naming the key and what is allowed.
     """
     n = tasks.DOMAINS[task].N_JOINTS
+    _check_episode(cfg["episode"], control_period(cfg))
     _check_finite(cfg, "")
     for key in sorted(PER_JOINT):
         section, leaf = key.split(".")
         if leaf in cfg[section]:
             check_joints(key, cfg[section][leaf], n)
     _check_control(cfg["control"], n)
-    _check_episode(cfg["episode"], control_period(cfg))
     _check_plant(cfg["plant"])
     _check_reference(cfg)
     if build_model:

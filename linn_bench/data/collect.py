@@ -193,6 +193,10 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
             if recorder is not None:
                 status = "interrupted" if isinstance(err, (KeyboardInterrupt, SystemExit)) else "exception"
                 recorder.close(status=status, error=f"{type(err).__name__}: {err}")
+            if isinstance(err, RuntimeError) and "data collection kept only" in str(err):
+                raise UsageError(f"{err} of episode {plan.label!r}: the arm kept leaving its bounds and restarting; "
+                                 f"the data settings ({', '.join(f'{k}={v}' for k, v in cfg.items() if k != 'preset')}) "
+                                 "drive it too hard (e.g. raise data.qd_bound or lower data.levels)") from None
             raise
         if recorder is not None:
             recorder.close()

@@ -176,7 +176,7 @@ def default_hash(task: str, method: str) -> str | None:
     from linn_bench import config
 
     try:
-        return paths.config_hash(config.resolve(task, method))
+        return paths.config_hash(config.resolve(task, method, build_model=False))
     except (UsageError, KeyError):
         return None
 

@@ -191,7 +191,8 @@ def _check_plant(plant: dict) -> None:
 
 def control_period(cfg: dict) -> float:
     """The run's control period: ``control.period`` when the configuration has it, else the task constant."""
-    return float(cfg.get("control", {}).get("period", tasks.CONTROL_PERIOD))
+    default = getattr(tasks, "DEFAULT_CONTROL_PERIOD", None) or getattr(tasks, "CONTROL_PERIOD")
+    return float(cfg.get("control", {}).get("period", default))
 
 
 def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> None:

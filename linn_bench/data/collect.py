@@ -36,14 +36,17 @@ def resolve_data_config(task: str, data_config: dict | None) -> dict:
     return cfg
 
 
+#: The data's sampling period (s): ``tasks.DATA_PERIOD`` where the control period is a setting, else
+#: the one constant period.
+DATA_PERIOD = float(getattr(tasks, "DATA_PERIOD", None) or getattr(tasks, "CONTROL_PERIOD"))
 #: Range of each known data key: (low, high, low included, integer). Lists are checked element-wise.
 DATA_RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "n_samples": (2, 1_000_000, True, True),
-    "bit_period": (tasks.CONTROL_PERIOD, 10.0, True, False),
+    "bit_period": (DATA_PERIOD, 10.0, True, False),
     "qd_bound": (0.0, 1e3, False, False),
     "noise_std_q": (0.0, 10.0, True, False),
     "noise_std_qd": (0.0, 100.0, True, False),
-    "setpoint_period": (tasks.CONTROL_PERIOD, 1e3, True, False),
+    "setpoint_period": (DATA_PERIOD, 1e3, True, False),
     "nominal_mass_scale": (0.0, 100.0, False, False),
 }
 #: Per-joint data keys: (low, high).
@@ -92,8 +95,8 @@ def check_data_config(task: str, cfg: dict) -> None:
         periods = cfg["periods"]
         if not (isinstance(periods, list) and periods
                 and all(isinstance(p, (int, float)) and not isinstance(p, bool) and np.isfinite(p)
-                        and 2 * tasks.CONTROL_PERIOD <= p <= 600 for p in periods)):
-            raise UsageError(f"data.periods must be a non-empty list of periods in [{2 * tasks.CONTROL_PERIOD:g}, 600] s, "
+                        and 2 * DATA_PERIOD <= p <= 600 for p in periods)):
+            raise UsageError(f"data.periods must be a non-empty list of periods in [{2 * DATA_PERIOD:g}, 600] s, "
                              f"got {json.dumps(periods)}")
         tests = cfg.get("test_periods", [])
         if not (isinstance(tests, list) and all(t in periods for t in tests)):

@@ -127,11 +127,16 @@ def _cmd_collect(args: argparse.Namespace) -> None:
         if not key.startswith("data."):
             raise UsageError(f"collect takes only data.* keys in --set, got {key!r}")
         data[key[len("data."):]] = value
+    from linn_bench.data.collect import load_cached
+    from linn_bench.experiment import check_writable_dir
+
     cfg = resolve_data_config(args.task, data)
-    ds = get_dataset(args.task, cfg, args.seed, args.results_dir)
+    check_writable_dir(args.results_dir)
     path = dataset_path(args.task, cfg, args.seed, args.results_dir)
+    reused = load_cached(args.task, cfg, args.seed, path) is not None
+    ds = get_dataset(args.task, cfg, args.seed, args.results_dir)
     r = ds.meta["ranges"]
-    print(f"dataset   {path}")
+    print(f"dataset   {path} ({'reused from the cache' if reused else 'collected and cached'})")
     print(f"samples   {ds.n_samples} (train {ds.split['train'][1] - ds.split['train'][0]}, "
           f"test {ds.split['test'][1] - ds.split['test'][0]}), restarts {ds.meta['restarts']}")
     print(f"q range   {[round(v, 3) for v in r['q_min']]} .. {[round(v, 3) for v in r['q_max']]} rad")
@@ -178,7 +183,12 @@ def _cmd_run(args: argparse.Namespace) -> None:
 def _cmd_identify(args: argparse.Namespace) -> None:
     from linn_bench import config, identify
 
-    result = identify.identify(args.dataset, args.method, args.seed, args.results_dir, config.parse_set(args.set))
+    from linn_bench.experiment import check_writable_dir
+
+    overrides = config.parse_set(args.set)
+    identify.resolve_identify_config(args.dataset, args.method, overrides)  # every option checked first
+    check_writable_dir(args.results_dir)
+    result = identify.identify(args.dataset, args.method, args.seed, args.results_dir, overrides)
     print(identify.format_identify_table(result))
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import numbers
 import re
 from pathlib import Path
 from typing import Any
@@ -77,9 +78,9 @@ def check_seed(seed: Any) -> int:
     Raises:
         UsageError: for anything else.
     """
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < SEED_LIMIT:
         raise UsageError(f"--seed takes a whole number in [0, 2^32) = [0, {SEED_LIMIT}), got {seed!r}")
-    return seed
+    return int(seed)
 
 
 def check_name(name: str) -> str:

@@ -60,7 +60,8 @@ SMALL = {"data.n_samples": 300, "data.n_train": 250}
 
 def _sat(s: np.ndarray, gamma: float) -> np.ndarray:
     """The paper's switching function, written out here independently of the controller."""
-    return np.where(s >= 0, 1.0 - np.exp(-s / gamma), -(1.0 - np.exp(s / gamma)))
+    magnitude = 1.0 - np.exp(-np.abs(s) / gamma)  # 1 - exp(-s/γ) for s >= 0, odd in s
+    return np.where(s >= 0, magnitude, -magnitude)
 
 
 @pytest.mark.parametrize("task", tasks.domain_names())

@@ -31,7 +31,8 @@ import rerun.blueprint as rrb
 
 from linn_bench.assets import mjcf_path
 from linn_bench.errors import UsageError
-from linn_bench.recording import TMP_SUFFIX, Episode, find_episode, read_episode
+from linn_bench.fileio import temp_path
+from linn_bench.recording import Episode, find_episode, read_episode
 from linn_bench.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, WebViewer, is_loopback
 
 TIMELINE = "time"
@@ -392,7 +393,7 @@ def replay(path: Path, save: Path | None = None, web: bool = False, bind: str = 
     if save is not None:
         save = Path(save)
         save.parent.mkdir(parents=True, exist_ok=True)
-        tmp = save.with_name(f".{save.name}{TMP_SUFFIX}")
+        tmp = temp_path(save)
         try:
             rec.save(tmp)
             rec.send_recording_name(name)

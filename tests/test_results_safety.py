@@ -142,7 +142,7 @@ def test_plot_writes_all_figures_or_none_and_removes_stale_ones(tmp_path: Path, 
     out = tmp_path / "figs"
     assert sorted(p.name for p in plots.plot(tmp_path / result["run_dir"], out)) == ["simulation.png", "tracking.png"]
     before = tree(out)
-    monkeypatch.setattr(plots, "simulation_figure", lambda episode: (_ for _ in ()).throw(RuntimeError("half-way")))
+    monkeypatch.setattr(plots, "simulation_figure", lambda episode, result=None: (_ for _ in ()).throw(RuntimeError("half-way")))
     with pytest.raises(RuntimeError):
         plots.plot(tmp_path / result["run_dir"], out)
     assert tree(out) == before  # tracking.png was not replaced alone

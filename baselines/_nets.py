@@ -184,18 +184,27 @@ def np_mlp_taylor3(params: list[tuple[np.ndarray, np.ndarray]], act: str,
 
 
 def np_mlp_taylor3_sliced(params: list[tuple[np.ndarray, np.ndarray]], act: str, x: np.ndarray,
-                          rows: np.ndarray, cols: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+                          rows: np.ndarray, cols: np.ndarray,
+                          x_jac: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """Like :func:`np_mlp_taylor3`, but only the slices a Lagrangian model needs.
 
     Returns the value, the gradient (d,), the Hessian rows ``hess[rows, :]`` (R, d) and the third
     derivatives ``third[rows][:, rows][:, :, cols]`` (R, R, K) — for LNN, rows = the qd inputs and
     cols = the q inputs. All derivative arrays of a layer are stacked into one matrix so that each
     layer costs one matmul.
+
+    With ``x_jac = ∂x/∂u`` (d_in, d) the derivatives are with respect to ``u`` (d = its size). The
+    input map may be nonlinear, but the ``rows`` coordinates of ``u`` must enter it linearly and apart
+    from the others (so ``∂²x/∂u_r∂u = 0`` for r in rows), as ``x = [cos q, sin q, qd / s]`` does for
+    the qd rows: then only ``∂x/∂u`` is needed.
     """
-    d, R, K = x.shape[0], len(rows), len(cols)
-    sizes = np.cumsum([1, d, R * d, R * R * K])
     W, b = params[0]
-    s, d1, d2, d3 = np_act(act, W @ x + b, 3)
+    z = W @ x + b
+    if x_jac is not None:
+        W = W @ x_jac
+    d, R, K = W.shape[1], len(rows), len(cols)
+    sizes = np.cumsum([1, d, R * d, R * R * K])
+    s, d1, d2, d3 = np_act(act, z, 3)
     WR, WK = W[:, rows], W[:, cols]
     w_ = W.shape[0]
     M = np.empty((w_, sizes[-1]))

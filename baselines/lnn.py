@@ -1,17 +1,61 @@
 """Lagrangian Neural Networks (Cranmer et al. 2020), as a linn-bench dynamics model.
 
-An MLP with softplus activations represents a black-box Lagrangian ``L(q, qd)``. The Euler–Lagrange
-equations with generalized forces tau give
+An MLP represents a black-box Lagrangian ``L(q, qd)``. The Euler–Lagrange equations with
+generalized forces tau give
 
     ``H(q, qd) qdd + A(q, qd) qd − ∇_q L = tau``,  ``H = ∇²_qd L``,  ``A = ∇_q ∇_qd L``
     (``A[i, j] = ∂²L / ∂qd_i ∂q_j``),
 
-so the forward model is ``qdd = H⁺ (tau + ∇_q L − A qd)`` — with the Moore–Penrose pseudoinverse,
-as the reference implementation does and the LINN paper criticises (``solver = "pinv"``, default),
-or a damped least-squares solve ``(HᵀH + λI)⁻¹ Hᵀ`` (``"damped"``) or a plain solve (``"solve"``).
-All derivatives come from ``torch.func`` (``jacrev``/``jacfwd`` under ``vmap``). Like the reference,
-the model is trained on the forward loss, the MSE on qdd (:meth:`LNN.training_loss`).
-The inverse dynamics ``tau = H qdd + A qd − ∇_q L`` needs no inverse.
+so the inverse model is ``tau = H qdd + A qd − ∇_q L`` and the forward model
+``qdd = H⁺ (tau + ∇_q L − A qd)``. Nothing of DeLaN's structure is used: no factorised mass matrix,
+no separate potential; L is one MLP of the whole state.
+
+Two named configurations (``config``; the hyperparameter TOML holds both, ``--set model.config=...``
+switches model *and* train tables, see ``lnn.toml``):
+
+* ``"reference"`` — Cranmer's code (``lnn.py``, ``experiment_dblpend/train.py``) as written: softplus
+  2 × 128 on ``[q mod 2π, qd]`` (``input = "wrap"``, no scaling), ``H⁺`` (``solver = "pinv"``), the
+  forward loss (``loss = "acceleration"``, plain MSE on qdd), its layer-wise init; Adam lr 1e-3 → 1e-4
+  → 1e-5 at a third and two thirds, batch 100.
+* ``"fair"`` (the default) — what the literature does to make the same model class train:
+
+  - ``input = "cos_sin"``: the MLP sees ``[cos q, sin q, qd / s_qd]``, continuous in q and 2π-periodic;
+  - ``scale_inputs``: ``s_qd`` is the per-joint standard deviation of the training velocities, and L
+    is the MLP's output times ``s_L``, the mean per-joint standard deviation of the training torques
+    (both buffers, set by :meth:`LNN.prepare`), so the network works on O(1) numbers;
+  - ``loss = "torque"``: the inverse-dynamics loss ``mean_b Σ_j (tau_hat − tau)² / var_j`` (var: the
+    training torques' per-joint variance), as the DeLaN authors train their black-box Lagrangian;
+    ``"acceleration"`` (normalised by the qdd variance when ``normalise_loss``) and ``"both"`` remain;
+  - ``hessian_reg``: a penalty ``hessian_reg · mean_b Σ_i (relu(h_floor − λ_i(H)) / h_unit)²`` on the
+    eigenvalues of the kinetic Hessian below ``h_floor`` (kg m²; ``h_unit = s_L / mean(s_qd²)``, the
+    scaled model's unit of H), which keeps ``∇²_qd L`` positive definite on the data (a mechanical
+    kinetic energy) without constraining L's form;
+  - ``solver = "damped"``: Tikhonov ``(HᵀH + λ I)⁻¹ Hᵀ`` with ``λ = damping · ‖H‖²_F / n``, which is
+    ``H⁻¹`` to within ``damping`` where H is well conditioned and bounded where it is not;
+  - float64 (the Hessians of an MLP lose digits fast in float32), and the reference's init.
+
+The training loop skips a step whose loss or gradient is not finite (:mod:`linn_bench.training`).
+
+Why the reference configuration fails on our data (measurements in ``lnn.toml`` and the README):
+
+1. *Acceleration loss.* ``qdd = H⁺ (…)`` is invariant to scaling L, and any L whose Euler–Lagrange
+   map has the right ``H⁻¹ (…)`` fits qdd while its torques ``H qdd + …`` can be off by a factor: on
+   delan_character the forward loss falls while the torque error rises with training.
+2. *The mod-2π wrap* is a jump of L where q crosses 0 (q₁ does on delan_character) and a kink in
+   every derivative there.
+3. *pinv of a near-singular H*: early in training ``∇²_qd L`` has near-zero singular values, ``H⁺``
+   amplifies the residual by their inverse, and the forward losses reach 1e5–1e8 on our arms (the
+   plateau at 1e6 on two_joint); there is no signal for the torques.
+4. *Unscaled inputs and init*: on the arms ``qd`` reaches ±15 rad/s and torques ±50 N m; with the
+   reference's init the softplus units saturate and the Hessian in qd vanishes.
+
+Derivatives. Training and batched evaluation use autograd over the whole batch (the batch is a sum,
+so one reverse pass gives every sample's gradient): the inverse model needs only the gradient and one
+Hessian–vector product, ``(A qd + H qdd) = ∇_qd (∇L · [qd, qdd])`` (symmetry of the Hessian), and H
+and A cost one more reverse pass per joint. :func:`euler_lagrange_terms_func` is the previous
+``vmap(jacfwd(jacrev))`` version, kept for the timing comparison and as an independent check. (A
+hand-written forward propagation of the gradient and the Hessian–vector product through the layers
+was tried and measured no faster than the batched double backward, so it was not kept.)
 
 Components. G is not separable from a black-box L; linn-bench takes ``G(q) = −∇_q L(q, 0)``, the
 generalized force of L at rest, and ``c = A qd − ∇_q L + ∇_q L(q, 0)``, so ``c + G`` is exact.
@@ -20,16 +64,8 @@ Control. ``C(q, qd) v`` uses the Christoffel symbols of ``H(q, qd)`` in q with q
 ``C v = ½ (Ḣ_q v + Σ_j v_j ∂_{q_j}H qd − [vᵀ ∂_{q_i}H qd]_i)``, ``Ḣ_q = Σ_k ∂_{q_k}H qd_k``, plus the
 remainder ``r = c − C(q, qd) qd`` as a v-independent term, so that ``torque(q, qd, qdd, qd)`` is the
 inverse dynamics exactly. For a mechanical L (quadratic in qd) ``r = 0`` and C is the usual
-Christoffel matrix. The NumPy control model differentiates the exported MLP up to third order by hand.
-
-Defaults follow the reference (``lnn.py``, ``experiment_dblpend/train.py``): two hidden layers of
-128 softplus units on ``[q mod 2π, qd]`` (``wrap_angles``), ``H⁺``; the hyperparameter TOML adds
-Adam lr 1e-3 with a step schedule (1e-4 after a third, 1e-5 after two thirds), batch 100, no early
-stopping. The model's own default init is the reference's layer-wise ``init = "lnn"`` (see
-:func:`baselines._nets.make_mlp`); the TOML uses ``"default"``, which measured better (see
-``lnn.toml``). With ``H⁺`` the first forward losses reach 1e5–1e8 on data with large accelerations
-(near-singular learned Hessians): the instability the LINN paper attributes to the pseudoinverse.
-Like the reference, the model has no friction term: friction in the data is left unexplained.
+Christoffel matrix. The NumPy control model differentiates the exported MLP up to third order by hand
+(the input encoding through its Jacobian). Like the reference, the model has no friction term.
 """
 
 from __future__ import annotations
@@ -43,41 +79,97 @@ from torch.func import grad, jacfwd, jacrev, vmap
 from baselines import _nets
 from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError
 
-#: ``lagrangian(q, qd) -> scalar`` for one state (1-D tensors of n).
+#: ``lagrangian(q, qd) -> (B,)`` for a batch of states (tensors (B, n)).
 Lagrangian = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 SOLVERS = ("pinv", "damped", "solve")
+INPUTS = ("cos_sin", "wrap", "none")
+LOSSES = ("torque", "acceleration", "both")
+CONFIGS = ("fair", "reference")
 
 DEFAULTS: dict[str, Any] = {
+    "config": "fair",
     "width": 128,
     "depth": 2,
     "activation": "softplus",
-    "solver": "pinv",
-    "damping": 1e-3,
+    "input": "cos_sin",
+    "scale_inputs": True,
+    "loss": "torque",
+    "normalise_loss": True,
+    "hessian_reg": 1.0,
+    "h_floor": 1e-3,
+    "solver": "damped",
+    "damping": 1e-6,
     "init": "lnn",
-    "wrap_angles": True,
     "dtype": "float64",
 }
+#: The reference implementation's model settings (``config = "reference"``).
+REFERENCE: dict[str, Any] = {**DEFAULTS, "config": "reference", "input": "wrap", "scale_inputs": False,
+                             "loss": "acceleration", "normalise_loss": False, "hessian_reg": 0.0,
+                             "solver": "pinv", "damping": 1e-3}
 TWO_PI = 2.0 * np.pi
+
+
+# ---------------------------------------------------------------------------------------------
+# The Euler–Lagrange machinery, for any batched Lagrangian
+
+
+def _leaves(*xs: torch.Tensor) -> list[torch.Tensor]:
+    return [x.detach().requires_grad_(True) for x in xs]
+
+
+def _grad(out: torch.Tensor, inputs: list[torch.Tensor], create: bool) -> list[torch.Tensor]:
+    gs = torch.autograd.grad(out, inputs, create_graph=create, retain_graph=True, allow_unused=True)
+    return [torch.zeros_like(x) if g is None else g for g, x in zip(gs, inputs)]
 
 
 def euler_lagrange_terms(lagrangian: Lagrangian, q: torch.Tensor,
                          qd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``∇_q L`` (B, n), ``A = ∇_q ∇_qd L`` (B, n, n) and ``H = ∇²_qd L`` (B, n, n) at a batch."""
-    grad_q = vmap(grad(lagrangian, argnums=0))(q, qd)
-    A, H = vmap(jacfwd(jacrev(lagrangian, argnums=1), argnums=(0, 1)))(q, qd)
+    """``∇_q L`` (B, n), ``A = ∇_q ∇_qd L`` (B, n, n) and ``H = ∇²_qd L`` (B, n, n) at a batch.
+
+    Differentiable in L's parameters when autograd is on; detached results under ``no_grad``.
+    """
+    create = torch.is_grad_enabled()
+    with torch.enable_grad():
+        q_, qd_ = _leaves(q, qd)
+        grad_q, grad_qd = _grad(lagrangian(q_, qd_).sum(), [q_, qd_], True)
+        rows = [_grad(grad_qd[:, i].sum(), [q_, qd_], create) for i in range(q.shape[-1])]
+    A = torch.stack([r[0] for r in rows], dim=1)
+    H = torch.stack([r[1] for r in rows], dim=1)
+    if not create:
+        grad_q, A, H = grad_q.detach(), A.detach(), H.detach()
+    return grad_q, A, H
+
+
+def euler_lagrange_terms_func(lagrangian: Lagrangian, q: torch.Tensor,
+                              qd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`euler_lagrange_terms` by ``torch.func`` per sample (``vmap`` of ``jacfwd(jacrev)``).
+
+    The implementation before issue 10, kept to compare speed and as an independent check.
+    """
+    def one(q1: torch.Tensor, qd1: torch.Tensor) -> torch.Tensor:
+        return lagrangian(q1[None], qd1[None])[0]
+
+    grad_q = vmap(grad(one, argnums=0))(q, qd)
+    A, H = vmap(jacfwd(jacrev(one, argnums=1), argnums=(0, 1)))(q, qd)
     return grad_q, A, H
 
 
 def lagrangian_inverse(lagrangian: Lagrangian, q: torch.Tensor, qd: torch.Tensor,
                        qdd: torch.Tensor) -> torch.Tensor:
-    """``tau = H qdd + A qd − ∇_q L`` (B, n)."""
-    grad_q, A, H = euler_lagrange_terms(lagrangian, q, qd)
-    return (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
+    """``tau = H qdd + A qd − ∇_q L`` (B, n), from one Hessian–vector product (no Hessian formed)."""
+    create = torch.is_grad_enabled()
+    with torch.enable_grad():
+        q_, qd_ = _leaves(q, qd)
+        grad_q, grad_qd = _grad(lagrangian(q_, qd_).sum(), [q_, qd_], True)
+        # ∇_qd (∇_q L · qd + ∇_qd L · qdd) = A qd + H qdd, the tangent held constant
+        hv = _grad((grad_q * qd.detach()).sum() + (grad_qd * qdd.detach()).sum(), [qd_], create)[0]
+    tau = hv - grad_q
+    return tau if create else tau.detach()
 
 
 def lagrangian_forward(lagrangian: Lagrangian, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor,
-                       solver: str = "pinv", damping: float = 1e-3) -> torch.Tensor:
+                       solver: str = "damped", damping: float = 1e-6) -> torch.Tensor:
     """``qdd = H⁺ (tau + ∇_q L − A qd)`` (B, n), H⁺ as ``solver`` says (see :data:`SOLVERS`)."""
     grad_q, A, H = euler_lagrange_terms(lagrangian, q, qd)
     rhs = (tau + grad_q - (A @ qd.unsqueeze(-1)).squeeze(-1)).unsqueeze(-1)
@@ -85,16 +177,40 @@ def lagrangian_forward(lagrangian: Lagrangian, q: torch.Tensor, qd: torch.Tensor
 
 
 def apply_inverse(H: torch.Tensor, rhs: torch.Tensor, solver: str, damping: float) -> torch.Tensor:
-    """``H⁺ rhs`` (pinv), ``(HᵀH + λI)⁻¹ Hᵀ rhs`` (damped) or ``H⁻¹ rhs`` (solve)."""
+    """``H⁺ rhs`` (pinv), ``(HᵀH + λI)⁻¹ Hᵀ rhs`` with ``λ = damping ‖H‖²_F / n`` (damped), ``H⁻¹ rhs`` (solve)."""
     if solver == "pinv":
         return torch.linalg.pinv(H) @ rhs
     if solver == "damped":
+        n = H.shape[-1]
         Ht = H.transpose(-1, -2)
-        eye = torch.eye(H.shape[-1], dtype=H.dtype)
-        return torch.linalg.solve(Ht @ H + damping * eye, Ht @ rhs)
+        lam = damping * (H * H).sum(dim=(-1, -2), keepdim=True) / n
+        return torch.linalg.solve(Ht @ H + lam * torch.eye(n, dtype=H.dtype), Ht @ rhs)
     if solver == "solve":
         return torch.linalg.solve_ex(H, rhs)[0]
     raise ValueError(f"unknown LNN solver {solver!r}; choose from: {', '.join(SOLVERS)}")
+
+
+def np_apply_inverse(H: np.ndarray, rhs: np.ndarray, solver: str, damping: float) -> np.ndarray:
+    """:func:`apply_inverse` at one state (NumPy)."""
+    n = H.shape[-1]
+    if solver == "pinv":
+        return np.linalg.pinv(H) @ rhs
+    if solver == "damped":
+        return np.linalg.solve(H.T @ H + damping * float(np.sum(H * H)) / n * np.eye(n), H.T @ rhs)
+    try:
+        return np.linalg.solve(H, rhs)
+    except np.linalg.LinAlgError as err:
+        raise SingularModelError("LNN Hessian is singular") from err
+
+
+def hessian_penalty(H: torch.Tensor, h_floor: float, h_unit: float | torch.Tensor = 1.0) -> torch.Tensor:
+    """``mean_b Σ_i (relu(h_floor − λ_i) / h_unit)²`` over the eigenvalues of the symmetrised H (B, n, n)."""
+    lam = torch.linalg.eigvalsh(0.5 * (H + H.transpose(-1, -2)))
+    return torch.mean(torch.sum((torch.relu(h_floor - lam) / h_unit) ** 2, dim=-1))
+
+
+# ---------------------------------------------------------------------------------------------
+# The model
 
 
 class LNN(DynamicsModel):
@@ -102,40 +218,75 @@ class LNN(DynamicsModel):
 
     Args:
         n_joints: degrees of freedom.
-        width, depth, activation: hidden layers of the Lagrangian MLP (input ``[q, qd]``, output L).
-        solver: how ``H⁺`` is applied in the forward model, one of :data:`SOLVERS`.
-        damping: λ of the damped solve.
-        init: ``"lnn"`` for the reference's layer-wise initialisation (see
-            :func:`baselines._nets.make_mlp`), ``"default"`` for truncated normal, variance ``1 / fan_in``.
-        wrap_angles: feed ``q mod 2π`` to the MLP, as the reference does ("assumes q is an angle");
-            the derivatives with respect to q are unchanged (the wrap has slope 1).
+        config: the name of the configuration these settings came from (recorded; see module doc).
+        width, depth, activation: hidden layers of the Lagrangian MLP.
+        input: ``"cos_sin"`` (``[cos q, sin q, qd]``), ``"wrap"`` (``[q mod 2π, qd]``, the reference's)
+            or ``"none"`` (``[q, qd]``).
+        scale_inputs: divide qd by the training velocities' std and scale L by the training torques'
+            (buffers set in :meth:`prepare`); off: both scales are 1.
+        loss: ``"torque"``, ``"acceleration"`` or ``"both"`` (see module doc).
+        normalise_loss: divide each joint's squared error by the training variance of its target.
+        hessian_reg, h_floor: weight and floor (kg m²) of the kinetic-Hessian penalty; 0 turns it off.
+        solver, damping: how ``H⁺`` is applied in the forward model (:func:`apply_inverse`).
+        init: ``"lnn"`` (the reference's layer-wise init) or ``"default"`` (truncated normal, 1/fan_in).
         dtype: ``"float64"`` or ``"float32"``.
     """
 
     method = "lnn"
 
-    def __init__(self, n_joints: int, width: int = 128, depth: int = 2, activation: str = "softplus",
-                 solver: str = "pinv", damping: float = 1e-3, init: str = "lnn", wrap_angles: bool = True,
+    def __init__(self, n_joints: int, config: str = "fair", width: int = 128, depth: int = 2,
+                 activation: str = "softplus", input: str = "cos_sin", scale_inputs: bool = True,
+                 loss: str = "torque", normalise_loss: bool = True, hessian_reg: float = 1.0,
+                 h_floor: float = 1e-3, solver: str = "damped", damping: float = 1e-6, init: str = "lnn",
                  dtype: str = "float64"):
         super().__init__()
-        if solver not in SOLVERS:
-            raise ValueError(f"unknown LNN solver {solver!r}; choose from: {', '.join(SOLVERS)}")
-        if activation not in ("tanh", "softplus"):
-            raise ValueError("LNN needs a smooth activation: tanh or softplus")
-        self.n_joints = int(n_joints)
-        if init not in ("lnn", "default"):
-            raise ValueError(f"unknown LNN init {init!r}; choose from: lnn, default")
-        self._cfg = dict(width=int(width), depth=int(depth), activation=activation, solver=solver,
-                         damping=float(damping), init=init, wrap_angles=bool(wrap_angles), dtype=dtype)
+        for name, value, allowed in (("solver", solver, SOLVERS), ("input", input, INPUTS), ("loss", loss, LOSSES),
+                                     ("init", init, ("lnn", "default")), ("config", config, CONFIGS),
+                                     ("activation", activation, ("tanh", "softplus"))):
+            if value not in allowed:
+                raise ValueError(f"unknown LNN {name} {value!r}; choose from: {', '.join(allowed)}")
+        if not h_floor > 0 or hessian_reg < 0 or damping < 0:
+            raise ValueError("LNN needs h_floor > 0, hessian_reg >= 0 and damping >= 0")
+        self.n_joints = n = int(n_joints)
+        self._cfg = dict(config=config, width=int(width), depth=int(depth), activation=activation, input=input,
+                         scale_inputs=bool(scale_inputs), loss=loss, normalise_loss=bool(normalise_loss),
+                         hessian_reg=float(hessian_reg), h_floor=float(h_floor), solver=solver,
+                         damping=float(damping), init=init, dtype=dtype)
         self.dtype = getattr(torch, dtype)
-        self.net = _nets.make_mlp(2 * self.n_joints, 1, int(width), int(depth), self.dtype,
+        d_in = 3 * n if input == "cos_sin" else 2 * n
+        self.net = _nets.make_mlp(d_in, 1, int(width), int(depth), self.dtype,
                                   init="lnn" if init == "lnn" else "fan_in")
+        for name in ("qd_scale", "tau_var", "qdd_var"):
+            self.register_buffer(name, torch.ones(n, dtype=self.dtype))
+        self.register_buffer("l_scale", torch.ones((), dtype=self.dtype))
+
+    def encode(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
+        """The MLP's input for a batch of states, (B, d_in)."""
+        qd = qd / self.qd_scale
+        if self._cfg["input"] == "cos_sin":
+            return torch.cat([torch.cos(q), torch.sin(q), qd], dim=-1)
+        if self._cfg["input"] == "wrap":
+            q = torch.remainder(q, TWO_PI)
+        return torch.cat([q, qd], dim=-1)
 
     def lagrangian(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
-        """``L(q, qd)`` of one state (scalar); batched callers go through ``vmap``."""
-        if self._cfg["wrap_angles"]:
-            q = torch.remainder(q, TWO_PI)
-        return _nets.mlp(self.net, self._cfg["activation"], torch.cat([q, qd], dim=-1))[..., 0]
+        """``L(q, qd)`` at a batch of states, (B,)."""
+        return self.l_scale * _nets.mlp(self.net, self._cfg["activation"], self.encode(q, qd))[..., 0]
+
+    def prepare(self, train: Any) -> None:
+        """Velocity and torque scales (when ``scale_inputs``) and the loss normalisers from the training part."""
+        def stat(x: Any, f: Callable) -> torch.Tensor:
+            return torch.as_tensor(f(np.asarray(x, dtype=float), axis=0), dtype=self.dtype)
+
+        tau_var, qdd_var = stat(train.tau, np.var), stat(train.qdd, np.var)
+        if not (bool((tau_var > 0).all()) and bool((qdd_var > 0).all())):
+            raise ValueError("LNN needs training torques and accelerations with a positive variance per joint")
+        self.tau_var.copy_(tau_var)
+        self.qdd_var.copy_(qdd_var)
+        if self._cfg["scale_inputs"]:
+            qd_std = stat(train.qd, np.std)
+            self.qd_scale.copy_(torch.where(qd_std > 0, qd_std, torch.ones_like(qd_std)))
+            self.l_scale.fill_(float(torch.sqrt(tau_var).mean()))
 
     def _cast(self, *xs: torch.Tensor) -> list[torch.Tensor]:
         return [x.to(self.dtype) for x in xs]
@@ -143,9 +294,17 @@ class LNN(DynamicsModel):
     def components(self, q: torch.Tensor, qd: torch.Tensor) -> Components:
         q, qd = self._cast(q, qd)
         grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
-        G = -vmap(grad(self.lagrangian, argnums=0))(q, torch.zeros_like(qd))
+        G = -self.gravity(q)
         c = (A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q - G
         return Components(H=H, c=c, G=G, F=torch.zeros_like(qd))
+
+    def gravity(self, q: torch.Tensor) -> torch.Tensor:
+        """``∇_q L(q, 0)`` (B, n), i.e. minus the model's gravity torque."""
+        create = torch.is_grad_enabled()
+        with torch.enable_grad():
+            (q_,) = _leaves(q)
+            g = _grad(self.lagrangian(q_, torch.zeros_like(q_)).sum(), [q_], create)[0]
+        return g if create else g.detach()
 
     def inverse_dynamics(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> torch.Tensor:
         return lagrangian_inverse(self.lagrangian, *self._cast(q, qd, qdd))
@@ -156,7 +315,7 @@ class LNN(DynamicsModel):
                                   solver=self._cfg["solver"], damping=self._cfg["damping"])
 
     def forward_dynamics(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-        """The forward model with the configured solver (``H⁺`` by default, not eq. (10)'s solve).
+        """The forward model with the configured solver (not eq. (10)'s plain solve).
 
         Raises:
             SingularModelError: when the result is not finite.
@@ -167,27 +326,81 @@ class LNN(DynamicsModel):
         return qdd
 
     def training_loss(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-        """The reference's forward loss: MSE between predicted and observed accelerations."""
-        return torch.mean((self.accelerations(q, qd, tau) - qdd.to(self.dtype)) ** 2)
+        """The configured loss (torque, acceleration or both) plus the kinetic-Hessian penalty."""
+        cfg = self._cfg
+        q, qd, qdd, tau = self._cast(q, qd, qdd, tau)
+        need_terms = cfg["loss"] != "torque" or cfg["hessian_reg"] > 0
+        loss = q.new_zeros(())
+        if need_terms:
+            grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
+            if cfg["hessian_reg"] > 0:
+                h_unit = self.l_scale / torch.mean(self.qd_scale**2)  # the scaled model's unit of H
+                loss = loss + cfg["hessian_reg"] * hessian_penalty(H, cfg["h_floor"], h_unit)
+        if cfg["loss"] in ("torque", "both"):
+            if need_terms:
+                tau_hat = (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
+            else:
+                tau_hat = self.inverse_dynamics(q, qd, qdd)
+            loss = loss + self._error(tau_hat, tau, self.tau_var)
+        if cfg["loss"] in ("acceleration", "both"):
+            rhs = (tau + grad_q - (A @ qd.unsqueeze(-1)).squeeze(-1)).unsqueeze(-1)
+            qdd_hat = apply_inverse(H, rhs, cfg["solver"], cfg["damping"]).squeeze(-1)
+            loss = loss + self._error(qdd_hat, qdd, self.qdd_var)
+        return loss
+
+    def _error(self, pred: torch.Tensor, target: torch.Tensor, var: torch.Tensor) -> torch.Tensor:
+        err2 = (pred - target) ** 2
+        if self._cfg["normalise_loss"]:
+            return torch.mean(torch.sum(err2 / var, dim=-1))
+        return torch.mean(err2)
 
     def config(self) -> dict[str, Any]:
         return dict(self._cfg)
 
     def control_model(self) -> "LNNControlModel":
         return LNNControlModel(self.n_joints, _nets.export(self.net), self._cfg["activation"],
-                               self._cfg["solver"], self._cfg["damping"], self._cfg["wrap_angles"])
+                               self._cfg["solver"], self._cfg["damping"], self._cfg["input"],
+                               self.qd_scale.detach().double().numpy().copy(), float(self.l_scale))
 
 
 class LNNControlModel(ControlModel):
     """NumPy one-state LNN: the MLP's derivatives up to third order by hand."""
 
-    def __init__(self, n_joints: int, params: list, activation: str, solver: str = "pinv", damping: float = 1e-3,
-                 wrap_angles: bool = False):
-        self.n_joints = n_joints
-        self._wrap = wrap_angles
+    def __init__(self, n_joints: int, params: list, activation: str, solver: str = "damped",
+                 damping: float = 1e-6, input: str = "cos_sin", qd_scale: np.ndarray | None = None,
+                 l_scale: float = 1.0):
+        self.n_joints = n = n_joints
+        self._input = input
         self._params, self._act = params, activation
         self._solver, self._damping = solver, damping
-        self._q_idx, self._qd_idx = np.arange(n_joints), np.arange(n_joints, 2 * n_joints)
+        self._inv_s = 1.0 / (np.ones(n) if qd_scale is None else np.asarray(qd_scale, dtype=float))
+        self._l = float(l_scale)
+        self._q_idx, self._qd_idx = np.arange(n), np.arange(n, 2 * n)
+
+    def _encode(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The MLP input ``x`` and ``∂x/∂(q, qd)``."""
+        n = self.n_joints
+        if self._input == "cos_sin":
+            s, c = np.sin(q), np.cos(q)
+            jac = np.zeros((3 * n, 2 * n))
+            jac[np.arange(n), np.arange(n)] = -s
+            jac[n + np.arange(n), np.arange(n)] = c
+            jac[2 * n + np.arange(n), n + np.arange(n)] = self._inv_s
+            return np.concatenate([c, s, qd * self._inv_s]), jac
+        angles = np.mod(q, TWO_PI) if self._input == "wrap" else q
+        jac = np.diag(np.concatenate([np.ones(n), self._inv_s]))
+        return np.concatenate([angles, qd * self._inv_s]), jac
+
+    def _taylor(self, q: np.ndarray, qd: np.ndarray, third: bool = True):
+        cols = self._q_idx if third else self._q_idx[:0]
+        x, jac = self._encode(q, qd)
+        v, g, hess, t3 = _nets.np_mlp_taylor3_sliced(self._params, self._act, x, self._qd_idx, cols, jac)
+        return self._l * v, self._l * g, self._l * hess, self._l * t3
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """The model's gravity torque ``G = −∇_q L(q, 0)``."""
+        x, jac = self._encode(q, np.zeros(self.n_joints))
+        return -self._l * _nets.np_mlp_jacobian(self._params, self._act, x, jac)[1][0, :self.n_joints]
 
     def terms(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``H`` (n, n), ``C(q, qd)`` (n, n), ``r + G`` (n,) and ``G`` (n,) at one state."""
@@ -196,7 +409,7 @@ class LNNControlModel(ControlModel):
         H = hess[:, n:]
         A = hess[:, :n]
         dH = np.moveaxis(third, -1, 0)  # dH[k] = ∂H/∂q_k
-        G = -_nets.np_mlp_jacobian(self._params, self._act, np.concatenate([self._angles(q), np.zeros(n)]))[1][0, :n]
+        G = self.gravity(q)
         c = A @ qd - g[:n] - G
         P = dH @ qd  # P[k, i] = (∂_k H qd)_i
         Hdot = np.tensordot(qd, dH, axes=1)
@@ -207,37 +420,20 @@ class LNNControlModel(ControlModel):
         H, C, rest, _ = self.terms(q, qd)
         return H @ a + C @ v + rest
 
-    def _angles(self, q: np.ndarray) -> np.ndarray:
-        return np.mod(q, TWO_PI) if self._wrap else q
-
-    def _taylor(self, q: np.ndarray, qd: np.ndarray, third: bool = True):
-        cols = self._q_idx if third else self._q_idx[:0]
-        x = np.concatenate([self._angles(q), qd])
-        return _nets.np_mlp_taylor3_sliced(self._params, self._act, x, self._qd_idx, cols)
-
     def inverse(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         n = self.n_joints
         _, g, hess, _ = self._taylor(q, qd, third=False)
         return hess[:, n:] @ qdd + hess[:, :n] @ qd - g[:n]
 
     def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """The LNN's own forward model at one state, with its solver (``H⁺`` by default).
+        """The LNN's own forward model at one state, with its solver.
 
         Raises:
             SingularModelError: when the result is not finite.
         """
         n = self.n_joints
         _, g, hess, _ = self._taylor(q, qd, third=False)
-        H, rhs = hess[:, n:], tau + g[:n] - hess[:, :n] @ qd
-        if self._solver == "pinv":
-            qdd = np.linalg.pinv(H) @ rhs
-        elif self._solver == "damped":
-            qdd = np.linalg.solve(H.T @ H + self._damping * np.eye(n), H.T @ rhs)
-        else:
-            try:
-                qdd = np.linalg.solve(H, rhs)
-            except np.linalg.LinAlgError as err:
-                raise SingularModelError("LNN Hessian is singular") from err
+        qdd = np_apply_inverse(hess[:, n:], tau + g[:n] - hess[:, :n] @ qd, self._solver, self._damping)
         if not np.all(np.isfinite(qdd)):
             raise SingularModelError(f"LNN forward dynamics is not finite at q = {np.round(q, 4).tolist()}")
         return qdd
@@ -247,11 +443,21 @@ class LNNControlModel(ControlModel):
 
 
 def build(task: str, n_joints: int, model_config: dict) -> LNN:
-    """Registry entry: an LNN for an arm with ``n_joints`` joints (``task`` does not matter)."""
-    cfg = {**DEFAULTS, **(model_config or {})}
-    unknown = set(cfg) - set(DEFAULTS)
-    if unknown:
-        from linn_bench.errors import UsageError
+    """Registry entry: an LNN for an arm with ``n_joints`` joints (``task`` does not matter).
 
+    Missing keys take the defaults of the named ``config`` (:data:`DEFAULTS` or :data:`REFERENCE`).
+    """
+    from linn_bench.errors import UsageError
+
+    model_config = dict(model_config or {})
+    name = model_config.get("config", "fair")
+    if name not in CONFIGS:
+        raise UsageError(f"unknown lnn model.config {name!r}; choose from: {', '.join(CONFIGS)}")
+    base = REFERENCE if name == "reference" else DEFAULTS
+    unknown = set(model_config) - set(DEFAULTS)
+    if unknown:
         raise UsageError(f"unknown lnn model option(s) {sorted(unknown)}; valid: {', '.join(DEFAULTS)}")
-    return LNN(n_joints, **cfg)
+    try:
+        return LNN(n_joints, **{**base, **model_config})
+    except ValueError as err:
+        raise UsageError(str(err)) from None

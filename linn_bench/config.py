@@ -35,12 +35,26 @@ def _toml(name: str) -> dict:
     return tomllib.loads(path.read_text())
 
 
-def hyperparams(method: str, section: str, task: str) -> dict:
-    """The ``[task.section]`` table of a method's TOML file (empty if it has none)."""
+def hyperparams(method: str, section: str, task: str, named: str | None = None) -> dict:
+    """The ``[task.section]`` table of a method's TOML file (empty if it has none).
+
+    ``named``: a named configuration, the tables ``[<named>.<task>.<section>]`` of the same file
+    (e.g. ``lnn``'s ``reference``); None or the default tables' own ``model.config`` gives those.
+
+    Raises:
+        UsageError: for a name the file does not define.
+    """
     spec = get_method(method)
-    table = _toml(spec.hyperparams or spec.name).get(task, {})
+    doc = _toml(spec.hyperparams or spec.name)
+    if named is not None and named != doc.get(task, doc.get("two_joint", {})).get("model", {}).get("config"):
+        names = [k for k, v in doc.items() if isinstance(v, dict) and k not in tasks.DOMAINS and k != "delan_character"]
+        if named not in names:
+            raise UsageError(f"unknown model.config {named!r} for {method}; choose from: "
+                             f"{', '.join(names) or 'none (it has no named configurations)'}")
+        doc = doc[named]
+    table = doc.get(task, {})
     if not table and task == "delan_character":
-        table = _toml(spec.hyperparams or spec.name).get("two_joint", {})
+        table = doc.get("two_joint", {})
     return copy.deepcopy(table.get(section, {}))
 
 
@@ -87,6 +101,10 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None) -> 
     cfg["train"] = hyperparams(spec.model_method, "train", task) if spec.learned else {}
     cfg["control"] = control_defaults(task, method)
     overrides = dict(overrides or {})
+    named = overrides.pop("model.config", None)
+    if named is not None and spec.learned:  # a named configuration replaces the model and train tables
+        cfg["model"] = hyperparams(spec.model_method, "model", task, str(named))
+        cfg["train"] = hyperparams(spec.model_method, "train", task, str(named))
     preset = overrides.pop("data.preset", None)
     if preset is not None:
         cfg["data"] = resolve_data_config(task, {"preset": preset})

@@ -68,10 +68,14 @@ def resolve_identify_config(dataset_name: str, method: str, overrides: dict | No
     if method not in dynamics_methods():
         raise UsageError(f"method {method!r} trains no model of its own; choose from: {', '.join(dynamics_methods())}")
     arm = DATASET_ARM[dataset_name]
+    overrides = dict(overrides or {})
+    named = overrides.pop("model.config", None)  # a named configuration (e.g. lnn's "reference")
+    named = None if named is None else str(named)
     cfg = {}
     for section in ("model", "train"):
-        cfg[section] = config.hyperparams(method, section, dataset_name) or config.hyperparams(method, section, arm)
-    for key, value in (overrides or {}).items():
+        cfg[section] = (config.hyperparams(method, section, dataset_name, named)
+                        or config.hyperparams(method, section, arm, named))
+    for key, value in overrides.items():
         section, _, name = key.partition(".")
         if section not in cfg or not name or "." in name:
             raise UsageError(f"identify accepts model.* and train.* overrides, not {key!r}")
@@ -93,7 +97,7 @@ def identify(dataset_name: str, method: str, seed: int, results_dir: Path, overr
 
     Returns:
         The result dict written to :func:`result_path`: ``dataset``, ``method``, ``seed``, ``config``,
-        ``metrics`` (``tau_sq_err_mean``, ``test_tau_mse`` per joint, ``train_tau_sq_err_mean``,
+        ``metrics`` (``tau_sq_err_mean``, ``test_tau_mse`` and ``test_tau_nmse`` per joint, ``train_tau_sq_err_mean``,
         component errors against the stored truth), ``training``, ``timing`` (``train_s``,
         ``seconds_per_epoch``, ``us_per_inference_sample`` batched torch, ``us_per_inference_sample_numpy``,
         ``us_per_control_step``) and the authors' ``reference`` numbers.
@@ -127,7 +131,7 @@ def _identify(dataset_name: str, method: str, seed: int, results_dir: Path, cfg:
         "test_labels": data.meta.get("test_characters"),
         "metrics": scores,
         "training": {k: fit_info.get(k) for k in ("solver", "epochs", "n_train", "n_val", "train_loss",
-                                                  "best_val_loss", "stopped_early")},
+                                                  "best_val_loss", "stopped_early", "skipped_steps")},
         "timing": {"train_s": fit_info.get("train_s"), "seconds_per_epoch": fit_info.get("seconds_per_epoch"),
                    **inference_timing(model, test)},
         "reference": REFERENCE_RESULTS.get(dataset_name, {}),
@@ -210,6 +214,7 @@ def format_identify_table(result: dict) -> str:
     rows = [("tau_sq_err_mean (test)", f(m.get("tau_sq_err_mean"))),
             ("tau_sq_err_mean (train)", f(m.get("train_tau_sq_err_mean"))),
             ("test_tau_mse per joint", ", ".join(f(x) for x in m.get("test_tau_mse", []))),
+            ("test_tau_nmse per joint (MSE / Var tau_test)", ", ".join(f(x) for x in m.get("test_tau_nmse", []))),
             *[(k, f(m[k])) for k in ("H_rel_err", "Cqd_rel_err", "G_rel_err") if k in m],
             ("epochs", f(tr.get("epochs"))), ("stopped early", f(tr.get("stopped_early"))),
             ("train s", f(tm.get("train_s"))), ("s per epoch", f(tm.get("seconds_per_epoch"))),

@@ -4,6 +4,8 @@ Names (every per-joint value is a list, joint order):
 
 * ``test_tau_mse`` — eq. (9) per joint, ``mean_i (tau_hat_ij - tau_ij)^2``;
 * ``tau_sq_err_mean`` — ``mean_i sum_j (tau_hat_ij - tau_ij)^2``;
+* ``test_tau_nmse`` — ``test_tau_mse`` over the test torques' variance per joint (``np.var``): 1 for
+  the constant predictor ``mean(tau_test)``, 0 for the exact model (:func:`nmse`);
 * ``bfr_q_sim``, ``bfr_qd_sim`` — BFR per joint of the learned forward model simulated from each test
   segment's first state ``(q0, qd0)`` under the logged zero-order-hold torques (RK4, ``substeps``
   per 0.01 s sample), against the logged end states ``q1``, ``qd1`` of all segments together;
@@ -200,7 +202,15 @@ def tau_metrics(model: DynamicsModel, test: Dataset) -> dict[str, Any]:
     t = {k: torch.as_tensor(getattr(test, k), dtype=torch.float64) for k in ("q", "qd", "qdd")}
     tau_hat = _inverse_no_grad(model, t["q"], t["qd"], t["qdd"])
     err2 = (tau_hat - test.tau) ** 2
-    return {"test_tau_mse": err2.mean(axis=0).tolist(), "tau_sq_err_mean": float(err2.sum(axis=1).mean())}
+    return {"test_tau_mse": err2.mean(axis=0).tolist(), "test_tau_nmse": nmse(err2.mean(axis=0), test.tau).tolist(),
+            "tau_sq_err_mean": float(err2.sum(axis=1).mean())}
+
+
+def nmse(mse: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """``mse / Var(tau)`` per joint (``np.var`` over samples, ddof 0); NaN where a joint's torque is constant."""
+    var = np.var(np.asarray(tau, dtype=float), axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(var > 0, np.asarray(mse, dtype=float) / var, np.nan)
 
 
 def identification_metrics(model: DynamicsModel, test: Dataset, task: str, substeps: int = DEFAULT_SUBSTEPS,

@@ -18,6 +18,7 @@ Solvers (``train.solver``):
   ``epochs`` after which the learning rate is multiplied by ``lr_gamma`` (a step schedule; empty = a
   constant rate). ``patience = 0`` or ``val_fraction = 0`` turns validation off: no split, no early
   stopping, every epoch trains on the whole training part and the final weights are kept.
+  A step whose loss or gradient is not finite is skipped (counted in ``skipped_steps``).
 
 Before the first epoch (either solver) the trainer calls ``model.prepare(train_part)``, the hook for
 statistics a model takes from its training data (e.g. DeLaN's torque variances); the default does nothing.
@@ -176,7 +177,8 @@ def fit(model: DynamicsModel, dataset: Dataset, train_config: dict | None, seed:
                 raise UsageError(f"train.solver 'lstsq' needs a model linear in its weights; "
                                  f"{type(model).__name__} {getattr(model, 'method', '')!r} is not (use 'adam')")
             model.fit_least_squares(data["q"], data["qd"], data["qdd"], data["tau"])
-            out = {"epochs": 0, "best_val_loss": None, "n_val": 0, "stopped_early": False, "seconds_per_epoch": None}
+            out = {"epochs": 0, "best_val_loss": None, "n_val": 0, "stopped_early": False, "seconds_per_epoch": None,
+                   "skipped_steps": 0}
         else:
             out = _fit_adam(model, data, cfg, seed, progress)
         model.eval()
@@ -200,6 +202,7 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     optimizer = torch.optim.AdamW if cfg["optimizer"] == "adamw" else torch.optim.Adam
     opt = optimizer(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     best, best_state, since_best, epoch = math.inf, copy.deepcopy(model.state_dict()), 0, 0
+    params, skipped = [p for p in model.parameters() if p.requires_grad], 0
     t0 = time.perf_counter()
     bar = tqdm(range(cfg["epochs"]), desc=f"train {getattr(model, 'method', '')}", file=sys.stderr,
                disable=not progress, leave=False)
@@ -214,9 +217,13 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
             rows = order[start:start + cfg["batch_size"]]
             opt.zero_grad(set_to_none=True)
             loss = _loss(model, fit_data, rows)
-            if not torch.isfinite(loss):
-                break
+            if not torch.isfinite(loss):  # a non-finite step is skipped, not taken (nor the epoch ended)
+                skipped += 1
+                continue
             loss.backward()
+            if not all(bool(torch.isfinite(p.grad).all()) for p in params if p.grad is not None):
+                skipped += 1
+                continue
             opt.step()
             losses.append(float(loss.detach()))
         model.eval()
@@ -237,7 +244,8 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     epochs = epoch + 1
     elapsed = time.perf_counter() - t0
     return {"epochs": epochs, "best_val_loss": best if math.isfinite(best) else None, "n_val": n_val,
-            "stopped_early": epochs < cfg["epochs"], "seconds_per_epoch": elapsed / epochs}
+            "stopped_early": epochs < cfg["epochs"], "seconds_per_epoch": elapsed / epochs,
+            "skipped_steps": skipped}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -321,7 +329,7 @@ def train_and_save(task: str, method: str, seed: int, config: dict, results_dir:
         "task": task, "method": m.model_method, "seed": int(seed), "config": sections,
         "n_joints": dataset.n_joints, "n_test": test.n_samples,
         "training": {k: fit_info[k] for k in ("solver", "epochs", "n_train", "n_val", "train_loss",
-                                              "best_val_loss", "stopped_early")},
+                                              "best_val_loss", "stopped_early", "skipped_steps")},
         "timing": {"train_s": fit_info["train_s"], "seconds_per_epoch": fit_info["seconds_per_epoch"],
                    "metrics_s": metrics_s},
         "metrics": id_metrics,

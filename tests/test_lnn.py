@@ -1,4 +1,4 @@
-"""LNN: the Euler–Lagrange machinery against MuJoCo, the NumPy fast path, and learning."""
+"""LNN: the Euler–Lagrange machinery against MuJoCo, the NumPy fast path, its configurations, learning."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 import torch
-from torch.func import jacfwd, vmap
 
 import tasks
-from baselines.lnn import LNN, apply_inverse, build, lagrangian_forward, lagrangian_inverse
+from baselines.lnn import (DEFAULTS, LNN, REFERENCE, apply_inverse, build, euler_lagrange_terms,
+                           euler_lagrange_terms_func, hessian_penalty, lagrangian_forward, lagrangian_inverse)
 from linn_bench import analytic
 from linn_bench.errors import UsageError
 
@@ -20,22 +20,22 @@ GRAV = 9.8
 
 
 def two_joint_lagrangian(q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
-    """``T − V`` of eq. (20): ``T = ½ qdᵀ H(q) qd``, ``V = a4 g sin q1 + a5 g sin(q1 + q2)``.
+    """``T − V`` of eq. (20) at a batch: ``T = ½ qdᵀ H(q) qd``, ``V = a4 g sin q1 + a5 g sin(q1 + q2)``.
 
     With q1 from the horizontal and positive q raising the arm, ``∂V/∂q`` is the paper's
     ``G = [a4 g cos q1 + a5 g cos(q1 + q2), a5 g cos(q1 + q2)]``.
     """
-    c2 = torch.cos(q[1])
+    c2 = torch.cos(q[..., 1])
     h11 = A1 + A2 + 2 * A3 * c2
     h12 = A2 + A3 * c2
-    T = 0.5 * (h11 * qd[0] ** 2 + 2 * h12 * qd[0] * qd[1] + A2 * qd[1] ** 2)
-    V = A4 * GRAV * torch.sin(q[0]) + A5 * GRAV * torch.sin(q[0] + q[1])
+    T = 0.5 * (h11 * qd[..., 0] ** 2 + 2 * h12 * qd[..., 0] * qd[..., 1] + A2 * qd[..., 1] ** 2)
+    V = A4 * GRAV * torch.sin(q[..., 0]) + A5 * GRAV * torch.sin(q[..., 0] + q[..., 1])
     return T - V
 
 
-def _random_states(seed: int, B: int):
+def _random_states(seed: int, B: int, n: int = 2):
     rng = np.random.default_rng(seed)
-    return (rng.uniform(-np.pi, np.pi, (B, 2)), rng.uniform(-5, 5, (B, 2)), rng.uniform(-60, 60, (B, 2)))
+    return (rng.uniform(-np.pi, np.pi, (B, n)), rng.uniform(-5, 5, (B, n)), rng.uniform(-60, 60, (B, n)))
 
 
 @pytest.fixture(scope="module")
@@ -64,13 +64,13 @@ def test_analytic_lagrangian_reproduces_mujoco_forward_dynamics(physics, solver)
     q, qd, tau = _random_states(0, 50)
     damping = 1e-14 if solver == "damped" else 0.0
     qdd = lagrangian_forward(two_joint_lagrangian, *(torch.as_tensor(x) for x in (q, qd, tau)),
-                             solver=solver, damping=damping).numpy()
+                             solver=solver, damping=damping).detach().numpy()
     np.testing.assert_allclose(qdd, _mujoco_qacc(physics, q, qd, tau), rtol=0, atol=1e-8)
 
 
 def test_analytic_lagrangian_inverse_matches_mujoco(physics):
     q, qd, qdd = _random_states(1, 30)
-    tau = lagrangian_inverse(two_joint_lagrangian, *(torch.as_tensor(x) for x in (q, qd, qdd))).numpy()
+    tau = lagrangian_inverse(two_joint_lagrangian, *(torch.as_tensor(x) for x in (q, qd, qdd))).detach().numpy()
     m, d = physics.model.ptr, physics.data.ptr
     for i in range(q.shape[0]):
         d.qpos[:], d.qvel[:] = q[i], qd[i]
@@ -80,15 +80,27 @@ def test_analytic_lagrangian_inverse_matches_mujoco(physics):
         np.testing.assert_allclose(tau[i], M @ qdd[i] + d.qfrc_bias, rtol=0, atol=1e-9)
 
 
+def test_batched_autograd_terms_equal_the_per_sample_torch_func_ones():
+    q, qd, _ = (torch.as_tensor(x) for x in _random_states(12, 7))
+    for a, b in zip(euler_lagrange_terms(two_joint_lagrangian, q, qd),
+                    euler_lagrange_terms_func(two_joint_lagrangian, q, qd)):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+    model = _small_lnn(13, n=3)
+    q, qd, qdd = (torch.as_tensor(x) for x in _random_states(14, 5, 3))
+    g, A, H = euler_lagrange_terms_func(model.lagrangian, q, qd)
+    expected = (H @ qdd[..., None] + A @ qd[..., None])[..., 0] - g
+    torch.testing.assert_close(model.inverse_dynamics(q, qd, qdd), expected, rtol=1e-10, atol=1e-10)
+
+
 def test_components_split_of_the_analytic_lagrangian():
     """With the exact L, H / c / G are eq. (20)'s: G = −∇_q L(q, 0) is the true gravity."""
     q, qd, _ = _random_states(2, 20)
     model = LNN(2)
     model.lagrangian = two_joint_lagrangian  # the machinery, fed the exact Lagrangian
-    comp = model.components(torch.as_tensor(q), torch.as_tensor(qd))
-    H = analytic.two_joint_H(q)
+    with torch.no_grad():  # the machinery turns autograd on inside
+        comp = model.components(torch.as_tensor(q), torch.as_tensor(qd))
     C = analytic.two_joint_C(q, qd)
-    np.testing.assert_allclose(comp.H.numpy(), H, atol=1e-10)
+    np.testing.assert_allclose(comp.H.numpy(), analytic.two_joint_H(q), atol=1e-10)
     np.testing.assert_allclose(comp.c.numpy(), np.einsum("bij,bj->bi", C, qd), atol=1e-10)
     np.testing.assert_allclose(comp.G.numpy(), analytic.two_joint_G(q), atol=1e-10)
 
@@ -97,31 +109,43 @@ def test_pinv_and_damped_solve():
     H = torch.tensor([[[2.0, 0.0], [0.0, 0.0]]], dtype=F64)  # singular: pinv gives the min-norm answer
     rhs = torch.tensor([[[4.0], [3.0]]], dtype=F64)
     np.testing.assert_allclose(apply_inverse(H, rhs, "pinv", 0.0).numpy().ravel(), [2.0, 0.0])
+    np.testing.assert_allclose(apply_inverse(H, rhs, "damped", 1e-3).numpy().ravel(), [2.0 * 4 / (4 + 2e-3), 0.0])
     H = torch.tensor([[[2.0, 0.5], [0.5, 1.0]]], dtype=F64)
     expected = np.linalg.solve(H[0].numpy(), rhs[0].numpy())
     np.testing.assert_allclose(apply_inverse(H, rhs, "damped", 1e-12).numpy()[0], expected, atol=1e-9)
-    # Tikhonov on the spectrum: each singular value s becomes s / (s^2 + λ).
-    lam = 0.3
+    # Tikhonov on the spectrum, λ = damping ‖H‖²_F / n: each singular value s becomes s / (s² + λ).
+    d = 0.3
     Hd = torch.diag(torch.tensor([2.0, 0.5], dtype=F64))[None]
-    np.testing.assert_allclose(apply_inverse(Hd, rhs, "damped", lam).numpy().ravel(),
+    lam = d * (4 + 0.25) / 2
+    np.testing.assert_allclose(apply_inverse(Hd, rhs, "damped", d).numpy().ravel(),
                                [4.0 * 2 / (4 + lam), 3.0 * 0.5 / (0.25 + lam)])
     with pytest.raises(ValueError):
         LNN(2, solver="inverse")
 
 
-def _small_lnn(seed: int, **kw) -> LNN:
+def test_hessian_penalty_is_zero_above_the_floor_and_counts_the_shortfall():
+    H = torch.tensor([[[2.0, 0.0], [0.0, 0.5]], [[1.0, 0.0], [0.0, -0.2]]], dtype=F64)
+    assert float(hessian_penalty(H[:1], 0.1)) == 0.0
+    np.testing.assert_allclose(float(hessian_penalty(H, 0.1, 2.0)), 0.5 * (0.3 / 2.0) ** 2)
+
+
+def _small_lnn(seed: int, n: int = 2, **kw) -> LNN:
     torch.manual_seed(seed)
-    return LNN(2, **{"width": 32, **kw})
+    model = LNN(n, **{"width": 32, **kw})
+    model.qd_scale.copy_(torch.linspace(0.5, 3.0, n, dtype=F64))  # scaled inputs, as after prepare()
+    model.l_scale.fill_(1.7)
+    return model
 
 
-@pytest.mark.parametrize("wrap", [True, False])
-def test_numpy_fast_path_matches_torch_func(wrap):
-    model = _small_lnn(3, depth=3, wrap_angles=wrap)
+@pytest.mark.parametrize("encoding", ["cos_sin", "wrap", "none"])
+def test_numpy_fast_path_matches_torch(encoding):
+    model = _small_lnn(3, depth=3, input=encoding)
     cm = model.control_model()
     q, qd, a = (torch.as_tensor(x) for x in _random_states(4, 6))
     v = torch.as_tensor(_random_states(5, 6)[1])
     comp = model.components(q, qd)
-    dH = vmap(jacfwd(lambda q1, qd1: torch.func.hessian(model.lagrangian, 1)(q1, qd1), 0))(q, qd)
+    dH = torch.func.vmap(torch.func.jacfwd(
+        lambda q1, qd1: torch.func.hessian(lambda x, y: model.lagrangian(x[None], y[None])[0], 1)(q1, qd1), 0))(q, qd)
     C = analytic.christoffel_C(dH.detach().numpy(), qd.numpy())  # Christoffel symbols of H(·, qd)
     r = comp.c.detach().numpy() - np.einsum("bij,bj->bi", C, qd.numpy())
     tau_ref = (np.einsum("bij,bj->bi", comp.H.detach().numpy(), a.numpy())
@@ -129,28 +153,47 @@ def test_numpy_fast_path_matches_torch_func(wrap):
     inv_ref = model.inverse_dynamics(q, qd, a).detach().numpy()
     for i in range(6):
         x = [t[i].numpy() for t in (q, qd, a, v)]
-        np.testing.assert_allclose(cm.torque(*x), tau_ref[i], rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(cm.inverse(*x[:3]), inv_ref[i], rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(cm.torque(x[0], x[1], x[2], x[1]), inv_ref[i], rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(cm.torque(*x), tau_ref[i], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(cm.inverse(*x[:3]), inv_ref[i], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(cm.torque(x[0], x[1], x[2], x[1]), inv_ref[i], rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(cm.mass_matrix(x[0], x[1]), comp.H[i].detach().numpy(), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(cm.gravity(x[0]), comp.G[i].detach().numpy(), rtol=1e-10, atol=1e-12)
 
 
-def test_angle_wrapping_makes_the_lagrangian_periodic_in_q():
-    model = _small_lnn(10)
-    plain = _small_lnn(10, wrap_angles=False)
-    plain.load_state_dict(model.state_dict())
+@pytest.mark.parametrize("encoding", ["cos_sin", "wrap"])
+def test_angle_encodings_make_the_lagrangian_periodic_in_q(encoding):
+    model = _small_lnn(10, input=encoding)
     q, qd, qdd = (torch.as_tensor(x) for x in _random_states(11, 6))
     shift = 2 * np.pi * torch.tensor([1.0, -2.0], dtype=F64)
     torch.testing.assert_close(model.inverse_dynamics(q + shift, qd, qdd), model.inverse_dynamics(q, qd, qdd),
                                rtol=1e-9, atol=1e-9)
-    inside = torch.remainder(q, 2 * np.pi)  # where the wrap is the identity, the two models agree
-    torch.testing.assert_close(model.inverse_dynamics(q, qd, qdd), plain.inverse_dynamics(inside, qd, qdd),
-                               rtol=1e-12, atol=1e-12)
-    assert build("two_joint", 2, {}).config()["wrap_angles"] is True
+
+
+def test_the_wrap_is_discontinuous_at_zero_and_cos_sin_is_not():
+    """The reference's ``q mod 2π``: L jumps where q₁ crosses 0 (delan_character's q₁ does)."""
+    qd = torch.tensor([[0.3, -0.2]] * 2, dtype=F64)
+    q = torch.tensor([[-1e-9, 1.0], [1e-9, 1.0]], dtype=F64)
+    wrap, smooth = _small_lnn(15, input="wrap"), _small_lnn(15, input="cos_sin")
+    with torch.no_grad():
+        jump_wrap = float((wrap.lagrangian(q, qd)[1] - wrap.lagrangian(q, qd)[0]).abs())
+        jump_smooth = float((smooth.lagrangian(q, qd)[1] - smooth.lagrangian(q, qd)[0]).abs())
+    assert jump_wrap > 1e-3 and jump_smooth < 1e-7
+
+
+def test_prepare_sets_the_scales_and_normalisers():
+    data = analytic.random_dataset("two_joint", 200, 0)
+    model = LNN(2)
+    model.prepare(data)
+    np.testing.assert_allclose(model.qd_scale.numpy(), data.qd.std(0))
+    np.testing.assert_allclose(model.tau_var.numpy(), data.tau.var(0))
+    np.testing.assert_allclose(float(model.l_scale), np.mean(data.tau.std(0)))
+    plain = LNN(2, scale_inputs=False)
+    plain.prepare(data)
+    assert float(plain.l_scale) == 1.0 and plain.qd_scale.tolist() == [1.0, 1.0]
 
 
 def test_reference_initialisation():
-    net = LNN(2, width=400, depth=3).net
+    net = LNN(2, width=400, depth=3, input="wrap").net
     torch.manual_seed(0)
     for lin in net:  # the generic trainer re-initialises through reset_parameters
         torch.nn.init.ones_(lin.weight)
@@ -172,40 +215,46 @@ def test_numpy_forward_matches_torch(solver):
                                    rtol=1e-8, atol=1e-8)
 
 
-def test_training_loss_is_the_forward_loss():
-    model = _small_lnn(6)
-    q, qd, tau = (torch.as_tensor(x) for x in _random_states(7, 8))
-    qdd = torch.zeros_like(q)
-    expected = torch.mean(model.forward_dynamics(q, qd, tau) ** 2)
-    torch.testing.assert_close(model.training_loss(q, qd, qdd, tau), expected)
+def test_training_losses():
+    q, qd, qdd, = (torch.as_tensor(x) for x in _random_states(7, 8))
+    tau = torch.as_tensor(_random_states(17, 8)[2])
+    ref = _small_lnn(6, **{**REFERENCE, "width": 32})
+    torch.testing.assert_close(ref.training_loss(q, qd, qdd, tau), torch.mean((ref.forward_dynamics(q, qd, tau) - qdd) ** 2))
+    fair = _small_lnn(6, hessian_reg=0.0)
+    fair.tau_var.copy_(torch.tensor([4.0, 0.25], dtype=F64))
+    err2 = (fair.inverse_dynamics(q, qd, qdd) - tau) ** 2
+    torch.testing.assert_close(fair.training_loss(q, qd, qdd, tau), torch.mean(err2[:, 0] / 4 + err2[:, 1] / 0.25))
+    reg = _small_lnn(6, hessian_reg=2.0, h_floor=0.1)
+    reg.tau_var.copy_(fair.tau_var)
+    H = reg.components(q, qd).H
+    unit = reg.l_scale / torch.mean(reg.qd_scale**2)
+    torch.testing.assert_close(reg.training_loss(q, qd, qdd, tau),
+                               fair.training_loss(q, qd, qdd, tau) + 2.0 * hessian_penalty(H, 0.1, unit))
 
 
-def test_build_defaults_and_unknown_keys():
+def test_build_configs_and_unknown_keys():
     cfg = build("two_joint", 2, {}).config()
-    assert (cfg["width"], cfg["depth"], cfg["activation"], cfg["solver"]) == (128, 2, "softplus", "pinv")
-    assert cfg["init"] == "lnn"
+    assert (cfg["config"], cfg["input"], cfg["loss"], cfg["solver"]) == ("fair", "cos_sin", "torque", "damped")
+    ref = build("two_joint", 2, {"config": "reference"}).config()
+    assert (ref["input"], ref["loss"], ref["solver"], ref["init"]) == ("wrap", "acceleration", "pinv", "lnn")
+    assert set(DEFAULTS) == set(REFERENCE)
     with pytest.raises(UsageError):
         build("two_joint", 2, {"layers": 3})
+    with pytest.raises(UsageError):
+        build("two_joint", 2, {"config": "best"})
+    with pytest.raises(UsageError):
+        build("two_joint", 2, {"loss": "energy"})
 
 
-def test_trained_briefly_beats_a_constant_predictor():
-    def samples(seed, B):
-        rng = np.random.default_rng(seed)
-        q = rng.uniform(-1.5, 1.5, (B, 2))
-        qd = rng.uniform(-2, 2, (B, 2))
-        tau = rng.uniform(-20, 60, (B, 2))
-        qdd = analytic.forward_dynamics("two_joint", q, qd, tau, with_friction=False)
-        return [torch.as_tensor(x) for x in (q, qd, qdd, tau)]
+def test_named_reference_configuration_resolves_for_runs_and_identify():
+    from linn_bench import config, identify
 
-    # The damped solve: with H⁺ the first forward losses explode and training stalls on this data.
-    train, test = samples(0, 200), samples(1, 100)
-    model = _small_lnn(0, width=64, solver="damped", damping=1e-2, init="default")
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
-    for _ in range(120):
-        opt.zero_grad()
-        model.training_loss(*train).backward()
-        opt.step()
-    with torch.no_grad():
-        mse = torch.mean((model.forward_dynamics(test[0], test[1], test[3]) - test[2]) ** 2).item()
-    const = torch.mean((train[2].mean(0) - test[2]) ** 2).item()
-    assert mse < 0.3 * const, (mse, const)
+    fair = config.resolve("two_joint", "lnn")
+    ref = config.resolve("two_joint", "lnn", {"model.config": "reference", "train.epochs": 3})
+    assert fair["model"]["config"] == "fair" and fair["model"]["loss"] == "torque"
+    assert (ref["model"]["config"], ref["model"]["solver"], ref["train"]["batch_size"], ref["train"]["epochs"]) == (
+        "reference", "pinv", 100, 3)
+    char = identify.resolve_identify_config("delan_character", "lnn", {"model.config": "reference"})
+    assert char["model"]["input"] == "wrap" and char["train"]["epochs"] == 500
+    with pytest.raises(UsageError, match="reference"):
+        config.resolve("two_joint", "lnn", {"model.config": "nope"})

@@ -112,6 +112,9 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         },
         "files": {"result": "result.json", "episode": "episode.mcap" if recorder is not None else None},
     }
+    from linn_bench.training import offline_identification
+
+    result["identification"] = offline_identification(task, method, seed, cfg, results_dir)
     if sim is not None and not sim.ok:
         result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
         result["metrics"]["sim_failure"] = sim.reason

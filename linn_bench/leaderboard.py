@@ -53,6 +53,8 @@ COLUMNS = (
     Column("eps_max", "ε_max (N m)", "metrics", "eps_max", True),
     Column("bfr_qd_sim", "BFR q̇, simulated (%)", "metrics", "bfr_qd_sim", True),
     Column("bfr_qd_window", "BFR q̇, 0.25 s windows (%)", "metrics", "bfr_qd_window", True),
+    Column("test_tau_mse", "τ MSE, offline test ((N m)²)", "identification", "test_tau_mse", True),
+    Column("test_tau_nmse", "τ nMSE, offline test (MSE / Var τ)", "identification", "test_tau_nmse", True),
     Column("train_s", "train (s)", "timing", "train_s", False),
     Column("control_step_us_median", "control (µs/step, median)", "timing", "control_step_us_median", False),
 )
@@ -208,7 +210,9 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
         "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, simulated: the final "
         "(fine-tuned) model's forward simulation from the initial state under the episode's torques, "
         "against the plant, over the whole episode (a simulation that fails scores 0); BFR q̇, windows: "
-        "the same, restarted from the plant's state every 0.25 s; control: median wall time of the "
+        "the same, restarted from the plant's state every 0.25 s; τ MSE / nMSE, offline test: the trained "
+        "model's inverse-dynamics error on the held-out test part of its training data, per joint, raw and "
+        "divided by the test torques' variance (1 = a constant predictor); control: median wall time of the "
         "controller's work in one 10 ms control step.",
         "",
     ]
@@ -219,7 +223,27 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
         cells = [row.task, row.method, str(len(row.seeds)), str(row.diverged)]
         cells += [_cell(row.stats[c.key]) for c in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
+    lines += worse_than_pd_notes(rows)
     return "\n".join(lines) + "\n"
+
+
+def worse_than_pd_notes(rows: Sequence[Row]) -> list[str]:
+    """Footnotes for every learned method that tracks some joint worse than ``pd`` on its task, with
+    the explanation :data:`baselines.explanations.WORSE_THAN_PD` holds (or a note that there is none)."""
+    from baselines.explanations import WORSE_THAN_PD
+
+    pd = {r.task: r.stats["tracking_rmse_final"] for r in rows if r.method == "pd"}
+    notes = []
+    for r in rows:
+        if r.method in ("pd", "oracle") or r.task not in pd:
+            continue
+        worse = [j + 1 for j, ((m, _, n), (p, _, k)) in enumerate(zip(r.stats["tracking_rmse_final"], pd[r.task]))
+                 if n and k and m > p]
+        if worse:
+            why = WORSE_THAN_PD.get((r.task, r.method), "not explained yet.")
+            joints = ", ".join(map(str, worse))
+            notes.append(f"- **{r.method} on {r.task} tracks joint {joints} worse than pd** (final RMSE): {why}")
+    return ["", "Baselines worse than no model:", ""] + notes if notes else []
 
 
 def render_csv(rows: Sequence[Row]) -> str:

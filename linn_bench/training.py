@@ -288,6 +288,21 @@ def load_trained(task: str, method: str, seed: int, config: dict,
     return model, train_json
 
 
+def offline_identification(task: str, method: str, seed: int, config: dict,
+                           results_dir: str | Path) -> dict[str, Any] | None:
+    """``test_tau_mse`` and ``test_tau_nmse`` (per joint) of the cached model a run used, from its
+    train.json; None for a method without a learned model (or without a cached one)."""
+    from linn_bench.methods import get_method
+
+    if not get_method(method).learned:
+        return None
+    cached = load_trained(task, method, seed, config, results_dir)
+    if cached is None:
+        return None
+    met = cached[1].get("metrics", {})
+    return {k: met.get(k) for k in ("test_tau_mse", "test_tau_nmse")}
+
+
 def train_and_save(task: str, method: str, seed: int, config: dict, results_dir: str | Path,
                    progress: bool = True) -> tuple[DynamicsModel, dict]:
     """Train ``method``'s model for ``task`` (or reuse the cached one) and save it with train.json.

@@ -258,3 +258,19 @@ def test_named_reference_configuration_resolves_for_runs_and_identify():
     assert char["model"]["input"] == "wrap" and char["train"]["epochs"] == 500
     with pytest.raises(UsageError, match="reference"):
         config.resolve("two_joint", "lnn", {"model.config": "nope"})
+
+
+@pytest.mark.slow
+def test_short_training_on_delan_character_beats_a_constant_predictor_by_100x(tmp_path):
+    """The fair configuration, 40 epochs of the `identify` protocol (the full run has 400)."""
+    from linn_bench import identify
+    from linn_bench.datasets import load_delan_character
+
+    data = load_delan_character()
+    train, test = data.part("train"), data.part("test")
+    constant = float(np.mean(np.sum((train.tau.mean(axis=0) - test.tau) ** 2, axis=1)))  # ≈ 1.25
+    result = identify.identify("delan_character", "lnn", 0, tmp_path, {"train.epochs": 40}, progress=False)
+    score = result["metrics"]["tau_sq_err_mean"]
+    assert score * 100 < constant, (score, constant)
+    assert result["config"]["model"]["config"] == "fair" and result["training"]["skipped_steps"] == 0
+    assert len(result["metrics"]["test_tau_nmse"]) == 2

@@ -83,7 +83,7 @@ def test_leaderboard_shows_nmse_beside_mse_and_explains_a_baseline_worse_than_pd
         folder = tmp_path / "runs" / r["task"] / r["method"] / f"seed{r['seed']}"
         folder.mkdir(parents=True)
         (folder / "result.json").write_text(json.dumps(r))
-    md, table = write_leaderboard(tmp_path, "linn-bench leaderboard")
+    md, table = write_leaderboard(tmp_path, "linn-bench leaderboard", every=True)
     with open(table, newline="") as fh:
         rows = {(r["task"], r["method"]): r for r in csv.DictReader(fh)}
     assert float(rows[("three_joint", "delan")]["test_tau_nmse_j1_mean"]) == pytest.approx(0.02)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 import time
@@ -14,9 +13,10 @@ import tasks
 from linn_bench.data.dataset import Dataset
 from linn_bench.data.presets import default_data_config, plan_episodes
 from linn_bench.errors import UsageError
-from linn_bench.fileio import package_versions
+from linn_bench import paths
+from linn_bench.fileio import file_lock, lock_path, package_versions, remove_stale_temps
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = paths.DATASET_FORMAT
 
 
 def resolve_data_config(task: str, data_config: dict | None) -> dict:
@@ -31,23 +31,122 @@ def resolve_data_config(task: str, data_config: dict | None) -> dict:
     if unknown:
         raise UsageError(f"unknown data key(s) {', '.join(unknown)} for {task}/{base['preset']}; "
                          f"allowed: {', '.join(sorted(base))}")
-    return {**base, **data_config}
+    cfg = {**base, **data_config}
+    check_data_config(task, cfg)
+    return cfg
+
+
+#: Range of each known data key: (low, high, low included, integer). Lists are checked element-wise.
+DATA_RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "n_samples": (2, 1_000_000, True, True),
+    "bit_period": (tasks.CONTROL_PERIOD, 10.0, True, False),
+    "qd_bound": (0.0, 1e3, False, False),
+    "noise_std_q": (0.0, 10.0, True, False),
+    "noise_std_qd": (0.0, 100.0, True, False),
+    "setpoint_period": (tasks.CONTROL_PERIOD, 1e3, True, False),
+    "nominal_mass_scale": (0.0, 100.0, False, False),
+}
+#: Per-joint data keys: (low, high).
+DATA_JOINT_RANGES: dict[str, tuple[float, float]] = {
+    "setpoint_range": (0.0, 10.0), "kp": (0.0, 1e5), "kd": (0.0, 1e4), "prbs_amplitude": (0.0, 1e4),
+    "offset_deg": (-360.0, 360.0), "amplitude_deg": (0.0, 360.0), "dither_amplitude": (0.0, 1e4),
+}
+
+
+def check_data_config(task: str, cfg: dict) -> None:
+    """Check a resolved data configuration: finite numbers, ranges, shapes, a split that leaves both parts.
+
+    ``bit_period`` is at least one 10 ms sample, ``0 < n_train < n_samples``, ``levels`` is
+    ``n_joints`` × 2, per-joint keys have one entry per joint, ``test_periods`` are among ``periods``
+    and leave at least one for training.
+
+    Raises:
+        UsageError: naming the key and what is allowed.
+    """
+    from linn_bench.config import check_joints, check_range
+
+    n = tasks.DOMAINS[task].N_JOINTS
+    for key, value in cfg.items():
+        if key in DATA_RANGES:
+            lo, hi, closed, integer = DATA_RANGES[key]
+            check_range(f"data.{key}", value, lo, hi, closed, integer)
+        elif key in DATA_JOINT_RANGES:
+            check_joints(f"data.{key}", value, n, *DATA_JOINT_RANGES[key])
+    if "n_train" in cfg:
+        if not isinstance(cfg.get("n_samples"), int):
+            raise UsageError("data.n_train needs data.n_samples")
+        n_train = cfg["n_train"]
+        if not (isinstance(n_train, int) and not isinstance(n_train, bool) and 0 < n_train < cfg["n_samples"]):
+            raise UsageError(f"data.n_train must be a whole number with 0 < n_train < data.n_samples = "
+                             f"{cfg['n_samples']}, got {json.dumps(n_train)}")
+    if "levels" in cfg:
+        levels = cfg["levels"]
+        ok = (isinstance(levels, list) and len(levels) == n
+              and all(isinstance(row, list) and len(row) == 2 for row in levels)
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and abs(v) <= 1e4
+                      for row in levels for v in row))
+        if not ok:
+            raise UsageError(f"data.levels must be {n} pairs [low, high] of finite torques (N m, |x| <= 1e4), "
+                             f"one per joint, got {json.dumps(levels)}")
+    if "periods" in cfg:
+        periods = cfg["periods"]
+        if not (isinstance(periods, list) and periods
+                and all(isinstance(p, (int, float)) and not isinstance(p, bool) and np.isfinite(p)
+                        and 2 * tasks.CONTROL_PERIOD <= p <= 600 for p in periods)):
+            raise UsageError(f"data.periods must be a non-empty list of periods in [{2 * tasks.CONTROL_PERIOD:g}, 600] s, "
+                             f"got {json.dumps(periods)}")
+        tests = cfg.get("test_periods", [])
+        if not (isinstance(tests, list) and all(t in periods for t in tests)):
+            raise UsageError(f"data.test_periods must be a list of some of data.periods {json.dumps(periods)}, "
+                             f"got {json.dumps(tests)}")
+        if all(p in tests for p in periods):
+            raise UsageError(f"data.test_periods {json.dumps(tests)} leave no period of data.periods for training")
 
 
 def config_hash(task: str, cfg: dict, seed: int) -> str:
-    """Short stable hash of what determines a dataset."""
-    blob = json.dumps({"task": task, "cfg": cfg, "seed": seed, "format": FORMAT_VERSION}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+    """Short stable hash of what determines a dataset (:func:`linn_bench.paths.dataset_key`)."""
+    return paths.dataset_key(task, cfg, seed)
 
 
 def dataset_path(task: str, cfg: dict, seed: int, results_dir: Path) -> Path:
-    """Where the cached dataset of this configuration lives."""
-    return Path(results_dir) / "datasets" / task / f"{cfg['preset']}-seed{seed}-{config_hash(task, cfg, seed)}.npz"
+    """Where the cached dataset of this configuration lives (:func:`linn_bench.paths.dataset_path`)."""
+    return paths.dataset_path(results_dir, task, cfg, seed)
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr."""
+    print(f"linn-bench: warning: {message}", file=sys.stderr, flush=True)
+
+
+def load_cached(task: str, cfg: dict, seed: int, path: Path, repair: bool = False) -> Dataset | None:
+    """The dataset cached at ``path``, None when there is none or it is damaged.
+
+    With ``repair`` (only under the entry's lock) a damaged entry is reported in one line and removed.
+    """
+    if not path.is_file() and not path.with_suffix(".json").is_file():
+        return None
+    try:
+        dataset = Dataset.load(path)
+        if dataset.meta.get("config") != cfg or dataset.meta.get("task") != task or dataset.meta.get("seed") != seed:
+            raise ValueError(f"cannot read dataset {path}: its metadata does not match its configuration")
+    except ValueError as err:
+        if repair:
+            reason = " ".join(str(err).split())
+            warn(f"damaged dataset cache ({reason}); collecting it again")
+            for stale in (path, path.with_suffix(".json")):
+                stale.unlink(missing_ok=True)
+        return None
+    return dataset
 
 
 def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Path, progress: bool = True,
                 record: bool = True) -> Dataset:
     """Return the dataset of this configuration, collecting it only when the cache lacks it.
+
+    Two processes that need the same dataset at once do not both collect it: the cache entry is
+    guarded by a file lock beside it, and the cache is looked at again once the lock is held. A
+    damaged entry (unreadable ``.npz``, bad CRC, metadata missing or not matching) is reported in
+    one line on stderr and collected again.
 
     Args:
         task: ``two_joint`` or ``three_joint``.
@@ -59,15 +158,19 @@ def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Pat
     """
     cfg = resolve_data_config(task, data_config)
     path = dataset_path(task, cfg, seed, results_dir)
-    if path.is_file() and path.with_suffix(".json").is_file():
-        try:
-            return Dataset.load(path)
-        except ValueError:
-            pass  # damaged cache: collect again
-    if progress:
-        print(f"collecting {task} dataset ({cfg['preset']} preset, seed {seed}) ...", file=sys.stderr, flush=True)
-    dataset = collect(task, cfg, seed, mcap_dir=path.parent / path.stem if record else None)
-    dataset.save(path)
+    dataset = load_cached(task, cfg, seed, path)
+    if dataset is not None:
+        return dataset
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(lock_path(path)):
+        dataset = load_cached(task, cfg, seed, path, repair=True)  # another process may have collected it meanwhile
+        if dataset is not None:
+            return dataset
+        remove_stale_temps(path.parent)
+        if progress:
+            print(f"collecting {task} dataset ({cfg['preset']} preset, seed {seed}) ...", file=sys.stderr, flush=True)
+        dataset = collect(task, cfg, seed, mcap_dir=path.parent / path.stem if record else None)
+        dataset.save(path)
     return dataset
 
 
@@ -86,9 +189,17 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
             recorder = _open_recorder(mcap_dir / f"episode{index}.mcap", task, seed, cfg, plan.label)
         try:
             log = runner.run_excitation(task, plan, seed=seed + 1000 * index, recorder=recorder)
-        finally:
+        except BaseException as err:
             if recorder is not None:
-                recorder.close()
+                status = "interrupted" if isinstance(err, (KeyboardInterrupt, SystemExit)) else "exception"
+                recorder.close(status=status, error=f"{type(err).__name__}: {err}")
+            if isinstance(err, RuntimeError) and "data collection kept only" in str(err):
+                raise UsageError(f"{err} of episode {plan.label!r}: the arm kept leaving its bounds and restarting; "
+                                 f"the data settings ({', '.join(f'{k}={v}' for k, v in cfg.items() if k != 'preset')}) "
+                                 "drive it too hard (e.g. raise data.qd_bound or lower data.levels)") from None
+            raise
+        if recorder is not None:
+            recorder.close()
         log.segment = log.segment + seg_offset
         seg_offset = int(log.segment.max()) + 1 if len(log.segment) else seg_offset
         logs.append(log)

@@ -457,7 +457,4 @@ def build(task: str, n_joints: int, model_config: dict) -> LNN:
     unknown = set(model_config) - set(DEFAULTS)
     if unknown:
         raise UsageError(f"unknown lnn model option(s) {sorted(unknown)}; valid: {', '.join(DEFAULTS)}")
-    try:
-        return LNN(n_joints, **{**base, **model_config})
-    except ValueError as err:
-        raise UsageError(str(err)) from None
+    return LNN(n_joints, **{**base, **model_config})  # a bad value: ValueError, named by config.check_learned

@@ -30,8 +30,11 @@ def test_config_uses_the_delan_character_tables_with_overrides():
     assert cfg["model"]["friction"] is False and cfg["model"]["input_transform"] == "cos_sin"
     assert cfg["model"]["normalise_loss"] is True
     lnn = identify.resolve_identify_config("delan_character", "lnn")
-    assert lnn["model"]["solver"] == "pinv" and lnn["model"]["wrap_angles"] is True
-    assert (lnn["train"]["batch_size"], lnn["train"]["lr_milestones"]) == (100, [1 / 3, 2 / 3])
+    assert (lnn["model"]["config"], lnn["model"]["input"], lnn["model"]["loss"]) == ("fair", "cos_sin", "torque")
+    assert (lnn["train"]["epochs"], lnn["train"]["batch_size"], lnn["train"]["lr_milestones"]) == (400, 128, [0.5, 0.8])
+    ref = identify.resolve_identify_config("delan_character", "lnn", {"model.config": "reference"})
+    assert ref["model"]["solver"] == "pinv" and ref["model"]["input"] == "wrap"
+    assert (ref["train"]["batch_size"], ref["train"]["lr_milestones"]) == (100, [1 / 3, 2 / 3])
 
 
 def test_short_run_writes_the_result(tmp_path):

@@ -242,8 +242,12 @@ def test_build_configs_and_unknown_keys():
         build("two_joint", 2, {"layers": 3})
     with pytest.raises(UsageError):
         build("two_joint", 2, {"config": "best"})
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError, match="loss"):
         build("two_joint", 2, {"loss": "energy"})
+    from linn_bench import config
+
+    with pytest.raises(UsageError, match="model.loss"):
+        config.check_learned("two_joint", "lnn", {"loss": "energy"}, {}, 2)
 
 
 def test_named_reference_configuration_resolves_for_runs_and_identify():

@@ -7,4 +7,21 @@ cause and the measurement behind it (details in the README, "Baselines in the lo
 
 from __future__ import annotations
 
-WORSE_THAN_PD: dict[tuple[str, str], str] = {}
+_THREE_JOINT_OFF_CURVE = (
+    "the `paper` training data move the three joints in phase along one curve (five closed-loop "
+    "periods of in-phase sinusoids: q₁ is an affine function of q₂, q₃ to within 0.009 rad, pairwise "
+    "correlations ≥ 0.9996), so a black-box network cannot tell a torque's dependence on q₁ from its "
+    "dependence on q₂, q₃. The loop's reference lies off that curve (q₃ − 1.08 q₂ differs from the "
+    "data's by up to 0.3 rad, about 25× the data's spread), where the network extrapolates: on the yaw joint, "
+    "whose true torque stays below 1.0 N m (pd's ε_max), the model's p̂ is off by up to 3.6 N m "
+    "(ε_max, mean of 3 seeds), against the smallest feedback gain (K_v = 5, Λ = 5). Friction (0.02 N m) and the robust "
+    "term (ε_N = 0.01 N m on joint 1) are two orders of magnitude smaller, so neither explains it. "
+    "The LINN models are linear in eq. (21)'s physical features and extrapolate; networks do not. "
+    "Data that excite the joints independently (beyond the paper's regime) are the fix."
+)
+
+WORSE_THAN_PD: dict[tuple[str, str], str] = {
+    ("three_joint", "delan"): _THREE_JOINT_OFF_CURVE,
+    ("three_joint", "lnn"): "presumably delan's cause (the same in-phase training data, a network "
+                            "extrapolating off their curve); measured for delan, not separately for lnn.",
+}

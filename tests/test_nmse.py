@@ -74,7 +74,7 @@ def _result(task, method, seed, rmse, nmse=None):
 def test_leaderboard_shows_nmse_beside_mse_and_explains_a_baseline_worse_than_pd(tmp_path: Path, monkeypatch):
     from baselines import explanations
 
-    monkeypatch.setitem(explanations.WORSE_THAN_PD, ("three_joint", "delan"), "because of X.")
+    monkeypatch.setattr(explanations, "WORSE_THAN_PD", {("three_joint", "delan"): "because of X."})
     for r in (_result("three_joint", "pd", 0, [0.01, 0.05, 0.2]),
               _result("three_joint", "delan", 0, [0.08, 0.002, 0.04], [0.01, 0.02, 0.03]),
               _result("three_joint", "delan", 1, [0.06, 0.002, 0.04], [0.03, 0.02, 0.03]),
@@ -94,3 +94,12 @@ def test_leaderboard_shows_nmse_beside_mse_and_explains_a_baseline_worse_than_pd
     assert "delan on three_joint tracks joint 1 worse than pd** (final RMSE): because of X." in text
     assert "lnn on three_joint tracks joint 3 worse than pd** (final RMSE): not explained yet." in text
     assert "linn on three_joint" not in text
+
+
+def test_every_explanation_names_a_registered_method_and_task():
+    import tasks
+    from baselines.explanations import WORSE_THAN_PD
+    from linn_bench.methods import METHODS
+
+    assert all(t in tasks.DOMAINS and m in METHODS and m not in ("pd", "oracle") and text.strip()
+               for (t, m), text in WORSE_THAN_PD.items())

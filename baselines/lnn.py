@@ -32,7 +32,14 @@ switches model *and* train tables, see ``lnn.toml``):
     kinetic energy) without constraining L's form;
   - ``solver = "damped"``: Tikhonov ``(HᵀH + λ I)⁻¹ Hᵀ`` with ``λ = damping · ‖H‖²_F / n``, which is
     ``H⁻¹`` to within ``damping`` where H is well conditioned and bounded where it is not;
-  - float64 (the Hessians of an MLP lose digits fast in float32), and the reference's init.
+  - float64 (the Hessians of an MLP lose digits fast in float32);
+  - init: the model's default is the reference's layer-wise init (``init = "lnn"``); ``lnn.toml``
+    uses ``"default"`` (1/fan_in, the DeLaN authors'), which measured 6.4e-5 against 2.9e-4 on
+    delan_character (400 epochs, seed 0).
+
+Measured (README, "Baselines"; seed 0 unless said): delan_character ``tau_sq_err_mean`` 6.40e-5,
+6.37e-5, 7.66e-5 (seeds 0–2) against 6.8–19.9 for the reference configuration; two_joint test nMSE
+[0.0056, 0.0089] (DeLaN [0.022, 0.097]); three_joint [0.017, 0.024, 0.014].
 
 The training loop skips a step whose loss or gradient is not finite (:mod:`linn_bench.training`).
 
@@ -40,9 +47,11 @@ Why the reference configuration fails on our data (measurements in ``lnn.toml`` 
 
 1. *Acceleration loss.* ``qdd = H⁺ (…)`` is invariant to scaling L, and any L whose Euler–Lagrange
    map has the right ``H⁻¹ (…)`` fits qdd while its torques ``H qdd + …`` can be off by a factor: on
-   delan_character the forward loss falls while the torque error rises with training.
+   delan_character the forward loss falls while the torque error rises with training (6.8 → 19.9
+   from 100 to 500 epochs); the fair configuration with the acceleration loss scores 5.8 where the
+   torque loss gives 6.2e-4 (100 epochs).
 2. *The mod-2π wrap* is a jump of L where q crosses 0 (q₁ does on delan_character) and a kink in
-   every derivative there.
+   every derivative there: the fair configuration with the wrap instead of cos/sin scores 1.7e-2.
 3. *pinv of a near-singular H*: early in training ``∇²_qd L`` has near-zero singular values, ``H⁺``
    amplifies the residual by their inverse, and the forward losses reach 1e5–1e8 on our arms (the
    plateau at 1e6 on two_joint); there is no signal for the torques.

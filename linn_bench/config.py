@@ -94,6 +94,7 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None) -> 
         _set(cfg, key, value, n)
     cfg["data"] = resolve_data_config(task, cfg["data"])
     _check_plant(cfg["plant"])
+    _check_period(cfg["control"])
     if cfg["control"]["leak"] not in LEAK_MODES:
         raise UsageError(f"control.leak must be one of: {', '.join(LEAK_MODES)}; got {cfg['control']['leak']!r}")
     return cfg
@@ -104,6 +105,14 @@ def _check_plant(plant: dict) -> None:
         tasks.PlantPerturbation(**plant)
     except ValueError as err:
         raise UsageError(str(err)) from None
+
+
+def _check_period(control: dict) -> None:
+    try:
+        tasks.control_substeps(control["period"])
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    control["period"] = float(control["period"])
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:

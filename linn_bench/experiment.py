@@ -16,7 +16,7 @@ from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.fileio import atomic_write, jsonable
 from linn_bench.methods import get_method
-from linn_bench.metrics import bfr, simulate
+from linn_bench.metrics import bfr, sim_substeps, simulate
 from linn_bench.runner import TrackingLog, run_tracking
 
 
@@ -55,7 +55,7 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
         control_model = MujocoPlantModel(env.physics.model.ptr)
     else:
         control_model = None
-    return SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD), control_model, train_s
+    return SlidingModeController(cfg["control"], control_model, cfg["control"]["period"]), control_model, train_s
 
 
 def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None = None,
@@ -87,7 +87,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         log = run_tracking(task, cfg, controller, seed, recorder=recorder, predictor=control_model)
         sim = _simulate_final(control_model, cfg, log)
         if recorder is not None and sim is not None:
-            recorder.record_columns("/simulation", log.t + tasks.CONTROL_PERIOD, {"q": sim.q, "qd": sim.qd})
+            recorder.record_columns("/simulation", log.t + log.period, {"q": sim.q, "qd": sim.qd})
     except BaseException as err:
         if recorder is not None:
             recorder.close(status="exception", error=f"{type(err).__name__}: {err}")
@@ -113,7 +113,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         "files": {"result": "result.json", "episode": "episode.mcap" if recorder is not None else None},
     }
     if sim is not None and not sim.ok:
-        result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
+        result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * log.period, 6)
         result["metrics"]["sim_failure"] = sim.reason
     atomic_write(out_dir / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
     return result
@@ -124,7 +124,7 @@ def _simulate_final(control_model, cfg: dict, log: TrackingLog):
     if control_model is None:
         return None
     return simulate(control_model, np.asarray(cfg["initial"]["q"]), np.asarray(cfg["initial"]["qd"]), log.tau,
-                    tasks.CONTROL_PERIOD)
+                    log.period, sim_substeps(log.period))
 
 
 def windowed_simulation(control_model, log: TrackingLog, window_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -134,12 +134,12 @@ def windowed_simulation(control_model, log: TrackingLog, window_s: float) -> tup
     shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
     seconds gives a multi-step prediction score that still separates good models from bad ones.
     """
-    dt = tasks.CONTROL_PERIOD
+    dt = log.period
     step = max(1, int(round(window_s / dt)))
     q_hat, qd_hat = np.full_like(log.q, np.nan), np.full_like(log.qd, np.nan)
     for a in range(0, len(log.t), step):
         b = min(a + step, len(log.t))
-        sim = simulate(control_model, log.q[a], log.qd[a], log.tau[a:b], dt)
+        sim = simulate(control_model, log.q[a], log.qd[a], log.tau[a:b], dt, sim_substeps(dt))
         q_hat[a:b], qd_hat[a:b] = sim.q, sim.qd
     return q_hat, qd_hat
 

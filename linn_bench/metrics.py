@@ -33,6 +33,7 @@ from linn_bench.data.dataset import Dataset
 from linn_bench.models.base import ControlModel, DynamicsModel, SingularModelError
 
 DEFAULT_SUBSTEPS = 10
+SIM_STEP = 0.001  # s, the RK4 step of a tracking episode's open-loop simulations (10 substeps at 10 ms)
 DEFAULT_BOUND = 1e4  # |q| or |qd| beyond this counts as a blow-up
 
 
@@ -66,6 +67,11 @@ class Simulation:
     def ok(self) -> bool:
         """True when every step succeeded."""
         return self.failed_at is None
+
+
+def sim_substeps(period: float) -> int:
+    """RK4 substeps per sample of ``period`` seconds for a step of :data:`SIM_STEP` (at least one)."""
+    return max(1, int(round(period / SIM_STEP)))
 
 
 def simulate(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray, taus: np.ndarray, dt: float,

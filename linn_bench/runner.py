@@ -42,7 +42,7 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
     A sample whose step ended in a restart (the task reset the arm) is dropped and a new segment
     begins; so is one whose physics went unstable, after which the arm is restarted at rest.
     """
-    env = tasks.load(domain, plan.task, seed=seed, **plan.task_kwargs)
+    env = tasks.load(domain, plan.task, seed=seed, **{"control_period": tasks.DATA_PERIOD, **plan.task_kwargs})
     obs = env.reset().observation
     n = env.physics.n_joints
     rows: dict[str, list] = {k: [] for k in ("t", "q0", "qd0", "tau", "q1", "qd1", "segment")}
@@ -101,6 +101,7 @@ class TrackingLog:
     diverged_at_s: float | None
     reason: str | None
     wall_s: float
+    period: float = tasks.DEFAULT_CONTROL_PERIOD
 
 
 def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Recorder | None = None,
@@ -119,12 +120,14 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
     from linn_bench.metrics import simulate
 
     episode = cfg["episode"]
+    dt = float(cfg["control"]["period"])
+    if abs(float(getattr(controller, "dt", dt)) - dt) > 1e-12:
+        raise ValueError(f"the controller integrates at {controller.dt} s but control.period is {dt} s")
     env = tasks.load(domain, "track", seed=seed, reference=cfg["reference"], q0=cfg["initial"]["q"],
                      qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),
-                     duration=episode["duration"])
+                     duration=episode["duration"], control_period=dt)
     ts = env.reset()
     plant = MujocoPlantModel(env.physics.model.ptr)
-    dt = tasks.CONTROL_PERIOD
     n_steps = int(round(episode["duration"] / dt))
     n = env.physics.n_joints
     buf = {k: np.full((n_steps, n), np.nan) for k in
@@ -187,7 +190,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
     wall = time.perf_counter() - wall0
     cut = {key: v[:ran] for key, v in buf.items()}
     return TrackingLog(t=t_arr[:ran], **cut, step_ns=step_ns[:ran], lyapunov=lyap[:ran], status=status,
-                       diverged_at_s=diverged_at, reason=reason, wall_s=wall)
+                       diverged_at_s=diverged_at, reason=reason, wall_s=wall, period=dt)
 
 
 def _check_control(info) -> str | None:

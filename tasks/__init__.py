@@ -15,11 +15,14 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before dm_control is imported: head
 
 from tasks import three_joint, two_joint  # noqa: E402
 from tasks.common import (  # noqa: E402,F401
-    CONTROL_PERIOD,
+    DATA_PERIOD,
+    DEFAULT_CONTROL_PERIOD,
     DEFAULT_DURATION,
+    PHYSICS_TIMESTEP,
     ArmPhysics,
     PlantPerturbation,
     SinusoidReference,
+    control_substeps,
 )
 
 DOMAINS = {"two_joint": two_joint, "three_joint": three_joint}

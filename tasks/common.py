@@ -15,7 +15,8 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_control.utils import rewards
 
-CONTROL_PERIOD = 0.01  # s, the sampling time of the paper
+DATA_PERIOD = 0.01  # s, the sampling time of the logged data (the paper's)
+DEFAULT_CONTROL_PERIOD = 0.01  # s, a run's control period unless its config says otherwise (control.period)
 PHYSICS_TIMESTEP = 0.001  # s, set in the MJCF
 DEFAULT_DURATION = 20.0  # s, tracking episode length (DESIGN §5)
 
@@ -267,28 +268,49 @@ def make_physics(xml_path: str, perturbation: PlantPerturbation) -> ArmPhysics:
     return physics
 
 
-def make_environment(physics: ArmPhysics, task: base.Task, duration: float | None) -> control.Environment:
-    """Wrap physics and task in a dm-control environment stepping at the control period."""
-    n_sub_steps = int(round(CONTROL_PERIOD / physics.model.opt.timestep))
+def control_substeps(period: float, timestep: float = PHYSICS_TIMESTEP) -> int:
+    """Physics steps per control step for a control period, which must be a multiple of the step.
+
+    Raises:
+        ValueError: unless ``period`` is a positive integer multiple of ``timestep``.
+    """
+    try:
+        ratio = float(period) / timestep
+    except (TypeError, ValueError):
+        ratio = float("nan")
+    k = round(ratio) if np.isfinite(ratio) else 0
+    if k < 1 or abs(ratio - k) > 1e-6 * max(1.0, k):
+        raise ValueError(f"control.period must be a positive multiple of the {timestep * 1e3:g} ms physics step "
+                         f"(e.g. {timestep:g}, {10 * timestep:g}), got {period!r}")
+    return int(k)
+
+
+def make_environment(physics: ArmPhysics, task: base.Task, duration: float | None,
+                     control_period: float = DEFAULT_CONTROL_PERIOD) -> control.Environment:
+    """Wrap physics and task in a dm-control environment stepping at ``control_period`` (s)."""
+    n_sub_steps = control_substeps(control_period, float(physics.model.opt.timestep))
     time_limit = float("inf") if duration is None else duration
     return control.Environment(physics, task, time_limit=time_limit, n_sub_steps=n_sub_steps)
 
 
 def track_environment(xml_path, n_joints: int, default_reference: dict, reference: dict | None, q0, qd0,
-                      perturbation: PlantPerturbation | None, duration: float | None, random) -> control.Environment:
-    """The ``track`` task of an arm: its reference (defaults overridden key by key) from ``q0, qd0``."""
+                      perturbation: PlantPerturbation | None, duration: float | None, random,
+                      control_period: float = DEFAULT_CONTROL_PERIOD) -> control.Environment:
+    """The ``track`` task of an arm: its reference (defaults overridden key by key) from ``q0, qd0``,
+    one environment step per ``control_period`` seconds."""
     ref = SinusoidReference.build(n_joints, **{**default_reference, **(reference or {})})
     perturbation = perturbation or PlantPerturbation()
     physics = make_physics(xml_path, perturbation)
     task = TrackTask(ref, _as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation, random=random)
-    return make_environment(physics, task, duration)
+    return make_environment(physics, task, duration, control_period)
 
 
 def excite_environment(xml_path, n_joints: int, q0, qd0, perturbation: PlantPerturbation | None,
-                       qd_bound: float | None, duration: float | None, random) -> control.Environment:
-    """The ``excite`` task of an arm: open-loop torques, restarts past ``qd_bound``."""
+                       qd_bound: float | None, duration: float | None, random,
+                       control_period: float = DATA_PERIOD) -> control.Environment:
+    """The ``excite`` task of an arm: open-loop torques held for ``control_period``, restarts past ``qd_bound``."""
     perturbation = perturbation or PlantPerturbation()
     physics = make_physics(xml_path, perturbation)
     task = ExciteTask(_as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation,
                       qd_bound=qd_bound, random=random)
-    return make_environment(physics, task, duration)
+    return make_environment(physics, task, duration, control_period)

@@ -106,7 +106,7 @@ def test_convex_update_law_19_and_offline_leak():
 def test_oracle_lyapunov_function_does_not_increase_and_error_vanishes(task):
     cfg = config.resolve(task, "oracle", {"episode.duration": 8.0})
     env = tasks.load(task, "track")
-    ctrl = SlidingModeController(cfg["control"], MujocoPlantModel(env.physics.model.ptr), tasks.CONTROL_PERIOD)
+    ctrl = SlidingModeController(cfg["control"], MujocoPlantModel(env.physics.model.ptr), cfg["control"]["period"])
     log = run_tracking(task, cfg, ctrl, seed=0)
     assert log.status == "ok"
     L = log.lyapunov
@@ -141,13 +141,13 @@ def test_a_broken_model_gives_status_diverged_not_a_crash():
     weights["H"][:] = 0.0  # H_hat = 0: singular
     cfg = config.resolve("two_joint", "pd", {"episode.duration": 2.0})
     log = run_tracking("two_joint", cfg, SlidingModeController({**cfg["control"], "adapt": False}, ToyAdaptive(weights),
-                                                               tasks.CONTROL_PERIOD), seed=0)
+                                                               cfg["control"]["period"]), seed=0)
     assert log.status == "diverged" and log.diverged_at_s == 0.0 and log.reason == "singular H_hat"
 
     weights = toy_weights(rng)
     weights["G"][:] = 1e9  # absurd gravity: the arm is flung past its bound
     log = run_tracking("two_joint", cfg, SlidingModeController({**cfg["control"], "adapt": False}, ToyAdaptive(weights),
-                                                               tasks.CONTROL_PERIOD), seed=0)
+                                                               cfg["control"]["period"]), seed=0)
     assert log.status == "diverged" and log.diverged_at_s is not None and log.diverged_at_s < 2.0
 
 

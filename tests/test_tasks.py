@@ -22,7 +22,7 @@ def test_every_task_steps_at_the_control_period(domain, task):
     n = tasks.DOMAINS[domain].N_JOINTS
     assert ts.observation["q"].shape == (n,) and ts.observation["qd"].shape == (n,)
     ts = env.step(np.zeros(n))
-    assert env.physics.data.time == pytest.approx(tasks.CONTROL_PERIOD, abs=1e-12)
+    assert env.physics.data.time == pytest.approx(tasks.DEFAULT_CONTROL_PERIOD, abs=1e-12)
     if task == "track":
         for key in ("q_ref", "qd_ref", "qdd_ref"):
             assert ts.observation[key].shape == (n,)

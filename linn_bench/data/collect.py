@@ -94,7 +94,7 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
         logs.append(log)
         labels.append(plan.label)
     cat = {k: np.concatenate([getattr(lg, k) for lg in logs]) for k in ("t", "q0", "qd0", "tau", "q1", "qd1", "segment")}
-    dt = tasks.CONTROL_PERIOD
+    dt = tasks.DATA_PERIOD
     rng = np.random.default_rng(seed + 7)
     for key, std_key in (("q0", "noise_std_q"), ("q1", "noise_std_q"), ("qd0", "noise_std_qd"), ("qd1", "noise_std_qd")):
         if cfg.get(std_key, 0.0) > 0:

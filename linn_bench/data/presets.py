@@ -125,7 +125,7 @@ def _nominal_gravity(domain: str, mass_scale: float) -> Callable[[np.ndarray], n
 def plan_episodes(task: str, cfg: dict, seed: int) -> list[EpisodePlan]:
     """Turn a data configuration into episodes to run."""
     rng = np.random.default_rng(seed)
-    dt = tasks.CONTROL_PERIOD
+    dt = tasks.DATA_PERIOD
     preset = cfg["preset"]
     if task == "two_joint" and preset == "paper":
         levels = np.asarray(cfg["levels"], dtype=float)

@@ -16,7 +16,7 @@ from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.fileio import atomic_write, jsonable
 from linn_bench.methods import get_method
-from linn_bench.metrics import bfr, sim_substeps, simulate
+from linn_bench.metrics import episode_metrics, simulate_final, windowed_simulation  # noqa: F401
 from linn_bench.runner import TrackingLog, run_tracking
 
 
@@ -121,59 +121,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
 
 def _simulate_final(control_model, cfg: dict, log: TrackingLog):
     """The final (fine-tuned) model simulated from the initial state under the episode's torques."""
-    if control_model is None:
-        return None
-    return simulate(control_model, np.asarray(cfg["initial"]["q"]), np.asarray(cfg["initial"]["qd"]), log.tau,
-                    log.period, sim_substeps(log.period))
-
-
-def windowed_simulation(control_model, log: TrackingLog, window_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """The model simulated under the episode's torques, restarted from the plant's state every window.
-
-    An open-loop simulation of an unstable plant (the three_joint arm balances its links above the
-    shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
-    seconds gives a multi-step prediction score that still separates good models from bad ones.
-    """
-    dt = log.period
-    step = max(1, int(round(window_s / dt)))
-    q_hat, qd_hat = np.full_like(log.q, np.nan), np.full_like(log.qd, np.nan)
-    for a in range(0, len(log.t), step):
-        b = min(a + step, len(log.t))
-        sim = simulate(control_model, log.q[a], log.qd[a], log.tau[a:b], dt, sim_substeps(dt))
-        q_hat[a:b], qd_hat[a:b] = sim.q, sim.qd
-    return q_hat, qd_hat
-
-
-def episode_metrics(log: TrackingLog, sim, control_model, window_s: float) -> dict[str, Any]:
-    """The per-joint metrics of ``result.json``."""
-    has_model = control_model is not None
-    e, tau = log.e, log.tau
-    half = len(e) // 2
-    valid = np.all(np.isfinite(log.q_next), axis=1)
-
-    def per_joint(x: np.ndarray) -> list[float]:
-        return [float(v) for v in x]
-
-    out: dict[str, Any] = {
-        "tracking_rmse": per_joint(np.sqrt(np.mean(e ** 2, axis=0))),
-        "tracking_rmse_final": per_joint(np.sqrt(np.mean(e[half:] ** 2, axis=0))),
-        "max_abs_error": per_joint(np.max(np.abs(e), axis=0)),
-        "tau_rms": per_joint(np.sqrt(np.mean(tau ** 2, axis=0))),
-        "chattering": per_joint(np.mean(np.abs(np.diff(tau, axis=0)), axis=0)) if len(tau) > 1 else [0.0] * e.shape[1],
-        "eps_max": per_joint(np.max(np.abs(log.p - log.p_hat), axis=0)),
-    }
-    keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
-    if has_model:
-        q_win, qd_win = windowed_simulation(control_model, log, window_s)
-        pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
-                 (log.q_next, q_win), (log.qd_next, qd_win))
-        for key, (x, x_hat) in zip(keys, pairs):
-            out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
-        out["sim_window_s"] = window_s
-    else:
-        for key in keys:
-            out[key] = None
-    return out
+    return simulate_final(control_model, cfg["initial"]["q"], cfg["initial"]["qd"], log)
 
 
 def format_summary(result: dict) -> str:

@@ -30,7 +30,7 @@ import torch
 
 from linn_bench import analytic
 from linn_bench.data.dataset import Dataset
-from linn_bench.models.base import ControlModel, DynamicsModel, SingularModelError
+from linn_bench.models.base import ControlModel, DynamicsModel, SingularModelError, singular_rows
 
 DEFAULT_SUBSTEPS = 10
 SIM_STEP = 0.001  # s, the RK4 step of a tracking episode's open-loop simulations (10 substeps at 10 ms)
@@ -78,6 +78,10 @@ def simulate(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray, taus:
              substeps: int = DEFAULT_SUBSTEPS, bound: float = DEFAULT_BOUND) -> Simulation:
     """Integrate ``qdd = control_model.forward(q, qd, tau)`` under zero-order-hold torques with RK4.
 
+    The singularity test of every evaluation (condition number of ``Ĥ`` above 1e12, or a non-finite
+    result) is done once, batched, after the run; the trajectory up to the first failing evaluation is
+    the same as with a test per evaluation, and so is the failure reported.
+
     Args:
         control_model: the model to simulate (any :class:`ControlModel`, e.g. a fine-tuned adaptive one).
         q0, qd0: start state (n,).
@@ -93,35 +97,117 @@ def simulate(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray, taus:
     T, n = taus.shape
     q_out, qd_out = np.full((T, n), np.nan), np.full((T, n), np.nan)
     q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
-    h = dt / substeps
-    fwd = control_model.forward
-    with np.errstate(over="ignore", invalid="ignore"):
-        return _rk4(fwd, q, qd, taus, h, substeps, bound, q_out, qd_out)
+    evals: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
+    with np.errstate(all="ignore"):
+        failed_at, reason = _rk4(control_model.forward_unchecked, q, qd, taus, dt / substeps, substeps, bound,
+                                 q_out, qd_out, evals)
+    checked = [(i, e) for i, e in enumerate(evals) if e[1] is not None]
+    if checked:
+        H = np.stack([e[1] for _, e in checked])
+        qdd = np.stack([e[2] for _, e in checked])
+        bad = singular_rows(H) | ~np.isfinite(qdd).all(axis=1)
+        if bad.any():
+            first = int(np.argmax(bad))
+            i_eval, (q_bad, _, _) = checked[first]
+            sample = i_eval // (4 * substeps)
+            if failed_at is None or sample <= failed_at:
+                failed_at = sample
+                reason = f"forward model failed: learned H is singular at q = {np.round(q_bad, 4).tolist()}"
+    if failed_at is not None:
+        q_out[failed_at:], qd_out[failed_at:] = np.nan, np.nan
+        return Simulation(q_out, qd_out, failed_at=failed_at, reason=reason)
+    return Simulation(q_out, qd_out)
 
 
 def _rk4(fwd: Any, q: np.ndarray, qd: np.ndarray, taus: np.ndarray, h: float, substeps: int, bound: float,
-         q_out: np.ndarray, qd_out: np.ndarray) -> Simulation:
+         q_out: np.ndarray, qd_out: np.ndarray, evals: list) -> tuple[int | None, str | None]:
+    """RK4 from ``(q, qd)``; fills the outputs and ``evals`` (stage q, H, qdd); returns (failed_at, reason)."""
+    q_arg = q
+
+    def f(qq: np.ndarray, vv: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        nonlocal q_arg
+        q_arg = qq
+        acc, H = fwd(qq, vv, tau)
+        evals.append((qq, H, acc))
+        return acc
+
     for i in range(taus.shape[0]):
         tau = taus[i]
         try:
             for _ in range(substeps):
-                a1 = fwd(q, qd, tau)
-                a2 = fwd(q + 0.5 * h * qd, qd + 0.5 * h * a1, tau)
+                a1 = f(q, qd, tau)
+                a2 = f(q + 0.5 * h * qd, qd + 0.5 * h * a1, tau)
                 v2 = qd + 0.5 * h * a1
-                a3 = fwd(q + 0.5 * h * v2, qd + 0.5 * h * a2, tau)
+                a3 = f(q + 0.5 * h * v2, qd + 0.5 * h * a2, tau)
                 v3 = qd + 0.5 * h * a2
-                a4 = fwd(q + h * v3, qd + h * a3, tau)
+                a4 = f(q + h * v3, qd + h * a3, tau)
                 v4 = qd + h * a3
                 q = q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
                 qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        except (SingularModelError, np.linalg.LinAlgError, FloatingPointError) as err:
-            return Simulation(q_out, qd_out, failed_at=i, reason=f"forward model failed: {err}")
+        except np.linalg.LinAlgError:
+            return i, f"forward model failed: learned H is singular at q = {np.round(q_arg, 4).tolist()}"
+        except (SingularModelError, FloatingPointError) as err:
+            return i, f"forward model failed: {err}"
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            return Simulation(q_out, qd_out, failed_at=i, reason="state is not finite")
+            return i, "state is not finite"
         if max(np.abs(q).max(), np.abs(qd).max()) > bound:
-            return Simulation(q_out, qd_out, failed_at=i, reason=f"state left |x| <= {bound:g}")
+            return i, f"state left |x| <= {bound:g}"
         q_out[i], qd_out[i] = q, qd
-    return Simulation(q_out, qd_out)
+    return None, None
+
+
+def simulate_batch(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray, taus: np.ndarray, dt: float,
+                   substeps: int = DEFAULT_SUBSTEPS, bound: float = DEFAULT_BOUND,
+                   theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`simulate` for B trajectories at once (the same RK4, batched over trajectories).
+
+    Args:
+        q0, qd0: start states (B, n).
+        taus: held torques (B, T, n).
+        theta: per-trajectory flat weights (B, P) of an adaptive model, or None for its current weights.
+
+    Returns:
+        ``q``, ``qd`` (B, T, n), NaN from each trajectory's failing sample on, and ``failed_at`` (B,),
+        the failing sample or -1.
+    """
+    taus = np.asarray(taus, dtype=float)
+    B, T, n = taus.shape
+    q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+    q_out, qd_out = np.full((B, T, n), np.nan), np.full((B, T, n), np.nan)
+    failed = np.full(B, -1)
+    h = dt / substeps
+
+    def f(qq, vv, tau, i):
+        acc, H = control_model.forward_batch(qq, vv, tau, theta)
+        bad = ~np.isfinite(acc).all(axis=1)
+        if H is not None:
+            bad |= singular_rows(H)
+        new = bad & (failed < 0)
+        failed[new] = i
+        return acc
+
+    with np.errstate(all="ignore"):
+        for i in range(T):
+            tau = taus[:, i]
+            for _ in range(substeps):
+                a1 = f(q, qd, tau, i)
+                a2 = f(q + 0.5 * h * qd, qd + 0.5 * h * a1, tau, i)
+                v2 = qd + 0.5 * h * a1
+                a3 = f(q + 0.5 * h * v2, qd + 0.5 * h * a2, tau, i)
+                v3 = qd + 0.5 * h * a2
+                a4 = f(q + h * v3, qd + h * a3, tau, i)
+                v4 = qd + h * a3
+                q = q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
+                qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            out = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
+            out |= np.maximum(np.abs(q).max(axis=1), np.abs(qd).max(axis=1)) > bound
+            failed[out & (failed < 0)] = i
+            ok = failed < 0
+            q_out[ok, i], qd_out[ok, i] = q[ok], qd[ok]
+            if not ok.any():
+                break
+            q[~ok], qd[~ok] = np.nan, np.nan
+    return q_out, qd_out, failed
 
 
 def simulation_metrics(control_model: ControlModel, test: Dataset, substeps: int = DEFAULT_SUBSTEPS,
@@ -228,3 +314,68 @@ def _inverse_no_grad(model: DynamicsModel, q: torch.Tensor, qd: torch.Tensor, qd
             return model.inverse_dynamics(q, qd, qdd).numpy()
     except RuntimeError:
         return model.inverse_dynamics(q, qd, qdd).detach().numpy()
+
+
+# --- tracking-episode metrics ------------------------------------------------------------------------
+
+
+def simulate_final(control_model: ControlModel | None, q0: np.ndarray, qd0: np.ndarray, log: Any) -> Simulation | None:
+    """The final (fine-tuned) model simulated open loop from ``(q0, qd0)`` under the episode's torques."""
+    if control_model is None:
+        return None
+    return simulate(control_model, np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float), log.tau, log.period,
+                    sim_substeps(log.period))
+
+
+def windowed_simulation(control_model: ControlModel, log: Any, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The model simulated under the episode's torques, restarted from the plant's state every window.
+
+    An open-loop simulation of an unstable plant (the three_joint arm balances its links above the
+    shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
+    seconds gives a multi-step prediction score that still separates good models from bad ones. All
+    windows are integrated at once (:func:`simulate_batch`).
+    """
+    dt = log.period
+    T, n = log.tau.shape
+    step = max(1, int(round(window_s / dt)))
+    starts = np.arange(0, T, step)
+    taus = np.zeros((len(starts), step, n))
+    lengths = np.minimum(step, T - starts)
+    for w, (a, length) in enumerate(zip(starts, lengths)):
+        taus[w, :length] = log.tau[a:a + length]
+    q, qd, _ = simulate_batch(control_model, log.q[starts], log.qd[starts], taus, dt, sim_substeps(dt))
+    keep = np.arange(step)[None, :] < lengths[:, None]
+    return q[keep].reshape(T, n), qd[keep].reshape(T, n)
+
+
+def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlModel | None,
+                    window_s: float) -> dict[str, Any]:
+    """The per-joint metrics of ``result.json`` for a tracking episode (:class:`linn_bench.runner.TrackingLog`)."""
+    has_model = control_model is not None
+    e, tau = log.e, log.tau
+    half = len(e) // 2
+    valid = np.all(np.isfinite(log.q_next), axis=1)
+
+    def per_joint(x: np.ndarray) -> list[float]:
+        return [float(v) for v in x]
+
+    out: dict[str, Any] = {
+        "tracking_rmse": per_joint(np.sqrt(np.mean(e ** 2, axis=0))),
+        "tracking_rmse_final": per_joint(np.sqrt(np.mean(e[half:] ** 2, axis=0))),
+        "max_abs_error": per_joint(np.max(np.abs(e), axis=0)),
+        "tau_rms": per_joint(np.sqrt(np.mean(tau ** 2, axis=0))),
+        "chattering": per_joint(np.mean(np.abs(np.diff(tau, axis=0)), axis=0)) if len(tau) > 1 else [0.0] * e.shape[1],
+        "eps_max": per_joint(np.max(np.abs(log.p - log.p_hat), axis=0)),
+    }
+    keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
+    if has_model:
+        q_win, qd_win = windowed_simulation(control_model, log, window_s)
+        pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
+                 (log.q_next, q_win), (log.qd_next, qd_win))
+        for key, (x, x_hat) in zip(keys, pairs):
+            out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
+        out["sim_window_s"] = window_s
+    else:
+        for key in keys:
+            out[key] = None
+    return out

@@ -37,6 +37,7 @@ from linn_bench.errors import UsageError
 from linn_bench.fileio import TMP_SUFFIX, package_versions, write_bytes_atomically  # noqa: F401
 
 RUN_METADATA = "run"
+BATCH_TIMES = "_t"  # key of a columnar message's per-row log times (ns)
 END_METADATA = "end"
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -178,6 +179,48 @@ class EpisodeRecorder:
         self._unflushed += 1
         if self._unflushed >= self.flush_every:
             self.flush()
+
+    def record_batch(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
+        """Log a run of rows as ONE columnar message (the loop writes one per topic and simulated second).
+
+        The message is ``{"_t": [log time ns, ...], field: [row, ...], ...}``; :func:`read_episode`
+        expands it into one row per time, so readers see the same arrays as with :meth:`record`. Its log
+        time is the first row's. Do not mix :meth:`record` and this method on one topic.
+
+        Args:
+            topic: the channel.
+            times: (T,) simulation times in seconds.
+            payload: field name → array whose first axis has length T.
+        """
+        times = np.asarray(times, dtype=float).reshape(-1)
+        if times.size == 0:
+            return
+        plain: dict[str, Any] = {BATCH_TIMES: [int(round(t * 1e9)) for t in times.tolist()]}
+        for key, value in payload.items():
+            array = np.asarray(value, dtype=float)
+            if array.ndim == 0 or array.shape[0] != times.shape[0]:
+                raise UsageError(f"record_batch({topic!r}): field {key!r} has shape {array.shape}, "
+                                 f"expected a first axis of length {times.shape[0]}")
+            plain[key] = array.tolist()
+        if self._closed:
+            raise RuntimeError(f"recorder for {self.path} is closed")
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
+            schema = {"type": "object", "properties": {
+                BATCH_TIMES: {"type": "array", "items": {"type": "integer"}},
+                **{k: {"type": "array", "items": v} for k, v in
+                   _schema_for({k: np.asarray(v)[0] for k, v in payload.items()})["properties"].items()}},
+                "required": list(plain)}
+            schema_id = self._writer.register_schema(topic.strip("/").replace("/", ".") or "root", "jsonschema",
+                                                     json.dumps(schema).encode())
+            channel_id = self._writer.register_channel(topic, "json", schema_id)
+            self._channels[topic] = channel_id
+            self._sequence[channel_id] = 0
+        ns = plain[BATCH_TIMES][0]
+        seq = self._sequence[channel_id]
+        self._sequence[channel_id] = seq + 1
+        self._writer.add_message(channel_id, ns, _encode(plain), ns, seq)
+        self.message_count += len(times)
 
     def record_columns(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
         """Log a whole series at once, one message per time (e.g. the post-episode ``/simulation``).
@@ -356,12 +399,18 @@ def read_episode(path: Path) -> Episode:
     total = 0
     for topic, items in messages.items():
         items.sort(key=lambda item: item[0])
-        total += len(items)
         decoded = [json.loads(data) for _, data in items]
-        arrays: dict[str, np.ndarray] = {"t": np.array([ns for ns, _ in items], dtype=np.int64) / 1e9}
-        fields = list(decoded[0]) if decoded else []
-        for field in fields:
-            arrays[field] = _as_array([d.get(field) for d in decoded], topic, field, path)
+        if decoded and BATCH_TIMES in decoded[0]:  # columnar messages: one per run of rows
+            times = [ns for d in decoded for ns in d[BATCH_TIMES]]
+            rows = {f: [r for d in decoded for r in d.get(f, [None] * len(d[BATCH_TIMES]))]
+                    for f in decoded[0] if f != BATCH_TIMES}
+        else:
+            times = [ns for ns, _ in items]
+            rows = {f: [d.get(f) for d in decoded] for f in (decoded[0] if decoded else [])}
+        total += len(times)
+        arrays: dict[str, np.ndarray] = {"t": np.array(times, dtype=np.int64) / 1e9}
+        for field, values in rows.items():
+            arrays[field] = _as_array(values, topic, field, path)
         channels[topic] = arrays
 
     if not complete:

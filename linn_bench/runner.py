@@ -1,18 +1,44 @@
 """The one place that steps an environment: data-collection episodes and tracking episodes.
 
-Recording is passed in (an object with ``record(topic, t, payload)``), never reached for from a model.
+Recording is passed in (an object with ``record(topic, t, payload)`` for data collection, or a probe
+for tracking), never reached for from a model. A tracking episode steps the environment, calls the
+controller and the probes it is given, and keeps arrays; everything else (the true plant's ``p``, the
+Lyapunov value, one-step predictions, weight norms, the MCAP messages) is the probes' work, done
+vectorised on each simulated second of rows (:mod:`linn_bench.probes`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import numpy as np
 from dm_control.rl.control import PhysicsError
 
 import tasks
-from linn_bench.data.presets import EpisodePlan
+
+Policy = Callable[[float, dict[str, np.ndarray]], np.ndarray]
+
+
+@dataclasses.dataclass
+class EpisodePlan:
+    """One data-collecting episode.
+
+    Attributes:
+        task: the dm-control task name (``excite`` or ``track``).
+        task_kwargs: keyword arguments of ``tasks.load``.
+        policy: torque from (time, observation).
+        n_samples: samples to log (the episode runs until that many are kept).
+        label: a name for the metadata.
+    """
+
+    task: str
+    task_kwargs: dict
+    policy: Policy
+    n_samples: int
+    label: str
 
 
 class Recorder(Protocol):
@@ -78,7 +104,11 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
 
 @dataclasses.dataclass
 class TrackingLog:
-    """Arrays of one tracking episode, one row per control step (only the steps that ran)."""
+    """Arrays of one tracking episode, one row per control step (only the steps that ran).
+
+    ``p``, ``lyapunov``, ``q_pred``, ``qd_pred`` and ``weight_norms`` are filled by probes (NaN or
+    empty when no probe computed them); ``q_next``, ``qd_next`` are the plant's state one period later.
+    """
 
     t: np.ndarray
     q: np.ndarray
@@ -97,79 +127,100 @@ class TrackingLog:
     qd_pred: np.ndarray
     step_ns: np.ndarray
     lyapunov: np.ndarray
-    status: str
-    diverged_at_s: float | None
-    reason: str | None
-    wall_s: float
+    status: str = "ok"
+    diverged_at_s: float | None = None
+    reason: str | None = None
+    wall_s: float = 0.0
     period: float = tasks.DEFAULT_CONTROL_PERIOD
+    weight_norms: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    ROWS = ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau", "e", "s", "p_hat", "p", "q_next", "qd_next", "q_pred",
+            "qd_pred")
+
+    @classmethod
+    def empty(cls, n_steps: int, n: int, period: float) -> "TrackingLog":
+        """NaN rows for ``n_steps`` control steps of an ``n``-joint arm."""
+        rows = {k: np.full((n_steps, n), np.nan) for k in cls.ROWS}
+        return cls(t=np.arange(n_steps) * period, **rows, step_ns=np.zeros(n_steps, dtype=np.int64),
+                   lyapunov=np.full(n_steps, np.nan), period=period)
+
+    def cut(self, ran: int) -> None:
+        """Keep only the first ``ran`` rows."""
+        for key in ("t", *self.ROWS, "step_ns", "lyapunov"):
+            setattr(self, key, getattr(self, key)[:ran])
+        self.weight_norms = {k: v[:ran] for k, v in self.weight_norms.items()}
 
 
-def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Recorder | None = None,
-                 predictor=None) -> TrackingLog:
+class Probe(Protocol):
+    """Work beside the loop, on the log's arrays.
+
+    ``begin`` is called once before the first step; ``chunk(log, a, b)`` once the rows ``a:b`` are
+    complete (every simulated second and at the end). A probe may also define ``step(k)``, called at
+    every step after the controller's ``compute`` and before its ``adapt`` (e.g. to keep the weights
+    of that moment); it must cost microseconds.
+    """
+
+    def begin(self, env, log: TrackingLog, controller) -> None: ...
+
+    def chunk(self, log: TrackingLog, a: int, b: int) -> None: ...
+
+
+def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, predictor=None,
+                 probes: Sequence[Probe] | None = None) -> TrackingLog:
     """Run the tracking episode of ``cfg`` with ``controller`` in the dm-control task.
 
-    MuJoCo is the plant; the controller sees only q, qd and the reference. The true plant's ``p``
-    (for the mismatch ``ε = p − p̂``) and, when ``predictor`` is given, the model's one-step
-    prediction with the weights of that moment are computed beside the controller and are not part
-    of its timed work. The episode ends early, with status ``diverged``, at a non-finite or
-    out-of-bound state, a non-finite torque, a singular ``Ĥ``, or an unstable simulation.
+    MuJoCo is the plant; the controller sees only q, qd and the reference. The episode ends early, with
+    status ``diverged``, at a non-finite or out-of-bound state, a non-finite torque, a singular ``Ĥ``,
+    or an unstable simulation.
+
+    Args:
+        domain: the arm.
+        cfg: the resolved run configuration (``episode``, ``control.period``, reference, plant, ...).
+        controller: an object with ``compute(q, qd, q_ref, qd_ref, qdd_ref) -> StepInfo`` and ``adapt()``.
+        seed: the task's seed.
+        recorder, predictor: shorthands used when ``probes`` is None: the default probes
+            (:func:`linn_bench.probes.default_probes`) compute the true plant's ``p`` and the
+            Lyapunov value, the one-step prediction of ``predictor`` with the weights of each moment,
+            the weight norms, and write every simulated second to ``recorder``.
+        probes: the probes to call instead of the default ones.
     """
-    import time
-
-    from linn_bench.control.plant import MujocoPlantModel
-    from linn_bench.metrics import simulate
-
     episode = cfg["episode"]
     dt = float(cfg["control"]["period"])
     if abs(float(getattr(controller, "dt", dt)) - dt) > 1e-12:
         raise ValueError(f"the controller integrates at {controller.dt} s but control.period is {dt} s")
+    if probes is None:
+        from linn_bench.probes import default_probes
+
+        probes = default_probes(controller, recorder=recorder, predictor=predictor)
     env = tasks.load(domain, "track", seed=seed, reference=cfg["reference"], q0=cfg["initial"]["q"],
                      qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),
                      duration=episode["duration"], control_period=dt)
-    ts = env.reset()
-    plant = MujocoPlantModel(env.physics.model.ptr)
     n_steps = int(round(episode["duration"] / dt))
-    n = env.physics.n_joints
-    buf = {k: np.full((n_steps, n), np.nan) for k in
-           ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau", "e", "s", "p_hat", "p", "q_next", "qd_next", "q_pred", "qd_pred")}
-    t_arr = np.zeros(n_steps)
-    step_ns = np.zeros(n_steps, dtype=np.int64)
-    lyap = np.full(n_steps, np.nan)
+    log = TrackingLog.empty(n_steps, env.physics.n_joints, dt)
+    for probe in probes:
+        probe.begin(env, log, controller)
+    step_hooks = [probe.step for probe in probes if hasattr(probe, "step")]
+    per_chunk = max(1, int(round(1.0 / dt)))
     q_bound = float(episode["q_bound"])
     status, diverged_at, reason = "ok", None, None
-    perf = time.perf_counter_ns
+    rows = (log.q, log.qd, log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat)
+    compute, adapt, perf = controller.compute, controller.adapt, time.perf_counter_ns
     wall0 = time.perf_counter()
-    k = 0
+    ts = env.reset()
+    done, k = 0, 0
     for k in range(n_steps):
         obs = ts.observation
-        t = k * dt
-        q, qd = obs["q"], obs["qd"]
+        q, qd, q_ref, qd_ref, qdd_ref = obs["q"], obs["qd"], obs["q_ref"], obs["qd_ref"], obs["qdd_ref"]
         t0 = perf()
-        info = controller.compute(q, qd, obs["q_ref"], obs["qd_ref"], obs["qdd_ref"])
+        info = compute(q, qd, q_ref, qd_ref, qdd_ref)
         t1 = perf()
-        if predictor is not None:
-            pred = simulate(predictor, q, qd, info.tau[None, :], dt, substeps=1)
-            buf["q_pred"][k], buf["qd_pred"][k] = pred.q[0], pred.qd[0]
+        for hook in step_hooks:
+            hook(k)
         t2 = perf()
-        controller.adapt()
-        step_ns[k] = (t1 - t0) + (perf() - t2)
-        t_arr[k] = t
-        p = plant.torque(q, qd, info.s1, info.s2)
-        H_true = plant.mass_matrix(q, qd)
-        lyap[k] = 0.5 * info.s @ H_true @ info.s
-        for key, value in (("q", q), ("qd", qd), ("q_ref", obs["q_ref"]), ("qd_ref", obs["qd_ref"]),
-                           ("qdd_ref", obs["qdd_ref"]), ("tau", info.tau), ("e", info.e), ("s", info.s),
-                           ("p_hat", info.p_hat), ("p", p)):
-            buf[key][k] = value
-        if recorder is not None:
-            recorder.record("/joint_state", t, {"q": q, "qd": qd})
-            recorder.record("/reference", t, {"q": obs["q_ref"], "qd": obs["qd_ref"], "qdd": obs["qdd_ref"]})
-            recorder.record("/command", t, {"tau": info.tau})
-            recorder.record("/sliding", t, {"e": info.e, "s": info.s})
-            recorder.record("/model", t, {"p_hat": info.p_hat, "p": p, "eps": p - info.p_hat})
-            norms = controller.weight_norms()
-            if norms:
-                recorder.record("/adaptation", t, norms)
+        adapt()
+        log.step_ns[k] = (t1 - t0) + (perf() - t2)
+        for row, value in zip(rows, (q, qd, q_ref, qd_ref, qdd_ref, info.tau, info.e, info.s, info.p_hat)):
+            row[k] = value
         reason = _check_control(info)
         if reason is None:
             try:
@@ -178,31 +229,50 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder: Record
                 reason = f"unstable simulation ({err})"
         if reason is None:
             q1, qd1 = ts.observation["q"], ts.observation["qd"]
-            buf["q_next"][k], buf["qd_next"][k] = q1, qd1
+            log.q_next[k], log.qd_next[k] = q1, qd1
             if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(qd1))):
                 reason = "non-finite state"
             elif np.max(np.abs(q1)) > q_bound:
                 reason = f"|q| passed the bound {q_bound:.3g} rad"
         if reason is not None:
-            status, diverged_at = "diverged", round(t, 6)
+            status, diverged_at = "diverged", round(k * dt, 6)
             break
-    ran = k + 1
-    wall = time.perf_counter() - wall0
-    cut = {key: v[:ran] for key, v in buf.items()}
-    return TrackingLog(t=t_arr[:ran], **cut, step_ns=step_ns[:ran], lyapunov=lyap[:ran], status=status,
-                       diverged_at_s=diverged_at, reason=reason, wall_s=wall, period=dt)
+        if k + 1 - done == per_chunk:
+            for probe in probes:
+                probe.chunk(log, done, k + 1)
+            done = k + 1
+    ran = k + 1 if n_steps else 0
+    log.cut(ran)
+    if ran > done:
+        for probe in probes:
+            probe.chunk(log, done, ran)
+    log.status, log.diverged_at_s, log.reason = status, diverged_at, reason
+    log.wall_s = time.perf_counter() - wall0
+    return log
 
 
 def _check_control(info) -> str | None:
     """Why the controller's output cannot be applied, or None."""
-    H_hat = info.H_hat
-    if not np.all(np.isfinite(info.tau)):
+    tau = info.tau
+    if not np.isfinite(tau).all():
         return "non-finite torque"
+    H_hat = info.H_hat
     if H_hat is not None:
-        if not np.all(np.isfinite(H_hat)):
+        if not np.isfinite(H_hat).all():
             return "non-finite H_hat"
         scale = float(np.max(np.abs(H_hat)))
-        if scale == 0.0 or abs(np.linalg.det(H_hat)) <= 1e-12 * scale ** H_hat.shape[0]:
+        if scale == 0.0 or abs(_det(H_hat)) <= 1e-12 * scale ** H_hat.shape[0]:
             return "singular H_hat"
     return None
 
+
+def _det(H: np.ndarray) -> float:
+    """Determinant of a small matrix (closed form up to 3 x 3, LAPACK beyond)."""
+    n = H.shape[0]
+    if n == 2:
+        (a, b), (c, d) = H.tolist()
+        return a * d - b * c
+    if n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = H.tolist()
+        return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return float(np.linalg.det(H))

@@ -48,3 +48,50 @@ class MujocoPlantModel(ControlModel):
         self._position(q)
         mujoco.mj_fullM(self.model, self.data, self._M)
         return self._M.copy()
+
+    def torque_batch(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`torque` and ``H`` at a batch of states (B, n): ``(p (B, n), H (B, n, n))``.
+
+        The same MuJoCo calls and arithmetic per state as :meth:`torque` (the position pass is shared
+        with ``H``); one loop over the rows, after the episode.
+        """
+        B, n = np.shape(q)
+        p, H = np.empty((B, n)), np.empty((B, n, n))
+        zero = np.zeros(n)
+        friction = self.model.dof_frictionloss * np.sign(qd)
+        plus, minus = qd + v, qd - v
+        for i in range(B):
+            self._position(q[i])
+            mujoco.mj_fullM(self.model, self.data, H[i])
+            gravity = self._bias(zero)
+            coriolis = 0.25 * (self._bias(plus[i]) - self._bias(minus[i]))
+            p[i] = H[i] @ a[i] + coriolis + gravity + friction[i]
+        return p, H
+
+    def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (10) of the true plant, ``H⁻¹ (tau − C qd − G − F)``, without the condition test.
+
+        The arithmetic of :meth:`ControlModel.forward` (``C qd`` by polarisation) with one position pass.
+        """
+        n = self.n_joints
+        zero = np.zeros(n)
+        self._position(q)
+        M = np.empty((n, n))
+        mujoco.mj_fullM(self.model, self.data, M)
+        gravity = self._bias(zero)
+        coriolis = 0.25 * (self._bias(qd + qd) - self._bias(zero))
+        rest = M @ zero + coriolis + gravity + self.model.dof_frictionloss * np.sign(qd)
+        return np.linalg.solve(M, tau - rest), M
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        if theta is not None:
+            raise TypeError("the true plant has no adaptive weights")
+        B, n = np.shape(q)
+        qdd, H = np.full((B, n), np.nan), np.empty((B, n, n))
+        for i in range(B):
+            try:
+                qdd[i], H[i] = self.forward_unchecked(q[i], qd[i], tau[i])
+            except np.linalg.LinAlgError:
+                H[i] = np.nan
+        return qdd, H

@@ -6,15 +6,14 @@ to load and a policy mapping an observation to a torque. Randomness flows from t
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 
 import numpy as np
 
 import tasks
 from linn_bench.errors import UsageError
+from linn_bench.runner import EpisodePlan, Policy  # noqa: F401  (the plan type is the runner's)
 
-Policy = Callable[[float, dict[str, np.ndarray]], np.ndarray]
 
 #: Default data configuration of each task and preset. Keys are validated against these.
 DEFAULTS: dict[str, dict[str, dict]] = {
@@ -75,25 +74,6 @@ def default_data_config(task: str, preset: str = "paper") -> dict:
     if preset not in presets:
         raise UsageError(f"unknown data.preset {preset!r} for {task}; choose from: {', '.join(presets)}")
     return {**presets[preset]}
-
-
-@dataclasses.dataclass
-class EpisodePlan:
-    """One data-collecting episode.
-
-    Attributes:
-        task: the dm-control task name (``excite`` or ``track``).
-        task_kwargs: keyword arguments of ``tasks.load``.
-        policy: torque from (time, observation).
-        n_samples: samples to log (the episode runs until that many are kept).
-        label: a name for the metadata.
-    """
-
-    task: str
-    task_kwargs: dict
-    policy: Policy
-    n_samples: int
-    label: str
 
 
 def prbs(rng: np.random.Generator, levels: np.ndarray, bit_period: float, duration: float, dt: float) -> np.ndarray:

@@ -130,6 +130,30 @@ class ControlModel(abc.ABC):
         zero = np.zeros(self.n_joints)
         return solve_forward(self.mass_matrix(q, qd), tau - self.torque(q, qd, zero, qd), q)  # rest: C qd + G + F
 
+    def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Eq. (10) at one state without the condition-number test: ``(qdd, H)``, H for a later batched test.
+
+        The default is :meth:`forward` (checked) and returns no H. Raises as :meth:`forward` may.
+        """
+        return self.forward(q, qd, tau), None
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """Eq. (10) at a batch of states (B, n): ``(qdd, H)`` with H (B, n, n) for a batched singularity test.
+
+        Rows whose forward dynamics failed are NaN. The default loops over :meth:`forward` (which tests
+        each state itself) and returns no H. ``theta`` (per-row weights) is for adaptive models only.
+        """
+        if theta is not None:
+            raise TypeError(f"{type(self).__name__} has no adaptive weights")
+        out = np.full(np.shape(q), np.nan)
+        for i in range(len(q)):
+            try:
+                out[i] = self.forward(q[i], qd[i], tau[i])
+            except (SingularModelError, np.linalg.LinAlgError, FloatingPointError, ValueError):
+                pass
+        return out, None
+
 class AdaptiveControlModel(ControlModel):
     """A control model whose last layers are linear in weights that the update laws adapt.
 
@@ -157,10 +181,34 @@ class AdaptiveControlModel(ControlModel):
         return {k: v.copy() for k, v in self._offline.items()}
 
     def __init__(self, weights: dict[str, np.ndarray], convex: bool = False):
-        self.weights = {k: np.array(v, dtype=float) for k, v in weights.items()}
+        arrays = {k: np.array(v, dtype=float) for k, v in weights.items()}
+        #: Every adapted weight in one flat array; ``weights[part]`` are views into it (update in place).
+        self.theta = np.concatenate([v.ravel() for v in arrays.values()])
+        self.weights: dict[str, np.ndarray] = {}
+        start = 0
+        for k, v in arrays.items():
+            self.weights[k] = self.theta[start:start + v.size].reshape(v.shape)
+            start += v.size
         self._offline = {k: v.copy() for k, v in self.weights.items()}
         self.convex = convex
         self.n_joints = int(self.weights["G"].shape[0])
+
+    def weight_views(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        """The parts of flat weights ``theta`` (..., P) shaped like :attr:`weights` (with the leading axes)."""
+        lead = theta.shape[:-1]
+        out, start = {}, 0
+        for k, v in self.weights.items():
+            out[k] = theta[..., start:start + v.size].reshape(*lead, *v.shape)
+            start += v.size
+        return out
+
+    def basis_batch(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`basis` at a batch of states (B, n): every basis with a leading batch axis.
+
+        The default loops over :meth:`basis`; models with a vectorised basis override it.
+        """
+        rows = [self.basis(q[i], qd[i]) for i in range(len(q))]
+        return {k: np.stack([r[k] for r in rows]) for k in rows[0]} if rows else {}
 
     def matrices(self, basis: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``H_hat, C_hat, G_hat, F_hat`` from bases and the current weights."""
@@ -183,6 +231,35 @@ class AdaptiveControlModel(ControlModel):
         H, C, G, F = self.matrices(self.basis(q, qd))
         return solve_forward(H, tau - C @ qd - G - F, q)
 
+    def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`forward` without the condition-number test (the same arithmetic otherwise)."""
+        H, C, G, F = self.matrices(self.basis(q, qd))
+        return np.linalg.solve(H, tau - C @ qd - G - F), H
+
+    def matrices_batch(self, basis: dict[str, np.ndarray], theta: np.ndarray | None = None):
+        """``H, C, G, F`` at a batch of bases, with the current weights or per-row flat weights (B, P)."""
+        if theta is None:
+            w = self.weights
+            if self.convex:
+                H = np.einsum("v,bvij->bij", softmax(w["w_H"]), basis["H_v"])
+            else:
+                H = np.einsum("bk,akc->bac", basis["H"], w["H"])
+            return (H, np.einsum("bk,akc->bac", basis["C"], w["C"]), basis["G"] @ w["G"].T, basis["F"] @ w["F"].T)
+        w = self.weight_views(theta)
+        if self.convex:
+            z = np.exp(w["w_H"] - w["w_H"].max(axis=1, keepdims=True))
+            H = np.einsum("bv,bvij->bij", z / z.sum(axis=1, keepdims=True), basis["H_v"])
+        else:
+            H = np.einsum("bk,bakc->bac", basis["H"], w["H"])
+        return (H, np.einsum("bk,bakc->bac", basis["C"], w["C"]), np.einsum("bak,bk->ba", w["G"], basis["G"]),
+                np.einsum("bak,bk->ba", w["F"], basis["F"]))
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        H, C, G, F = self.matrices_batch(self.basis_batch(q, qd), theta)
+        rhs = tau - np.einsum("bij,bj->bi", C, qd) - G - F
+        return batch_solve(H, rhs), H
+
 
 def solve_forward(H: np.ndarray, rhs: np.ndarray, q: np.ndarray) -> np.ndarray:
     """``H⁻¹ rhs`` for a learned ``H`` at state ``q``.
@@ -198,6 +275,36 @@ def solve_forward(H: np.ndarray, rhs: np.ndarray, q: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(qdd)) or np.linalg.cond(H) > 1e12:
         raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}")
     return qdd
+
+
+def batch_solve(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``H[i]⁻¹ rhs[i]`` for a batch; rows with an exactly singular or non-finite ``H`` give NaN."""
+    with np.errstate(all="ignore"):
+        try:
+            return np.linalg.solve(H, rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            pass
+        out = np.full(rhs.shape, np.nan)
+        for i in range(len(H)):
+            try:
+                out[i] = np.linalg.solve(H[i], rhs[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+def singular_rows(H: np.ndarray, limit: float = 1e12) -> np.ndarray:
+    """Which of a batch of matrices (..., n, n) :func:`solve_forward` calls singular: condition number
+    above ``limit`` or not finite; one batched SVD instead of one per state."""
+    H = np.asarray(H)
+    finite = np.isfinite(H).all(axis=(-2, -1))
+    bad = ~finite
+    if finite.any():
+        with np.errstate(all="ignore"):
+            sv = np.linalg.svd(np.where(finite[..., None, None], H, 1.0), compute_uv=False)
+            cond = sv[..., 0] / sv[..., -1]
+        bad |= finite & ~(cond <= limit)
+    return bad
 
 
 def softmax(w: np.ndarray) -> np.ndarray:

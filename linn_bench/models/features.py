@@ -108,3 +108,30 @@ def numpy_features(features: str, q: np.ndarray, qd: np.ndarray) -> dict[str, np
 def _outer_t(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Row-wise ``vec(x ⊗ y)``: (B, n), (B, m) -> (B, n m) with entry ``i m + j = x_i y_j``."""
     return (x.unsqueeze(-1) * y.unsqueeze(-2)).flatten(-2)
+
+
+def numpy_features_batch(features: str, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`numpy_features` at a batch of states: ``q``, ``qd`` (B, n) -> ``{part: (B, d_part)}``.
+
+    Element for element the same arithmetic as the one-state version.
+    """
+    phi_F = np.concatenate([qd, np.sign(qd)], axis=-1)
+    if features == "dictionary":
+        s2, c2 = np.sin(q[:, 1]), np.cos(q[:, 1])
+        s23, c23 = np.sin(q[:, 1] + q[:, 2]), np.cos(q[:, 1] + q[:, 2])
+        s3, c3 = np.sin(q[:, 2]), np.cos(q[:, 2])
+        trig = np.stack([s2 * c2, s23 * c23, c2 * s23, s2 * c23, s3], axis=-1)
+        return {"H": np.stack([s2 * s2, s23 * s23, s2 * s23, c3], axis=-1), "C": _outer_np(qd, trig),
+                "G": np.stack([s2, s23], axis=-1), "F": phi_F}
+    c, s = np.cos(q), np.sin(q)
+    phi = {"H": np.concatenate([q, c, s], axis=-1), "C": np.concatenate([qd * c, qd * s], axis=-1),
+           "G": np.concatenate([c, s, c * c, s * s], axis=-1), "F": phi_F}
+    if features == "augmented":
+        phi["C"] = np.concatenate([phi["C"], _outer_np(qd, c), _outer_np(qd, s)], axis=-1)
+        phi["G"] = np.concatenate([phi["G"], _outer_np(c, c), _outer_np(s, s)], axis=-1)
+    return phi
+
+
+def _outer_np(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Row-wise ``vec(x ⊗ y)``: (B, n), (B, m) -> (B, n m)."""
+    return (x[:, :, None] * y[:, None, :]).reshape(len(x), -1)

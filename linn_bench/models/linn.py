@@ -301,6 +301,35 @@ class LINNControlModel(AdaptiveControlModel):
             out["H_v"] = self.H_factors(phi["H"])
         return out
 
+    def basis_batch(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`basis` at a batch of states (B, n), vectorised."""
+        phi = feat.numpy_features_batch(self.features, q, qd)
+        ones = np.ones((len(q), 1))
+        out = {}
+        for p, layers in self._hidden.items():
+            x = phi[p]
+            tanh = self._act[p] == "tanh"
+            for W, b in layers:
+                z = x @ W.T + b
+                x = np.tanh(z) if tanh else np.where(z > 0, z, LEAKY_SLOPE * z)
+            out[p] = np.concatenate((x, ones), axis=1)
+        if self.convex:
+            out["H_v"] = self.H_factors_batch(phi["H"])
+        return out
+
+    def H_factors_batch(self, phi_H: np.ndarray) -> np.ndarray:
+        """Convex variant: :meth:`H_factors` at a batch of states (B, V, n, n)."""
+        n, V, B = self.n_joints, self._V, len(phi_H)
+        h = phi_H
+        for W, b in self._base:
+            z = h @ W.T + b
+            h = np.where(z > 0, z, LEAKY_SLOPE * z)
+        L = np.zeros((B, V, n, n))
+        L[:, :, self._tril[0], self._tril[1]] = (h @ self._off[0].T + self._off[1]).reshape(B, V, -1)
+        idx = np.arange(n)
+        L[:, :, idx, idx] = (_np_softplus(h @ self._diag[0].T + self._diag[1]) + self._diag_min).reshape(B, V, n)
+        return L @ L.transpose(0, 1, 3, 2)
+
     def H_factors(self, phi_H: np.ndarray) -> np.ndarray:
         """Convex variant: the frozen ``H_v = L_v L_v^T`` at one state (V, n, n)."""
         n, V = self.n_joints, self._V

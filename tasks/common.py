@@ -7,17 +7,18 @@ This package is physics only: it never imports torch.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
 from dm_control.suite import base
-from dm_control.utils import rewards
 
 DATA_PERIOD = 0.01  # s, the sampling time of the logged data (the paper's)
 DEFAULT_CONTROL_PERIOD = 0.01  # s, a run's control period unless its config says otherwise (control.period)
 PHYSICS_TIMESTEP = 0.001  # s, set in the MJCF
+_GAUSSIAN_SCALE = math.sqrt(-2 * math.log(0.1))  # dm_control.utils.rewards: value 0.1 at the margin
 DEFAULT_DURATION = 20.0  # s, tracking episode length (DESIGN §5)
 
 
@@ -166,13 +167,17 @@ class SinusoidReference:
 
         return cls(vec("offset", offset), vec("amplitude", amplitude), vec("omega", omega), vec("phase", phase))
 
+    def __post_init__(self) -> None:
+        a, w = np.asarray(self.amplitude), np.asarray(self.omega)
+        # Arrays of the per-step formula, made once (the dataclass is frozen, its fields are tuples).
+        object.__setattr__(self, "_arrays", (np.asarray(self.offset), a, w, np.asarray(self.phase), a * w, -a * w * w))
+
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(q_d, qd_d, qdd_d)`` at time ``t``."""
-        a = np.asarray(self.amplitude)
-        w = np.asarray(self.omega)
-        arg = w * t + np.asarray(self.phase)
+        offset, a, w, phase, aw, minus_aww = self._arrays
+        arg = w * t + phase
         s, c = np.sin(arg), np.cos(arg)
-        return np.asarray(self.offset) + a * s, a * w * c, -a * w * w * s
+        return offset + a * s, aw * c, minus_aww * s
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised ``__call__`` over an array of times; each output has shape (T, n)."""
@@ -205,19 +210,32 @@ class TrackTask(base.Task):
         self.qd0 = np.asarray(qd0, dtype=float)
         self.perturbation = perturbation
         self.tolerance_rad = tolerance_rad
+        self._cached: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
     def initialize_episode(self, physics: ArmPhysics) -> None:
         physics.set_state_qqd(self.q0, self.qd0)
+        self._cached = None
         super().initialize_episode(physics)
 
+    def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The reference at ``t``, computed once per step (the reward and the observation share it)."""
+        cached = self._cached
+        if cached is None or cached[0] != t:
+            cached = self._cached = (t, self.reference(t))
+        return cached[1]
+
     def get_observation(self, physics: ArmPhysics) -> dict[str, np.ndarray]:
-        q_ref, qd_ref, qdd_ref = self.reference(physics.data.time)
+        q_ref, qd_ref, qdd_ref = self._reference(physics.data.time)
         return {"q": physics.q(), "qd": physics.qd(), "q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref}
 
     def get_reward(self, physics: ArmPhysics) -> float:
-        q_ref, _, _ = self.reference(physics.data.time)
-        err = float(np.linalg.norm(q_ref - physics.q()))
-        return float(rewards.tolerance(err, bounds=(0.0, self.tolerance_rad), margin=10 * self.tolerance_rad))
+        """``rewards.tolerance(|q_ref − q|, bounds=(0, tol), margin=10 tol)`` (gaussian), in closed form."""
+        d = self._reference(physics.data.time)[0] - physics.data.qpos
+        err = math.sqrt(float(d @ d))
+        tol = self.tolerance_rad
+        if err <= tol:
+            return 1.0
+        return math.exp(-0.5 * ((err - tol) / (10 * tol) * _GAUSSIAN_SCALE) ** 2)
 
 
 class ExciteTask(base.Task):

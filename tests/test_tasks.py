@@ -118,3 +118,17 @@ def test_excite_restarts_when_qd_passes_its_bound():
             np.testing.assert_allclose(ts.observation["qd"], 0.0)
             break
     assert restarted and env.task.restarts == 1
+
+
+def test_track_reward_is_dm_controls_tolerance():
+    from dm_control.utils import rewards
+
+    env = tasks.load("two_joint", "track")
+    env.reset()
+    physics, task = env.physics, env.task
+    for q in ([0.0, 0.0], [0.003, -0.002], [0.02, 0.01], [0.3, -0.5]):
+        physics.set_state_qqd(np.array(q), np.zeros(2))
+        q_ref, _, _ = task.reference(physics.data.time)
+        err = float(np.linalg.norm(q_ref - physics.q()))
+        expected = rewards.tolerance(err, bounds=(0.0, 0.01), margin=0.1)
+        assert task.get_reward(physics) == pytest.approx(expected, rel=1e-12, abs=1e-15)

@@ -53,9 +53,14 @@ class SlidingModeController:
             adapt).
         model: the model giving ``p̂``; None means ``p̂ = 0`` (the PD lower bound).
         dt: control period (s), the step of the update-law integration.
+        fused: use the fused path for a model that offers it (LINN): the regressor
+            ``r = [φ_H ⊗ ς1, φ_C ⊗ ς2, φ_G, φ_F]`` in one preallocated buffer, ``p̂ = Θ r`` in one
+            product and the update ``Θ ← (1 − leak) Θ + dt f s rᵀ`` in one outer product; the same
+            laws as the general path (equal to round-off). The returned :class:`StepInfo` then
+            holds buffers that the next step overwrites.
     """
 
-    def __init__(self, control: dict, model: ControlModel | None, dt: float):
+    def __init__(self, control: dict, model: ControlModel | None, dt: float, fused: bool = True):
         self.model = model
         self.dt = float(dt)
         self.Lambda = np.asarray(control["Lambda"], dtype=float)
@@ -71,10 +76,20 @@ class SlidingModeController:
             self._anchor = model.offline_weights()
         self._basis: dict[str, np.ndarray] | None = None
         self._info: StepInfo | None = None
+        self._fused = None
+        if fused and isinstance(model, AdaptiveControlModel) and hasattr(model, "basis_kernel"):
+            self._fused = _FusedStep(self, model)
+
+    @property
+    def fused(self) -> bool:
+        """True when the control law and the update law run on the fused, preallocated path."""
+        return self._fused is not None
 
     def compute(self, q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray,
                 qdd_ref: np.ndarray) -> StepInfo:
         """The torque for the measured state and the reference at this instant."""
+        if self._fused is not None:
+            return self._fused.compute(q, qd, q_ref, qd_ref, qdd_ref)
         e = q_ref - q
         de = qd_ref - qd
         s = de + self.Lambda * e
@@ -99,6 +114,9 @@ class SlidingModeController:
     def adapt(self) -> None:
         """Advance the last-layer weights by one control period with the update laws."""
         if not self.adaptive or self._info is None:
+            return
+        if self._fused is not None:
+            self._fused.adapt()
             return
         info, phi, weights = self._info, self._basis, self.model.weights
         s, f, dt = info.s, self.f, self.dt
@@ -140,3 +158,124 @@ class SlidingModeController:
         if self.model.convex:
             out["alpha"] = softmax(self.model.weights["w_H"]).tolist()
         return out
+
+
+class _FusedStep:
+    """The control law (15) and update laws (18)–(19) of one controller on preallocated buffers.
+
+    With ``Θ`` (n, P) the model's row-major weights (``Θ[a] = [W_H[a].ravel(), W_C[a].ravel(), W_G[a],
+    W_F[a]]``) and the regressor ``r = [φ_H ⊗ ς1, φ_C ⊗ ς2, φ_G, φ_F]``: ``p̂ = Θ r`` and
+    ``Θ̇ = f s rᵀ − κ f ‖s‖ (Θ − Θ⁰)``. A convex model keeps ``Ĥ = Σ softmax(w)_v H_v`` out of ``Θ``.
+    """
+
+    def __init__(self, ctrl: SlidingModeController, model: AdaptiveControlModel):
+        self.ctrl, self.model = ctrl, model
+        n = model.n_joints
+        self.Theta = model.Theta
+        P = self.Theta.shape[1]
+        cols = model.columns
+        self.r = np.zeros(P)
+        self.tmp = np.empty((n, P))
+        self.vec = {k: np.empty(n) for k in ("e", "de", "s", "s1", "s2", "p_hat", "tau", "sat", "sign")}
+        self.H = np.empty((n, n))
+        basis = {"G": self.r[cols["G"]], "F": self.r[cols["F"]]}
+        self.dims = {k: (cols[k].stop - cols[k].start) // (n if k in ("H", "C") else 1) for k in cols}
+        self.phi_C = basis["C"] = np.empty(self.dims["C"])
+        self.r_C = self.r[cols["C"]].reshape(self.dims["C"], n)
+        if model.convex:
+            V = model.weights["w_H"].size
+            self.H_v = basis["H_v"] = np.empty((V, n, n))
+            self.w_H = model.weights["w_H"]
+            self.alpha, self.Hv_s, self.drive_v = np.empty(V), np.empty((V, n)), np.empty(V)
+        else:
+            self.phi_H = basis["H"] = np.empty(self.dims["H"])
+            self.r_H = self.r[cols["H"]].reshape(self.dims["H"], n)
+            self.W_H = model.weights["H"]
+        self.basis = basis
+        self.kernel = model.basis_kernel(basis)
+        self.anchor = None
+        if ctrl._anchor is not None:
+            saved = model.theta.copy()
+            for part, value in ctrl._anchor.items():
+                model.weights[part][...] = value
+            self.anchor = model.theta.copy()
+            model.theta[...] = saved
+            self.tmp_flat = np.empty_like(model.theta)
+        self.info = StepInfo(*(self.vec[k] for k in ("e", "de", "s", "s1", "s2", "p_hat", "tau")), self.H)
+
+    def compute(self, q, qd, q_ref, qd_ref, qdd_ref) -> StepInfo:
+        c, v = self.ctrl, self.vec
+        e, de, s, s1, s2 = v["e"], v["de"], v["s"], v["s1"], v["s2"]
+        np.subtract(q_ref, q, out=e)
+        np.subtract(qd_ref, qd, out=de)
+        np.multiply(c.Lambda, e, out=s)
+        s += de
+        np.multiply(c.Lambda, de, out=s1)
+        s1 += qdd_ref
+        np.multiply(c.Lambda, e, out=s2)
+        s2 += qd_ref
+        self.kernel(q, qd)
+        np.multiply(self.phi_C[:, None], s2, out=self.r_C)
+        p_hat, H = v["p_hat"], self.H
+        if self.model.convex:
+            w = self.w_H
+            np.subtract(w, w.max(), out=self.alpha)
+            np.exp(self.alpha, out=self.alpha)
+            self.alpha /= self.alpha.sum()
+            np.dot(self.alpha, self.H_v.reshape(len(w), -1), out=H.reshape(-1))
+            np.dot(self.Theta, self.r, out=p_hat)
+            p_hat += H @ s1
+        else:
+            np.multiply(self.phi_H[:, None], s1, out=self.r_H)
+            np.dot(self.Theta, self.r, out=p_hat)
+            np.matmul(self.phi_H, self.W_H, out=H)
+        tau = v["tau"]
+        np.multiply(c.Kv, s, out=tau)
+        tau += p_hat
+        if c.eps_N is not None:
+            sat_, sign = v["sat"], v["sign"]
+            np.abs(s, out=sat_)
+            np.negative(sat_, out=sat_)
+            sat_ /= c.gamma
+            np.exp(sat_, out=sat_)
+            np.subtract(1.0, sat_, out=sat_)
+            np.sign(s, out=sign)
+            sat_ *= sign
+            sat_ *= c.eps_N
+            tau += sat_
+        c._info = self.info
+        return self.info
+
+    def adapt(self) -> None:
+        c, v, model = self.ctrl, self.vec, self.model
+        s = v["s"]
+        f = c.f
+        if c.normalize_mu > 0:
+            f = f / (1.0 + c.normalize_mu * self._regressor_sq_norm())
+        leak = c.dt * c.kappa * f * math.sqrt(float(s @ s))
+        gain = c.dt * f
+        if model.convex:  # drive of (19): ς1ᵀ H_v s, before the weights move
+            np.dot(self.H_v, s, out=self.Hv_s)
+            np.dot(self.Hv_s, v["s1"], out=self.drive_v)
+        theta = model.theta
+        if self.anchor is None:
+            theta *= 1.0 - leak
+        else:
+            np.subtract(theta, self.anchor, out=self.tmp_flat)
+            self.tmp_flat *= leak
+            theta -= self.tmp_flat
+        np.multiply(s[:, None], self.r, out=self.tmp)
+        self.tmp *= gain
+        self.Theta += self.tmp
+        if model.convex:
+            self.drive_v *= gain
+            self.w_H += self.drive_v
+
+    def _regressor_sq_norm(self) -> float:
+        v, b = self.vec, self.basis
+        if self.model.convex:
+            h = float(np.sum(np.einsum("vab,b->va", self.H_v, v["s1"]) ** 2))
+        else:
+            h = float(b["H"] @ b["H"]) * float(v["s1"] @ v["s1"])
+        c = float(b["C"] @ b["C"]) * float(v["s2"] @ v["s2"])
+        return h + c + float(b["G"] @ b["G"]) + float(b["F"] @ b["F"])

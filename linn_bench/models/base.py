@@ -182,24 +182,43 @@ class AdaptiveControlModel(ControlModel):
 
     def __init__(self, weights: dict[str, np.ndarray], convex: bool = False):
         arrays = {k: np.array(v, dtype=float) for k, v in weights.items()}
-        #: Every adapted weight in one flat array; ``weights[part]`` are views into it (update in place).
-        self.theta = np.concatenate([v.ravel() for v in arrays.values()])
+        n = int(arrays["G"].shape[0])
+        rows = [k for k, v in arrays.items() if k != "w_H"]  # parts with one row of weights per joint
+        cols = {k: arrays[k].size // n for k in rows}
+        P = sum(cols.values())
+        extra = arrays["w_H"].size if "w_H" in arrays else 0
+        #: Every adapted weight in one flat array: ``Theta`` (n, P) row-major, then ``w_H`` (convex).
+        #: ``Theta[a]`` holds ``W_H[a].ravel(), W_C[a].ravel(), W_G[a], W_F[a]`` (the least-squares
+        #: column order); ``weights[part]`` are views into it, so update them in place.
+        self.theta = np.empty(n * P + extra)
+        self.Theta = self.theta[:n * P].reshape(n, P)
+        self.columns: dict[str, slice] = {}
         self.weights: dict[str, np.ndarray] = {}
         start = 0
         for k, v in arrays.items():
-            self.weights[k] = self.theta[start:start + v.size].reshape(v.shape)
-            start += v.size
+            if k == "w_H":
+                view = self.theta[n * P:]
+            else:
+                self.columns[k] = slice(start, start + cols[k])
+                view = self.Theta[:, start:start + cols[k]].reshape(v.shape)
+                start += cols[k]
+            view[...] = v
+            self.weights[k] = view
         self._offline = {k: v.copy() for k, v in self.weights.items()}
         self.convex = convex
-        self.n_joints = int(self.weights["G"].shape[0])
+        self.n_joints = n
 
     def weight_views(self, theta: np.ndarray) -> dict[str, np.ndarray]:
-        """The parts of flat weights ``theta`` (..., P) shaped like :attr:`weights` (with the leading axes)."""
-        lead = theta.shape[:-1]
-        out, start = {}, 0
+        """The parts of flat weights ``theta`` (B, len(theta)) shaped like :attr:`weights` (B, ...)."""
+        B, n = theta.shape[0], self.n_joints
+        P = self.Theta.shape[1]
+        Theta = theta[:, :n * P].reshape(B, n, P)
+        out = {}
         for k, v in self.weights.items():
-            out[k] = theta[..., start:start + v.size].reshape(*lead, *v.shape)
-            start += v.size
+            if k == "w_H":
+                out[k] = theta[:, n * P:]
+            else:
+                out[k] = Theta[:, :, self.columns[k]].reshape(B, *v.shape)
         return out
 
     def basis_batch(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:

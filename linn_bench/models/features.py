@@ -135,3 +135,39 @@ def numpy_features_batch(features: str, q: np.ndarray, qd: np.ndarray) -> dict[s
 def _outer_np(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Row-wise ``vec(x ⊗ y)``: (B, n), (B, m) -> (B, n m)."""
     return (x[:, :, None] * y[:, None, :]).reshape(len(x), -1)
+
+
+def numpy_features_into(features: str, q: np.ndarray, qd: np.ndarray, out: dict[str, np.ndarray]) -> None:
+    """:func:`numpy_features` written into preallocated buffers (``out[part][:d_part]``), no allocation.
+
+    The per-step path of the fused controller; element for element the same arithmetic.
+    """
+    H, C, G, F = out["H"], out["C"], out["G"], out["F"]
+    n = q.shape[0]
+    F[:n] = qd
+    np.sign(qd, out=F[n:2 * n])
+    if features == "dictionary":
+        q1, q2 = float(q[1]), float(q[2])
+        s2, c2 = np.sin(q1), np.cos(q1)
+        s23, c23 = np.sin(q1 + q2), np.cos(q1 + q2)
+        s3, c3 = np.sin(q2), np.cos(q2)
+        H[:4] = (s2 * s2, s23 * s23, s2 * s23, c3)
+        trig = (s2 * c2, s23 * c23, c2 * s23, s2 * c23, s3)
+        np.multiply(qd[:, None], trig, out=C[:15].reshape(3, 5))
+        G[:2] = (s2, s23)
+        return
+    H[:n] = q
+    c, s = H[n:2 * n], H[2 * n:3 * n]
+    np.cos(q, out=c)
+    np.sin(q, out=s)
+    np.multiply(qd, c, out=C[:n])
+    np.multiply(qd, s, out=C[n:2 * n])
+    G[:2 * n] = H[n:3 * n]
+    np.multiply(c, c, out=G[2 * n:3 * n])
+    np.multiply(s, s, out=G[3 * n:4 * n])
+    if features == "augmented":
+        m = n * n
+        np.multiply(qd[:, None], c, out=C[2 * n:2 * n + m].reshape(n, n))
+        np.multiply(qd[:, None], s, out=C[2 * n + m:2 * n + 2 * m].reshape(n, n))
+        np.multiply(c[:, None], c, out=G[4 * n:4 * n + m].reshape(n, n))
+        np.multiply(s[:, None], s, out=G[4 * n + m:4 * n + 2 * m].reshape(n, n))

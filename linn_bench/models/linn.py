@@ -301,6 +301,69 @@ class LINNControlModel(AdaptiveControlModel):
             out["H_v"] = self.H_factors(phi["H"])
         return out
 
+    def basis_kernel(self, out: dict[str, np.ndarray]):
+        """A function ``kernel(q, qd)`` writing :meth:`basis` into preallocated buffers, no allocation.
+
+        Args:
+            out: part → 1-D buffer of the basis' length (features or last hidden layer, then the
+                constant 1), possibly a view into a larger array; for the convex variant also
+                ``"H_v"`` (V, n, n). The constant 1 is written here, once.
+        """
+        d = feat.dims(self.features, self.n_joints)
+        inputs = {p: (out[p] if not self._hidden[p] else np.empty(d[p])) for p in self._hidden}
+        if self.convex:
+            inputs["H"] = np.empty(d["H"])
+        for p in self._hidden:
+            out[p][-1] = 1.0
+        layers = []  # (W, b, x, z, tanh, last output or None)
+        for p, hidden in self._hidden.items():
+            x = inputs[p]
+            for i, (W, b) in enumerate(hidden):
+                z = out[p][:-1] if i == len(hidden) - 1 else np.empty(W.shape[0])
+                layers.append((W, b, x, z, self._act[p] == "tanh", np.empty(W.shape[0])))
+                x = z
+        features, q_qd = self.features, inputs
+        if self.convex:
+            H_v = out["H_v"]
+            n, V = self.n_joints, self._V
+            base = []
+            h = inputs["H"]
+            for W, b in self._base:
+                z = np.empty(W.shape[0])
+                base.append((W, b, h, z, np.empty(W.shape[0])))
+                h = z
+            L = np.zeros((V, n, n))
+            off = np.empty(self._off[0].shape[0])
+            diag = np.empty(self._diag[0].shape[0])
+            tril, idx = self._tril, np.arange(n)
+            Lt = L.transpose(0, 2, 1)
+
+        def kernel(q: np.ndarray, qd: np.ndarray) -> None:
+            feat.numpy_features_into(features, q, qd, q_qd)
+            for W, b, x, z, tanh, tmp in layers:
+                np.dot(W, x, out=z)
+                z += b
+                if tanh:
+                    np.tanh(z, out=z)
+                else:  # leaky ReLU: max(z, slope z) == where(z > 0, z, slope z) for a slope below 1
+                    np.multiply(z, LEAKY_SLOPE, out=tmp)
+                    np.maximum(z, tmp, out=z)
+            if self.convex:
+                for W, b, x, z, tmp in base:
+                    np.dot(W, x, out=z)
+                    z += b
+                    np.multiply(z, LEAKY_SLOPE, out=tmp)
+                    np.maximum(z, tmp, out=z)
+                np.dot(self._off[0], h, out=off)
+                np.add(off, self._off[1], out=off)
+                L[:, tril[0], tril[1]] = off.reshape(V, -1)
+                np.dot(self._diag[0], h, out=diag)
+                np.add(diag, self._diag[1], out=diag)
+                L[:, idx, idx] = (_np_softplus(diag) + self._diag_min).reshape(V, n)
+                np.matmul(L, Lt, out=H_v)
+
+        return kernel
+
     def basis_batch(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`basis` at a batch of states (B, n), vectorised."""
         phi = feat.numpy_features_batch(self.features, q, qd)

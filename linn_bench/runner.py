@@ -10,6 +10,7 @@ vectorised on each simulated second of rows (:mod:`linn_bench.probes`).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import Protocol
@@ -252,27 +253,28 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
 
 
 def _check_control(info) -> str | None:
-    """Why the controller's output cannot be applied, or None."""
-    tau = info.tau
-    if not np.isfinite(tau).all():
+    """Why the controller's output cannot be applied, or None (plain-float arithmetic: a few joints)."""
+    if not all(map(math.isfinite, info.tau.tolist())):
         return "non-finite torque"
     H_hat = info.H_hat
     if H_hat is not None:
-        if not np.isfinite(H_hat).all():
+        rows = H_hat.tolist()
+        flat = [x for row in rows for x in row]
+        if not all(map(math.isfinite, flat)):
             return "non-finite H_hat"
-        scale = float(np.max(np.abs(H_hat)))
-        if scale == 0.0 or abs(_det(H_hat)) <= 1e-12 * scale ** H_hat.shape[0]:
+        scale = max(map(abs, flat))
+        if scale == 0.0 or abs(_det(H_hat, rows)) <= 1e-12 * scale ** len(rows):
             return "singular H_hat"
     return None
 
 
-def _det(H: np.ndarray) -> float:
+def _det(H: np.ndarray, rows: list | None = None) -> float:
     """Determinant of a small matrix (closed form up to 3 x 3, LAPACK beyond)."""
     n = H.shape[0]
     if n == 2:
-        (a, b), (c, d) = H.tolist()
+        (a, b), (c, d) = rows or H.tolist()
         return a * d - b * c
     if n == 3:
-        (a, b, c), (d, e, f), (g, h, i) = H.tolist()
+        (a, b, c), (d, e, f), (g, h, i) = rows or H.tolist()
         return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     return float(np.linalg.det(H))

@@ -52,20 +52,24 @@ class MujocoPlantModel(ControlModel):
     def torque_batch(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`torque` and ``H`` at a batch of states (B, n): ``(p (B, n), H (B, n, n))``.
 
-        The same MuJoCo calls and arithmetic per state as :meth:`torque` (the position pass is shared
-        with ``H``); one loop over the rows, after the episode.
+        Per state only the MuJoCo calls (one position pass, ``H``, three bias evaluations); the sums
+        of :meth:`torque` are then done for all rows at once.
         """
         B, n = np.shape(q)
-        p, H = np.empty((B, n)), np.empty((B, n, n))
-        zero = np.zeros(n)
-        friction = self.model.dof_frictionloss * np.sign(qd)
-        plus, minus = qd + v, qd - v
+        H = np.empty((B, n, n))
+        bias = np.empty((3, B, n))  # at qd = 0 (gravity), qd + v, qd − v
+        vel = np.stack([np.zeros((B, n)), qd + v, qd - v])
+        model, data = self.model, self.data
         for i in range(B):
-            self._position(q[i])
-            mujoco.mj_fullM(self.model, self.data, H[i])
-            gravity = self._bias(zero)
-            coriolis = 0.25 * (self._bias(plus[i]) - self._bias(minus[i]))
-            p[i] = H[i] @ a[i] + coriolis + gravity + friction[i]
+            data.qpos[:] = q[i]
+            mujoco.mj_fwdPosition(model, data)
+            mujoco.mj_fullM(model, data, H[i])
+            for j in range(3):
+                data.qvel[:] = vel[j, i]
+                mujoco.mj_fwdVelocity(model, data)
+                mujoco.mj_rne(model, data, 0, bias[j, i])
+        friction = model.dof_frictionloss * np.sign(qd)
+        p = np.matmul(H, a[:, :, None])[:, :, 0] + 0.25 * (bias[1] - bias[2]) + bias[0] + friction
         return p, H
 
     def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

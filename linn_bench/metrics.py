@@ -176,14 +176,11 @@ def simulate_batch(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray,
     q_out, qd_out = np.full((B, T, n), np.nan), np.full((B, T, n), np.nan)
     failed = np.full(B, -1)
     h = dt / substeps
+    checks: list[tuple[int, np.ndarray, np.ndarray | None]] = []  # (sample, qdd, H) of every evaluation
 
     def f(qq, vv, tau, i):
         acc, H = control_model.forward_batch(qq, vv, tau, theta)
-        bad = ~np.isfinite(acc).all(axis=1)
-        if H is not None:
-            bad |= singular_rows(H)
-        new = bad & (failed < 0)
-        failed[new] = i
+        checks.append((i, acc, H))
         return acc
 
     with np.errstate(all="ignore"):
@@ -202,11 +199,19 @@ def simulate_batch(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray,
             out = ~(np.isfinite(q).all(axis=1) & np.isfinite(qd).all(axis=1))
             out |= np.maximum(np.abs(q).max(axis=1), np.abs(qd).max(axis=1)) > bound
             failed[out & (failed < 0)] = i
-            ok = failed < 0
-            q_out[ok, i], qd_out[ok, i] = q[ok], qd[ok]
-            if not ok.any():
+            q_out[:, i], qd_out[:, i] = q, qd
+            if (failed >= 0).all():
                 break
-            q[~ok], qd[~ok] = np.nan, np.nan
+        # One batched singularity test over every evaluation; a trajectory fails at its first bad one.
+        samples = np.array([c[0] for c in checks])
+        bad = ~np.isfinite(np.stack([c[1] for c in checks])).all(axis=2)  # (E, B)
+        if all(c[2] is not None for c in checks) and checks:
+            bad |= singular_rows(np.stack([c[2] for c in checks]))
+        first = np.where(bad.any(axis=0), samples[np.argmax(bad, axis=0)], T)
+        failed = np.where(failed < 0, first, np.minimum(failed, first))
+        failed[failed >= T] = -1
+    after = np.arange(T)[None, :] >= np.where(failed < 0, T, failed)[:, None]
+    q_out[after], qd_out[after] = np.nan, np.nan
     return q_out, qd_out, failed
 
 

@@ -260,10 +260,12 @@ class AdaptiveControlModel(ControlModel):
         if theta is None:
             w = self.weights
             if self.convex:
-                H = np.einsum("v,bvij->bij", softmax(w["w_H"]), basis["H_v"])
+                V = basis["H_v"].shape[1]
+                H = (softmax(w["w_H"]) @ basis["H_v"].reshape(-1, V, self.n_joints ** 2)).reshape(-1, self.n_joints,
+                                                                                                 self.n_joints)
             else:
-                H = np.einsum("bk,akc->bac", basis["H"], w["H"])
-            return (H, np.einsum("bk,akc->bac", basis["C"], w["C"]), basis["G"] @ w["G"].T, basis["F"] @ w["F"].T)
+                H = _contract(basis["H"], w["H"])
+            return H, _contract(basis["C"], w["C"]), basis["G"] @ w["G"].T, basis["F"] @ w["F"].T
         w = self.weight_views(theta)
         if self.convex:
             z = np.exp(w["w_H"] - w["w_H"].max(axis=1, keepdims=True))
@@ -276,8 +278,14 @@ class AdaptiveControlModel(ControlModel):
     def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
                       theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         H, C, G, F = self.matrices_batch(self.basis_batch(q, qd), theta)
-        rhs = tau - np.einsum("bij,bj->bi", C, qd) - G - F
+        rhs = tau - np.matmul(C, qd[:, :, None])[:, :, 0] - G - F
         return batch_solve(H, rhs), H
+
+
+def _contract(phi: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``out[b, a, c] = sum_k phi[b, k] W[a, k, c]`` as one matrix product."""
+    n_a, d, n_c = W.shape
+    return (phi @ W.transpose(1, 0, 2).reshape(d, n_a * n_c)).reshape(-1, n_a, n_c)
 
 
 def solve_forward(H: np.ndarray, rhs: np.ndarray, q: np.ndarray) -> np.ndarray:

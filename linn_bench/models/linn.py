@@ -364,6 +364,20 @@ class LINNControlModel(AdaptiveControlModel):
 
         return kernel
 
+    def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (10) at one state on preallocated bases (the arithmetic of :meth:`forward`, untested H)."""
+        fast = self.__dict__.get("_forward_buffers")
+        if fast is None:
+            d = feat.dims(self.features, self.n_joints)
+            out = {p: np.empty((layers[-1][0].shape[0] if layers else d[p]) + 1) for p, layers in self._hidden.items()}
+            if self.convex:
+                out["H_v"] = np.empty((self._V, self.n_joints, self.n_joints))
+            fast = self._forward_buffers = (self.basis_kernel(out), out)
+        kernel, basis = fast
+        kernel(q, qd)
+        H, C, G, F = self.matrices(basis)
+        return np.linalg.solve(H, tau - C @ qd - G - F), H
+
     def basis_batch(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`basis` at a batch of states (B, n), vectorised."""
         phi = feat.numpy_features_batch(self.features, q, qd)

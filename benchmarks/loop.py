@@ -9,7 +9,8 @@ temporary directory. Prints, in one run:
   simulated time at the 1 ms physics step, per arm;
 * **main**: ``linn-bench run <task> --method linn`` with its model cached, as a multiple of the bare import;
 * per arm, control period and method: the **controller** (median of its per-step work: p̂, the control
-  law, the update law) over the physics of one control step, and the **episode** with recording on
+  law, the update law) over the median of one control period of bare ``mj_step``, and the **episode**
+  with recording on
   (the loop, the probes computing p, the Lyapunov value, the one-step prediction and the weight norms,
   and the MCAP file) over the bare physics of the same simulated time.
 
@@ -41,8 +42,10 @@ from linn_bench.methods import METHODS  # noqa: E402
 from linn_bench.recording import EpisodeRecorder  # noqa: E402
 from linn_bench.runner import run_tracking  # noqa: E402
 
+# The stack the project needs: torch, mujoco, and dm-control's MuJoCo wrapper and RL environment
+# (not dm_control.suite, whose __init__ loads every suite domain and SciPy).
 BARE_IMPORT = ("import os; os.environ.setdefault('MUJOCO_GL', 'egl'); import torch, mujoco; "
-               "from dm_control.rl import control; from dm_control.suite import base")
+               "from dm_control import mujoco as _; from dm_control.rl import control")
 PHYSICS_STEP = 0.001
 
 
@@ -92,6 +95,20 @@ def bare_physics_s(task: str, duration: float, repeats: int) -> float:
             mujoco.mj_step(model, data, 10)
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
+
+
+def physics_step_us(task: str, period: float, repeats: int = 3000) -> float:
+    """Median µs of one control period of raw ``mj_step`` (the controller's yardstick: medians both)."""
+    env = tasks.load(task, "track")
+    env.reset()
+    model, data = env.physics.model.ptr, env.physics.data.ptr
+    n = int(round(period / PHYSICS_STEP))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        mujoco.mj_step(model, data, n)
+        times.append(time.perf_counter_ns() - t0)
+    return float(np.median(times) / 1e3)
 
 
 def episode(task: str, method: str, period: float, duration: float, results_dir: Path) -> tuple[float, float, str]:
@@ -151,8 +168,9 @@ def main() -> None:
             if not supports(task, period):
                 print(f"{task:<12} {period * 1e3:>5.0f}ms  (control.period not supported by this checkout)")
                 continue
-            n_steps = round(args.duration / period)
-            phys_step_us = phys / n_steps * 1e6
+            phys_step_us = physics_step_us(task, period)
+            print(f"{task:<12} {period * 1e3:>5.0f}ms {'mj_step':<13} {phys_step_us:>8.1f} {1.0:>9.2f}  "
+                  f"{'':>9} {'':>8}  (median of one control period of bare physics)")
             for method in args.methods:
                 walls, ctrl = [], []
                 for _ in range(args.repeats):

@@ -13,7 +13,6 @@ from collections.abc import Sequence
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
-from dm_control.suite import base
 
 DATA_PERIOD = 0.01  # s, the sampling time of the logged data (the paper's)
 DEFAULT_CONTROL_PERIOD = 0.01  # s, a run's control period unless its config says otherwise (control.period)
@@ -195,7 +194,41 @@ def _as_state(value: Sequence[float] | np.ndarray, n: int, name: str) -> np.ndar
     return arr
 
 
-class TrackTask(base.Task):
+class ArmTask(control.Task):
+    """What the tasks take of ``dm_control.suite.base.Task``: a seeded random state, actions applied
+    as actuator controls, the actuators' action spec.
+
+    Defined here so that the project does not import ``dm_control.suite``, whose ``__init__`` loads
+    every suite domain (and SciPy with them), about a second of every command's start-up.
+    """
+
+    def __init__(self, random=None):
+        if not isinstance(random, np.random.RandomState):
+            random = np.random.RandomState(random)
+        self._random = random
+
+    @property
+    def random(self) -> np.random.RandomState:
+        """The task's random state."""
+        return self._random
+
+    def action_spec(self, physics):
+        return mujoco.action_spec(physics)
+
+    def initialize_episode(self, physics) -> None:
+        self.after_step(physics)
+
+    def before_step(self, action, physics) -> None:
+        physics.set_control(getattr(action, "continuous_actions", action))
+
+    def after_step(self, physics) -> None:
+        pass
+
+    def get_termination(self, physics):
+        return None
+
+
+class TrackTask(ArmTask):
     """Follow a sinusoidal reference from a given initial state.
 
     The observation holds the measured ``q``, ``qd`` and the reference ``q_ref``, ``qd_ref``,
@@ -238,7 +271,7 @@ class TrackTask(base.Task):
         return math.exp(-0.5 * ((err - tol) / (10 * tol) * _GAUSSIAN_SCALE) ** 2)
 
 
-class ExciteTask(base.Task):
+class ExciteTask(ArmTask):
     """Open-loop excitation: the agent's action is applied as joint torque.
 
     When ``qd_bound`` is set and any |qd| exceeds it (or the state stops being finite), the arm is
@@ -303,7 +336,7 @@ def control_substeps(period: float, timestep: float = PHYSICS_TIMESTEP) -> int:
     return int(k)
 
 
-def make_environment(physics: ArmPhysics, task: base.Task, duration: float | None,
+def make_environment(physics: ArmPhysics, task: ArmTask, duration: float | None,
                      control_period: float = DEFAULT_CONTROL_PERIOD) -> control.Environment:
     """Wrap physics and task in a dm-control environment stepping at ``control_period`` (s)."""
     n_sub_steps = control_substeps(control_period, float(physics.model.opt.timestep))

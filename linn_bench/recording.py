@@ -29,6 +29,7 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
+import orjson
 from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -72,24 +73,13 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def _nulls_for_nonfinite(value: Any) -> Any:
-    """Replace NaN and infinities by ``None`` (JSON ``null``), recursively."""
-    if isinstance(value, list):
-        return [_nulls_for_nonfinite(v) for v in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
-
-
-_JSON = json.JSONEncoder(allow_nan=False, separators=(",", ":"))
-
-
 def _encode(payload: Mapping[str, Any]) -> bytes:
-    """Serialise a payload of plain values to strict JSON bytes."""
-    try:
-        return _JSON.encode(payload).encode()
-    except ValueError:  # a NaN or an infinity somewhere: rare, so the check is not paid per call
-        return _JSON.encode({k: _nulls_for_nonfinite(v) for k, v in payload.items()}).encode()
+    """Serialise a payload (plain values or float64/int64 arrays) to strict JSON bytes.
+
+    orjson writes the shortest repr that round-trips (as ``json`` does) about 25 times faster, and
+    NaN and infinities as ``null``.
+    """
+    return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 class EpisodeRecorder:
@@ -195,13 +185,13 @@ class EpisodeRecorder:
         times = np.asarray(times, dtype=float).reshape(-1)
         if times.size == 0:
             return
-        plain: dict[str, Any] = {BATCH_TIMES: [int(round(t * 1e9)) for t in times.tolist()]}
+        plain: dict[str, Any] = {BATCH_TIMES: np.round(times * 1e9).astype(np.int64)}
         for key, value in payload.items():
-            array = np.asarray(value, dtype=float)
+            array = np.ascontiguousarray(value, dtype=np.float64)
             if array.ndim == 0 or array.shape[0] != times.shape[0]:
                 raise UsageError(f"record_batch({topic!r}): field {key!r} has shape {array.shape}, "
                                  f"expected a first axis of length {times.shape[0]}")
-            plain[key] = array.tolist()
+            plain[key] = array
         if self._closed:
             raise RuntimeError(f"recorder for {self.path} is closed")
         channel_id = self._channels.get(topic)
@@ -216,7 +206,7 @@ class EpisodeRecorder:
             channel_id = self._writer.register_channel(topic, "json", schema_id)
             self._channels[topic] = channel_id
             self._sequence[channel_id] = 0
-        ns = plain[BATCH_TIMES][0]
+        ns = int(plain[BATCH_TIMES][0])
         seq = self._sequence[channel_id]
         self._sequence[channel_id] = seq + 1
         self._writer.add_message(channel_id, ns, _encode(plain), ns, seq)

@@ -269,11 +269,13 @@ class AdaptiveControlModel(ControlModel):
         w = self.weight_views(theta)
         if self.convex:
             z = np.exp(w["w_H"] - w["w_H"].max(axis=1, keepdims=True))
-            H = np.einsum("bv,bvij->bij", z / z.sum(axis=1, keepdims=True), basis["H_v"])
+            alpha = z / z.sum(axis=1, keepdims=True)
+            B, V, n, _ = basis["H_v"].shape
+            H = np.matmul(alpha[:, None, :], basis["H_v"].reshape(B, V, n * n))[:, 0].reshape(B, n, n)
         else:
-            H = np.einsum("bk,bakc->bac", basis["H"], w["H"])
-        return (H, np.einsum("bk,bakc->bac", basis["C"], w["C"]), np.einsum("bak,bk->ba", w["G"], basis["G"]),
-                np.einsum("bak,bk->ba", w["F"], basis["F"]))
+            H = np.matmul(basis["H"][:, None, None, :], w["H"])[:, :, 0, :]
+        C = np.matmul(basis["C"][:, None, None, :], w["C"])[:, :, 0, :]
+        return (H, C, np.matmul(w["G"], basis["G"][:, :, None])[:, :, 0], np.matmul(w["F"], basis["F"][:, :, None])[:, :, 0])
 
     def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
                       theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

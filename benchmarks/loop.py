@@ -111,9 +111,22 @@ def physics_step_us(task: str, period: float, repeats: int = 3000) -> float:
     return float(np.median(times) / 1e3)
 
 
-def episode(task: str, method: str, period: float, duration: float, results_dir: Path) -> tuple[float, float, str]:
+def _accepted(task: str, method: str, extra: dict) -> dict:
+    """The ``--set`` overrides this method's configuration has keys for (e.g. no epochs for lstsq)."""
+    out = {}
+    for key, value in extra.items():
+        try:
+            config.resolve(task, method, {key: value})
+        except UsageError:
+            continue
+        out[key] = value
+    return out
+
+
+def episode(task: str, method: str, period: float, duration: float, results_dir: Path,
+            extra: dict | None = None) -> tuple[float, float, str]:
     """Wall time of one recorded episode, the controller's median µs per step, and the status."""
-    overrides = {"episode.duration": duration}
+    overrides = {"episode.duration": duration, **_accepted(task, method, extra or {})}
     if abs(period - 0.01) > 1e-12:
         overrides["control.period"] = period
     cfg = config.resolve(task, method, overrides)
@@ -148,7 +161,11 @@ def main() -> None:
     parser.add_argument("--main-method", default="linn")
     parser.add_argument("--no-main", action="store_true", help="skip the main-command figure")
     parser.add_argument("--results-dir", type=Path, default=Path("results"))
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override for every run whose configuration has the key (e.g. train.epochs=20 to "
+                             "time the controllers of quickly trained models)")
     args = parser.parse_args()
+    extra = config.parse_set(args.set)
 
     imp = bare_import_s(args.repeats)
     print(f"bare import (torch + mujoco + dm_control): {imp:.2f} s (median of {args.repeats})")
@@ -174,7 +191,7 @@ def main() -> None:
             for method in args.methods:
                 walls, ctrl = [], []
                 for _ in range(args.repeats):
-                    wall, us, status = episode(task, method, period, args.duration, args.results_dir)
+                    wall, us, status = episode(task, method, period, args.duration, args.results_dir, extra)
                     walls.append(wall)
                     ctrl.append(us)
                 wall, us = float(np.median(walls)), float(np.median(ctrl))

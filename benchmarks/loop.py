@@ -115,6 +115,11 @@ def _accepted(task: str, method: str, extra: dict) -> dict:
     """The ``--set`` overrides this method's configuration has keys for (e.g. no epochs for lstsq)."""
     out = {}
     for key, value in extra.items():
+        prefix, sep, rest = key.partition(":")
+        if sep:
+            if prefix != task:
+                continue
+            key = rest
         try:
             config.resolve(task, method, {key: value})
         except UsageError:
@@ -162,8 +167,8 @@ def main() -> None:
     parser.add_argument("--no-main", action="store_true", help="skip the main-command figure")
     parser.add_argument("--results-dir", type=Path, default=Path("results"))
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override for every run whose configuration has the key (e.g. train.epochs=20 to "
-                             "time the controllers of quickly trained models)")
+                        help="override for every run whose configuration has the key; TASK:KEY=VALUE for one arm "
+                             "(e.g. three_joint:train.epochs=20 to time the controllers of quickly trained models)")
     args = parser.parse_args()
     extra = config.parse_set(args.set)
 

@@ -202,48 +202,55 @@ class _FusedStep:
             model.theta[...] = saved
             self.tmp_flat = np.empty_like(model.theta)
         self.info = StepInfo(*(self.vec[k] for k in ("e", "de", "s", "s1", "s2", "p_hat", "tau")), self.H)
+        # Bound once: the arrays and views every step uses.
+        self._step_args = (*(self.vec[k] for k in ("e", "de", "s", "s1", "s2", "p_hat", "tau")), ctrl.Lambda)
+        self.Kv, self.eps_N, self.gamma = ctrl.Kv, ctrl.eps_N, ctrl.gamma
+        self.s_col = self.vec["s"][:, None]
+        self.phi_C_col = self.phi_C[:, None]
+        self.H_flat = self.H.reshape(-1)
+        if model.convex:
+            self.H_v_flat = self.H_v.reshape(len(self.w_H), -1)
+        else:
+            self.phi_H_col = self.phi_H[:, None]
 
     def compute(self, q, qd, q_ref, qd_ref, qdd_ref) -> StepInfo:
-        c, v = self.ctrl, self.vec
-        e, de, s, s1, s2 = v["e"], v["de"], v["s"], v["s1"], v["s2"]
+        e, de, s, s1, s2, p_hat, tau, Lambda = self._step_args
         np.subtract(q_ref, q, out=e)
         np.subtract(qd_ref, qd, out=de)
-        np.multiply(c.Lambda, e, out=s)
-        s += de
-        np.multiply(c.Lambda, de, out=s1)
-        s1 += qdd_ref
-        np.multiply(c.Lambda, e, out=s2)
+        np.multiply(Lambda, e, out=s2)  # Λ e, shared by s and ς2
+        np.add(s2, de, out=s)
         s2 += qd_ref
+        np.multiply(Lambda, de, out=s1)
+        s1 += qdd_ref
         self.kernel(q, qd)
-        np.multiply(self.phi_C[:, None], s2, out=self.r_C)
-        p_hat, H = v["p_hat"], self.H
+        np.multiply(self.phi_C_col, s2, out=self.r_C)
+        H = self.H
         if self.model.convex:
-            w = self.w_H
-            np.subtract(w, w.max(), out=self.alpha)
-            np.exp(self.alpha, out=self.alpha)
-            self.alpha /= self.alpha.sum()
-            np.dot(self.alpha, self.H_v.reshape(len(w), -1), out=H.reshape(-1))
+            w, alpha = self.w_H, self.alpha
+            np.subtract(w, w.max(), out=alpha)
+            np.exp(alpha, out=alpha)
+            alpha /= alpha.sum()
+            np.dot(alpha, self.H_v_flat, out=self.H_flat)
             np.dot(self.Theta, self.r, out=p_hat)
             p_hat += H @ s1
         else:
-            np.multiply(self.phi_H[:, None], s1, out=self.r_H)
+            np.multiply(self.phi_H_col, s1, out=self.r_H)
             np.dot(self.Theta, self.r, out=p_hat)
             np.matmul(self.phi_H, self.W_H, out=H)
-        tau = v["tau"]
-        np.multiply(c.Kv, s, out=tau)
+        np.multiply(self.Kv, s, out=tau)
         tau += p_hat
-        if c.eps_N is not None:
-            sat_, sign = v["sat"], v["sign"]
+        if self.eps_N is not None:
+            sat_, sign = self.vec["sat"], self.vec["sign"]
             np.abs(s, out=sat_)
             np.negative(sat_, out=sat_)
-            sat_ /= c.gamma
+            sat_ /= self.gamma
             np.exp(sat_, out=sat_)
             np.subtract(1.0, sat_, out=sat_)
             np.sign(s, out=sign)
             sat_ *= sign
-            sat_ *= c.eps_N
+            sat_ *= self.eps_N
             tau += sat_
-        c._info = self.info
+        self.ctrl._info = self.info
         return self.info
 
     def adapt(self) -> None:
@@ -264,7 +271,7 @@ class _FusedStep:
             np.subtract(theta, self.anchor, out=self.tmp_flat)
             self.tmp_flat *= leak
             theta -= self.tmp_flat
-        np.multiply(s[:, None], self.r, out=self.tmp)
+        np.multiply(self.s_col, self.r, out=self.tmp)
         self.tmp *= gain
         self.Theta += self.tmp
         if model.convex:

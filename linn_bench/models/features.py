@@ -160,11 +160,10 @@ def numpy_features_into(features: str, q: np.ndarray, qd: np.ndarray, out: dict[
     c, s = H[n:2 * n], H[2 * n:3 * n]
     np.cos(q, out=c)
     np.sin(q, out=s)
-    np.multiply(qd, c, out=C[:n])
-    np.multiply(qd, s, out=C[n:2 * n])
+    cs = H[n:3 * n].reshape(2, n)  # [cos q; sin q]
+    np.multiply(qd, cs, out=C[:2 * n].reshape(2, n))  # [qd cos q, qd sin q]
     G[:2 * n] = H[n:3 * n]
-    np.multiply(c, c, out=G[2 * n:3 * n])
-    np.multiply(s, s, out=G[3 * n:4 * n])
+    np.multiply(cs, cs, out=G[2 * n:4 * n].reshape(2, n))  # [cos² q, sin² q]
     if features == "augmented":
         m = n * n
         np.multiply(qd[:, None], c, out=C[2 * n:2 * n + m].reshape(n, n))

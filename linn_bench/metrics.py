@@ -30,7 +30,8 @@ import torch
 
 from linn_bench import analytic
 from linn_bench.data.dataset import Dataset
-from linn_bench.models.base import ControlModel, DynamicsModel, SingularModelError, singular_rows
+from linn_bench.models.base import (AdaptiveControlModel, ControlModel, DynamicsModel, SingularModelError,
+                                    singular_rows)
 
 DEFAULT_SUBSTEPS = 10
 SIM_STEP = 0.001  # s, the RK4 step of a tracking episode's open-loop simulations (10 substeps at 10 ms)
@@ -176,6 +177,8 @@ def simulate_batch(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray,
     q_out, qd_out = np.full((B, T, n), np.nan), np.full((B, T, n), np.nan)
     failed = np.full(B, -1)
     h = dt / substeps
+    if theta is not None and isinstance(control_model, AdaptiveControlModel):
+        theta = control_model.weight_views(np.asarray(theta))  # once, not at every evaluation
     checks: list[tuple[int, np.ndarray, np.ndarray | None]] = []  # (sample, qdd, H) of every evaluation
 
     def f(qq, vv, tau, i):

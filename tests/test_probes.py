@@ -182,3 +182,19 @@ def test_a_killed_run_leaves_every_completed_second(episode):
         for topic in ("/joint_state", "/command", "/model", "/adaptation"):
             assert len(ep.channel(topic)["t"]) == rows
         np.testing.assert_array_equal(ep.channel("/command")["tau"], log.tau[:rows])
+
+
+def test_cheap_singularity_screen_decides_as_the_condition_number():
+    from linn_bench.models.base import singular_rows
+
+    rng = np.random.default_rng(5)
+    for n in (2, 3, 4):
+        H = rng.normal(size=(400, n, n))
+        # near-singular rows at every scale around the 1e12 limit, and some non-finite ones
+        u = rng.normal(size=(200, n, 1))
+        eps = 10.0 ** rng.uniform(-16, -8, size=(200, 1, 1))
+        H[:200] = u @ rng.normal(size=(200, 1, n)) + eps * rng.normal(size=(200, n, n))
+        H[5, 0, 0], H[6, 1, 1] = np.nan, np.inf
+        expected = np.array([not (np.isfinite(h).all() and np.linalg.cond(h) <= 1e12) for h in H])
+        assert 20 < expected.sum() < 400
+        np.testing.assert_array_equal(singular_rows(H), expected)

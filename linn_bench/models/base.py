@@ -255,8 +255,9 @@ class AdaptiveControlModel(ControlModel):
         H, C, G, F = self.matrices(self.basis(q, qd))
         return np.linalg.solve(H, tau - C @ qd - G - F), H
 
-    def matrices_batch(self, basis: dict[str, np.ndarray], theta: np.ndarray | None = None):
-        """``H, C, G, F`` at a batch of bases, with the current weights or per-row flat weights (B, P)."""
+    def matrices_batch(self, basis: dict[str, np.ndarray], theta: np.ndarray | dict | None = None):
+        """``H, C, G, F`` at a batch of bases, with the current weights or per-row flat weights (B, P)
+        (or their :meth:`weight_views`)."""
         if theta is None:
             w = self.weights
             if self.convex:
@@ -266,7 +267,7 @@ class AdaptiveControlModel(ControlModel):
             else:
                 H = _contract(basis["H"], w["H"])
             return H, _contract(basis["C"], w["C"]), basis["G"] @ w["G"].T, basis["F"] @ w["F"].T
-        w = self.weight_views(theta)
+        w = theta if isinstance(theta, dict) else self.weight_views(theta)
         if self.convex:
             z = np.exp(w["w_H"] - w["w_H"].max(axis=1, keepdims=True))
             alpha = z / z.sum(axis=1, keepdims=True)
@@ -324,16 +325,41 @@ def batch_solve(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 def singular_rows(H: np.ndarray, limit: float = 1e12) -> np.ndarray:
     """Which of a batch of matrices (..., n, n) :func:`solve_forward` calls singular: condition number
-    above ``limit`` or not finite; one batched SVD instead of one per state."""
+    above ``limit`` or not finite.
+
+    A cheap screen first: ``cond ≤ ‖H‖_F^n / |det H|`` (as ``σ_max ≤ ‖H‖_F`` and ``|det H| = Π σ_i``), so
+    a matrix with ``‖H‖_F^n ≤ limit |det H|`` passes without an SVD; only the rest (rare) get one
+    batched SVD, which decides exactly as ``np.linalg.cond`` does.
+    """
     H = np.asarray(H)
-    finite = np.isfinite(H).all(axis=(-2, -1))
-    bad = ~finite
-    if finite.any():
-        with np.errstate(all="ignore"):
-            sv = np.linalg.svd(np.where(finite[..., None, None], H, 1.0), compute_uv=False)
-            cond = sv[..., 0] / sv[..., -1]
-        bad |= finite & ~(cond <= limit)
-    return bad
+    shape, n = H.shape[:-2], H.shape[-1]
+    flat = H.reshape(-1, n, n)
+    with np.errstate(all="ignore"):
+        finite = np.isfinite(flat).all(axis=(1, 2))
+        det = np.abs(_det_batch(flat))
+        frob = np.sqrt(np.einsum("bij,bij->b", flat, flat))
+        unsure = ~(frob ** n <= limit * det) & finite
+        bad = ~finite
+        if unsure.any():
+            sv = np.linalg.svd(flat[unsure], compute_uv=False)
+            cond = sv[:, 0] / sv[:, -1]
+            bad[unsure] = ~(cond <= limit)
+    return bad.reshape(shape)
+
+
+def _det_batch(H: np.ndarray) -> np.ndarray:
+    """Determinants of a batch (B, n, n): closed form up to 3 x 3 (no LAPACK call), else LU."""
+    n = H.shape[-1]
+    if n == 1:
+        return H[:, 0, 0]
+    if n == 2:
+        return H[:, 0, 0] * H[:, 1, 1] - H[:, 0, 1] * H[:, 1, 0]
+    if n == 3:
+        a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 0, 2]
+        d, e, f = H[:, 1, 0], H[:, 1, 1], H[:, 1, 2]
+        g, h, i = H[:, 2, 0], H[:, 2, 1], H[:, 2, 2]
+        return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return np.linalg.det(H)
 
 
 def softmax(w: np.ndarray) -> np.ndarray:

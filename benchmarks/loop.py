@@ -145,6 +145,20 @@ def episode(task: str, method: str, period: float, duration: float, results_dir:
     return wall, float(np.median(log.step_ns) / 1e3), log.status
 
 
+def trained(task: str, method: str, results_dir: Path, extra: dict) -> bool:
+    """Whether a learned method's model is already in the cache (the benchmark does not train)."""
+    spec = METHODS[method]
+    if not spec.learned:
+        return True
+    from linn_bench import training
+
+    cfg = config.resolve(task, method, _accepted(task, method, extra))
+    try:
+        return training.load_trained(task, spec.model_method, 0, cfg, results_dir) is not None
+    except Exception:  # noqa: BLE001 - a damaged or foreign cache entry: treat as missing
+        return False
+
+
 def supports(task: str, period: float) -> bool:
     """Whether this checkout has ``control.period`` (older ones run at 10 ms only)."""
     if abs(period - 0.01) < 1e-12:
@@ -169,6 +183,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override for every run whose configuration has the key; TASK:KEY=VALUE for one arm "
                              "(e.g. three_joint:train.epochs=20 to time the controllers of quickly trained models)")
+    parser.add_argument("--skip-untrained", action="store_true", help="skip methods whose model is not cached")
     args = parser.parse_args()
     extra = config.parse_set(args.set)
 
@@ -194,6 +209,10 @@ def main() -> None:
             print(f"{task:<12} {period * 1e3:>5.0f}ms {'mj_step':<13} {phys_step_us:>8.1f} {1.0:>9.2f}  "
                   f"{'':>9} {'':>8}  (median of one control period of bare physics)")
             for method in args.methods:
+                if args.skip_untrained and not trained(task, method, args.results_dir, extra):
+                    print(f"{task:<12} {period * 1e3:>5.0f}ms {method:<13} (model not trained under "
+                          f"{args.results_dir}: skipped)")
+                    continue
                 walls, ctrl = [], []
                 for _ in range(args.repeats):
                     wall, us, status = episode(task, method, period, args.duration, args.results_dir, extra)

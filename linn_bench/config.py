@@ -98,8 +98,8 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, bui
     for key, value in overrides.items():
         _set(cfg, key, value, n)
     cfg["data"] = resolve_data_config(task, cfg["data"])
+    _check_period(cfg["control"])  # first: the duration check below is in control periods
     validate(task, method, cfg, build_model=build_model)
-    _check_period(cfg["control"])
     return cfg
 
 

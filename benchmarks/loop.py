@@ -178,6 +178,7 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--main-method", default="linn")
+    parser.add_argument("--main-duration", type=float, default=20.0, help="episode length of the main command")
     parser.add_argument("--no-main", action="store_true", help="skip the main-command figure")
     parser.add_argument("--results-dir", type=Path, default=Path("results"))
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -191,8 +192,8 @@ def main() -> None:
     print(f"bare import (torch + mujoco + dm_control): {imp:.2f} s (median of {args.repeats})")
     if not args.no_main:
         task = args.tasks[0]
-        main_s = main_command_s(task, args.main_method, args.results_dir, args.repeats, args.duration)
-        print(f"main: linn-bench run {task} --method {args.main_method} ({args.duration:g} s, model cached): "
+        main_s = main_command_s(task, args.main_method, args.results_dir, args.repeats, args.main_duration)
+        print(f"main: linn-bench run {task} --method {args.main_method} ({args.main_duration:g} s, model cached): "
               f"{main_s:.2f} s = {main_s / imp:.2f} x bare import")
     print()
     print(f"{'task':<12} {'period':>7} {'method':<13} {'ctrl µs':>8} {'ctrl/phys':>9} {'episode s':>9} "

@@ -11,8 +11,10 @@ temporary directory. Prints, in one run:
 * per arm, control period and method: the **controller** (median of its per-step work: p̂, the control
   law, the update law) over the median of one control period of bare ``mj_step``, and the **episode**
   with recording on
-  (the loop, the probes computing p, the Lyapunov value, the one-step prediction and the weight norms,
-  and the MCAP file) over the bare physics of the same simulated time.
+  (the loop from reset to the last step, with the probes computing p, the Lyapunov value, the one-step
+  prediction and the weight norms, and the MCAP file up to its close; ``episode_wall_s`` of
+  ``result.json`` plus the close; not the building of the environment) over the bare physics of the
+  same simulated time.
 
 Every figure is the median of ``--repeats`` runs (the episode) or of every step (the controller); the
 machine is shared, so read the ratios, not the absolute times. The script works on older checkouts too
@@ -137,11 +139,11 @@ def episode(task: str, method: str, period: float, duration: float, results_dir:
     cfg = config.resolve(task, method, overrides)
     controller, control_model, _ = experiment.build_controller(task, method, 0, cfg, results_dir, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
         recorder = EpisodeRecorder(Path(tmp) / "episode.mcap", {"task": task, "method": method, "config": cfg})
         log = run_tracking(task, cfg, controller, 0, recorder=recorder, predictor=control_model)
+        t0 = time.perf_counter()
         recorder.close()
-        wall = time.perf_counter() - t0
+        wall = log.wall_s + time.perf_counter() - t0  # the loop with its probes (result.json's episode_wall_s)
     return wall, float(np.median(log.step_ns) / 1e3), log.status
 
 

@@ -16,10 +16,12 @@ from linn_bench import paths
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.errors import UsageError
+from linn_bench.failures import FAILURES_KEY, first_failure
 from linn_bench.fileio import atomic_write, file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
 from linn_bench.methods import get_method
 from linn_bench.metrics import episode_metrics, simulate_final, windowed_simulation  # noqa: F401
 from linn_bench.runner import TrackingLog, run_tracking
+from linn_bench.summary import format_summary  # noqa: F401  (the run summary lives there)
 
 EPISODE_FILE = "episode.mcap"
 PARTIAL_EPISODE_FILE = "episode.partial.mcap"
@@ -167,7 +169,8 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
             "files": {"result": "result.json", "episode": EPISODE_FILE if recorder is not None else None},
         }
         if sim is not None and not sim.ok:
-            result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * log.period, 6)
+            # the start of the failing step: the same time as metrics.failures (linn_bench.failures)
+            result["metrics"]["sim_failed_at_s"] = round(float(log.t[sim.failed_at]), 6)
             result["metrics"]["sim_failure"] = sim.reason
         atomic_write(tmp / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
         with file_lock(lock_path(final)):
@@ -205,32 +208,3 @@ def _keep_partial(tmp: Path, final: Path) -> None:
 def _simulate_final(control_model, cfg: dict, log: TrackingLog):
     """The final (fine-tuned) model simulated from the initial state under the episode's torques."""
     return simulate_final(control_model, cfg["initial"]["q"], cfg["initial"]["qd"], log)
-
-
-def format_summary(result: dict) -> str:
-    """A small table of a run's headline figures for the terminal."""
-    m, t = result["metrics"], result["timing"]
-
-    def fmt(values, spec: str) -> str:
-        return "—" if values is None else " / ".join(format(v, spec) for v in values)
-
-    status = result["status"] if result["status"] == "ok" else f"diverged at t = {result['diverged_at_s']:.2f} s ({result.get('diverge_reason')})"
-    rows = [
-        ("task / method / seed", f"{result['task']} / {result['method']} / {result['seed']}"),
-        ("status", status),
-        ("tracking_rmse_final (rad)", fmt(m["tracking_rmse_final"], ".3e")),
-        ("max_abs_error (rad)", fmt(m["max_abs_error"], ".3e")),
-        ("eps_max (N m)", fmt(m["eps_max"], ".3g")),
-        ("tau_rms (N m)", fmt(m["tau_rms"], ".3g")),
-        ("chattering (N m/step)", fmt(m["chattering"], ".3g")),
-        ("bfr_q_onestep (%)", fmt(m["bfr_q_onestep"], ".2f")),
-        ("bfr_qd_onestep (%)", fmt(m["bfr_qd_onestep"], ".2f")),
-        ("bfr_q_sim (%)", fmt(m["bfr_q_sim"], ".2f")),
-        ("bfr_qd_sim (%)", fmt(m["bfr_qd_sim"], ".2f")),
-        (f"bfr_qd_window (%, {m.get('sim_window_s', 1.0):g} s)", fmt(m["bfr_qd_window"], ".2f")),
-        ("train_s", "—" if t["train_s"] is None else f"{t['train_s']:.2f}"),
-        ("control µs/step (median, p99)", f"{t['control_step_us_median']:.1f}, {t['control_step_us_p99']:.1f}"),
-        ("episode wall s", f"{t['episode_wall_s']:.2f}"),
-    ]
-    width = max(len(r[0]) for r in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)

@@ -335,13 +335,15 @@ def simulate_final(control_model: ControlModel | None, q0: np.ndarray, qd0: np.n
                     sim_substeps(log.period))
 
 
-def windowed_simulation(control_model: ControlModel, log: Any, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+def windowed_simulation(control_model: ControlModel, log: Any, window_s: float,
+                        reasons: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The model simulated under the episode's torques, restarted from the plant's state every window.
 
     An open-loop simulation of an unstable plant (the three_joint arm balances its links above the
     shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
     seconds gives a multi-step prediction score that still separates good models from bad ones. All
-    windows are integrated at once (:func:`simulate_batch`).
+    windows are integrated at once (:func:`simulate_batch`). The reason of each window that failed
+    is appended to ``reasons`` when it is given (the failing window re-run alone says why).
     """
     dt = log.period
     T, n = log.tau.shape
@@ -351,7 +353,12 @@ def windowed_simulation(control_model: ControlModel, log: Any, window_s: float) 
     lengths = np.minimum(step, T - starts)
     for w, (a, length) in enumerate(zip(starts, lengths)):
         taus[w, :length] = log.tau[a:a + length]
-    q, qd, _ = simulate_batch(control_model, log.q[starts], log.qd[starts], taus, dt, sim_substeps(dt))
+    q, qd, failed = simulate_batch(control_model, log.q[starts], log.qd[starts], taus, dt, sim_substeps(dt))
+    if reasons is not None:
+        for w in np.flatnonzero((failed >= 0) & (failed < lengths)):
+            a, length = starts[w], lengths[w]
+            one = simulate(control_model, log.q[a], log.qd[a], log.tau[a:a + length], dt, sim_substeps(dt))
+            reasons.append(one.reason or "windowed simulation failed")
     keep = np.arange(step)[None, :] < lengths[:, None]
     return q[keep].reshape(T, n), qd[keep].reshape(T, n)
 
@@ -377,12 +384,24 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
     }
     keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
     if has_model:
-        q_win, qd_win = windowed_simulation(control_model, log, window_s)
+        from linn_bench.failures import FAILURES_KEY, first_failure
+
+        window_reasons: list[str] = []
+        q_win, qd_win = windowed_simulation(control_model, log, window_s, window_reasons)
         pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
                  (log.q_next, q_win), (log.qd_next, qd_win))
-        for key, (x, x_hat) in zip(keys, pairs):
-            out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
+        why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2 + [
+            window_reasons[0] if window_reasons else "windowed simulation failed"] * 2
+        failures: dict[str, Any] = {}
+        for key, (x, x_hat), reason in zip(keys, pairs, why):
+            failure = first_failure(log.t[valid], x_hat[valid], reason)
+            if failure is not None:  # a metric that could not be computed has no value, not a 0
+                out[key] = None
+                failures[key] = failure.as_json()
+            else:
+                out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
         out["sim_window_s"] = window_s
+        out[FAILURES_KEY] = failures
     else:
         for key in keys:
             out[key] = None

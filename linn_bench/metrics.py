@@ -100,7 +100,7 @@ def simulate(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray, taus:
     q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
     evals: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
     with np.errstate(all="ignore"):
-        failed_at, reason = _rk4(control_model.forward_unchecked, q, qd, taus, dt / substeps, substeps, bound,
+        failed_at, reason = _rk4(_unchecked(control_model), q, qd, taus, dt / substeps, substeps, bound,
                                  q_out, qd_out, evals)
     checked = [(i, e) for i, e in enumerate(evals) if e[1] is not None]
     if checked:
@@ -118,6 +118,22 @@ def simulate(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray, taus:
         q_out[failed_at:], qd_out[failed_at:] = np.nan, np.nan
         return Simulation(q_out, qd_out, failed_at=failed_at, reason=reason)
     return Simulation(q_out, qd_out)
+
+
+def _unchecked(model: Any):
+    """``model.forward_unchecked``, or its checked ``forward`` for a model that has only that."""
+    fast = getattr(model, "forward_unchecked", None)
+    if fast is not None:
+        return fast
+    return lambda q, qd, tau: (model.forward(q, qd, tau), None)
+
+
+def _forward_batch(model: Any, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, theta: Any):
+    """``model.forward_batch``, or a loop over its ``forward`` (failing rows NaN) for a model without it."""
+    batch = getattr(model, "forward_batch", None)
+    if batch is not None:
+        return batch(q, qd, tau, theta)
+    return ControlModel.forward_batch(model, q, qd, tau, theta)
 
 
 def _rk4(fwd: Any, q: np.ndarray, qd: np.ndarray, taus: np.ndarray, h: float, substeps: int, bound: float,
@@ -182,7 +198,7 @@ def simulate_batch(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray,
     checks: list[tuple[int, np.ndarray, np.ndarray | None]] = []  # (sample, qdd, H) of every evaluation
 
     def f(qq, vv, tau, i):
-        acc, H = control_model.forward_batch(qq, vv, tau, theta)
+        acc, H = _forward_batch(control_model, qq, vv, tau, theta)
         checks.append((i, acc, H))
         return acc
 
@@ -327,12 +343,17 @@ def _inverse_no_grad(model: DynamicsModel, q: torch.Tensor, qd: torch.Tensor, qd
 # --- tracking-episode metrics ------------------------------------------------------------------------
 
 
+def _period(log: Any) -> float:
+    """A tracking log's control period (a stand-in without one: the default 10 ms)."""
+    return float(getattr(log, "period", 0.01))
+
+
 def simulate_final(control_model: ControlModel | None, q0: np.ndarray, qd0: np.ndarray, log: Any) -> Simulation | None:
     """The final (fine-tuned) model simulated open loop from ``(q0, qd0)`` under the episode's torques."""
     if control_model is None:
         return None
-    return simulate(control_model, np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float), log.tau, log.period,
-                    sim_substeps(log.period))
+    return simulate(control_model, np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float), log.tau, _period(log),
+                    sim_substeps(_period(log)))
 
 
 def windowed_simulation(control_model: ControlModel, log: Any, window_s: float,
@@ -345,7 +366,7 @@ def windowed_simulation(control_model: ControlModel, log: Any, window_s: float,
     windows are integrated at once (:func:`simulate_batch`). The reason of each window that failed
     is appended to ``reasons`` when it is given (the failing window re-run alone says why).
     """
-    dt = log.period
+    dt = _period(log)
     T, n = log.tau.shape
     step = max(1, int(round(window_s / dt)))
     starts = np.arange(0, T, step)

@@ -116,6 +116,7 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, bui
     for key, value in overrides.items():
         _set(cfg, key, value, n)
     cfg["data"] = resolve_data_config(task, cfg["data"])
+    _check_period(cfg["control"])  # first: the duration check below is in control periods
     validate(task, method, cfg, build_model=build_model)
     return cfg
 
@@ -344,6 +345,14 @@ def build_model_config(task: str, method: str, model_cfg: dict, n: int):
         key = next((k for k in sorted(model_cfg, key=len, reverse=True) if k in message), None)
         where = f"model.{key}" if key else f"the model options of {method}"
         raise UsageError(f"{where}: {message}") from None
+
+
+def _check_period(control: dict) -> None:
+    try:
+        tasks.control_substeps(control["period"])
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    control["period"] = float(control["period"])
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:

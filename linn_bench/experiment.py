@@ -19,7 +19,7 @@ from linn_bench.errors import UsageError
 from linn_bench.failures import FAILURES_KEY, first_failure
 from linn_bench.fileio import atomic_write, file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
 from linn_bench.methods import get_method
-from linn_bench.metrics import bfr, simulate
+from linn_bench.metrics import episode_metrics, simulate_final, windowed_simulation  # noqa: F401
 from linn_bench.runner import TrackingLog, run_tracking
 from linn_bench.summary import format_summary  # noqa: F401  (the run summary lives there)
 
@@ -67,7 +67,7 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
         control_model = MujocoPlantModel(env.physics.model.ptr)
     else:
         control_model = None
-    return SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD), control_model, train_s
+    return SlidingModeController(cfg["control"], control_model, cfg["control"]["period"]), control_model, train_s
 
 
 def check_writable_dir(directory: Path, option: str = "--results-dir") -> None:
@@ -145,7 +145,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         log = run_tracking(task, cfg, controller, seed, recorder=recorder, predictor=control_model)
         sim = _simulate_final(control_model, cfg, log)
         if recorder is not None and sim is not None:
-            recorder.record_columns("/simulation", log.t + tasks.CONTROL_PERIOD, {"q": sim.q, "qd": sim.qd})
+            recorder.record_columns("/simulation", log.t + log.period, {"q": sim.q, "qd": sim.qd})
         if recorder is not None:
             recorder.close(status="complete" if log.status == "ok" else "diverged")
         result = {
@@ -209,70 +209,4 @@ def _keep_partial(tmp: Path, final: Path) -> None:
 
 def _simulate_final(control_model, cfg: dict, log: TrackingLog):
     """The final (fine-tuned) model simulated from the initial state under the episode's torques."""
-    if control_model is None:
-        return None
-    return simulate(control_model, np.asarray(cfg["initial"]["q"]), np.asarray(cfg["initial"]["qd"]), log.tau,
-                    tasks.CONTROL_PERIOD)
-
-
-def windowed_simulation(control_model, log: TrackingLog, window_s: float,
-                        reasons: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The model simulated under the episode's torques, restarted from the plant's state every window.
-
-    An open-loop simulation of an unstable plant (the three_joint arm balances its links above the
-    shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
-    seconds gives a multi-step prediction score that still separates good models from bad ones.
-    The reason of each window that failed is appended to ``reasons`` when it is given.
-    """
-    dt = tasks.CONTROL_PERIOD
-    step = max(1, int(round(window_s / dt)))
-    q_hat, qd_hat = np.full_like(log.q, np.nan), np.full_like(log.qd, np.nan)
-    for a in range(0, len(log.t), step):
-        b = min(a + step, len(log.t))
-        sim = simulate(control_model, log.q[a], log.qd[a], log.tau[a:b], dt)
-        q_hat[a:b], qd_hat[a:b] = sim.q, sim.qd
-        if reasons is not None and not sim.ok:
-            reasons.append(sim.reason)
-    return q_hat, qd_hat
-
-
-def episode_metrics(log: TrackingLog, sim, control_model, window_s: float) -> dict[str, Any]:
-    """The per-joint metrics of ``result.json``."""
-    has_model = control_model is not None
-    e, tau = log.e, log.tau
-    half = len(e) // 2
-    valid = np.all(np.isfinite(log.q_next), axis=1)
-
-    def per_joint(x: np.ndarray) -> list[float]:
-        return [float(v) for v in x]
-
-    out: dict[str, Any] = {
-        "tracking_rmse": per_joint(np.sqrt(np.mean(e ** 2, axis=0))),
-        "tracking_rmse_final": per_joint(np.sqrt(np.mean(e[half:] ** 2, axis=0))),
-        "max_abs_error": per_joint(np.max(np.abs(e), axis=0)),
-        "tau_rms": per_joint(np.sqrt(np.mean(tau ** 2, axis=0))),
-        "chattering": per_joint(np.mean(np.abs(np.diff(tau, axis=0)), axis=0)) if len(tau) > 1 else [0.0] * e.shape[1],
-        "eps_max": per_joint(np.max(np.abs(log.p - log.p_hat), axis=0)),
-    }
-    keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
-    if has_model:
-        window_reasons: list[str] = []
-        q_win, qd_win = windowed_simulation(control_model, log, window_s, window_reasons)
-        pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
-                 (log.q_next, q_win), (log.qd_next, qd_win))
-        why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2 + [
-            window_reasons[0] if window_reasons else "windowed simulation failed"] * 2
-        failures: dict[str, Any] = {}
-        for key, (x, x_hat), reason in zip(keys, pairs, why):
-            failure = first_failure(log.t[valid], x_hat[valid], reason)
-            if failure is not None:  # a metric that could not be computed has no value, not a 0
-                out[key] = None
-                failures[key] = failure.as_json()
-            else:
-                out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
-        out["sim_window_s"] = window_s
-        out[FAILURES_KEY] = failures
-    else:
-        for key in keys:
-            out[key] = None
-    return out
+    return simulate_final(control_model, cfg["initial"]["q"], cfg["initial"]["qd"], log)

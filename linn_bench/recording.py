@@ -33,6 +33,7 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
+import orjson
 from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -41,6 +42,7 @@ from linn_bench.errors import UsageError
 from linn_bench.fileio import TMP_SUFFIX, package_versions, temp_path, write_bytes_atomically  # noqa: F401
 
 RUN_METADATA = "run"
+BATCH_TIMES = "_t"  # key of a columnar message's per-row log times (ns)
 END_METADATA = "end"
 #: End statuses of an episode that ran to its end; the file gets its final name.
 COMPLETE_STATUSES = ("complete", "diverged")
@@ -78,24 +80,13 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def _nulls_for_nonfinite(value: Any) -> Any:
-    """Replace NaN and infinities by ``None`` (JSON ``null``), recursively."""
-    if isinstance(value, list):
-        return [_nulls_for_nonfinite(v) for v in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
-
-
-_JSON = json.JSONEncoder(allow_nan=False, separators=(",", ":"))
-
-
 def _encode(payload: Mapping[str, Any]) -> bytes:
-    """Serialise a payload of plain values to strict JSON bytes."""
-    try:
-        return _JSON.encode(payload).encode()
-    except ValueError:  # a NaN or an infinity somewhere: rare, so the check is not paid per call
-        return _JSON.encode({k: _nulls_for_nonfinite(v) for k, v in payload.items()}).encode()
+    """Serialise a payload (plain values or float64/int64 arrays) to strict JSON bytes.
+
+    orjson writes the shortest repr that round-trips (as ``json`` does) about 25 times faster, and
+    NaN and infinities as ``null``.
+    """
+    return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 class EpisodeRecorder:
@@ -188,6 +179,48 @@ class EpisodeRecorder:
         self._unflushed += 1
         if self._unflushed >= self.flush_every:
             self.flush()
+
+    def record_batch(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
+        """Log a run of rows as ONE columnar message (the loop writes one per topic and simulated second).
+
+        The message is ``{"_t": [log time ns, ...], field: [row, ...], ...}``; :func:`read_episode`
+        expands it into one row per time, so readers see the same arrays as with :meth:`record`. Its log
+        time is the first row's. Do not mix :meth:`record` and this method on one topic.
+
+        Args:
+            topic: the channel.
+            times: (T,) simulation times in seconds.
+            payload: field name → array whose first axis has length T.
+        """
+        times = np.asarray(times, dtype=float).reshape(-1)
+        if times.size == 0:
+            return
+        plain: dict[str, Any] = {BATCH_TIMES: np.round(times * 1e9).astype(np.int64)}
+        for key, value in payload.items():
+            array = np.ascontiguousarray(value, dtype=np.float64)
+            if array.ndim == 0 or array.shape[0] != times.shape[0]:
+                raise UsageError(f"record_batch({topic!r}): field {key!r} has shape {array.shape}, "
+                                 f"expected a first axis of length {times.shape[0]}")
+            plain[key] = array
+        if self._closed:
+            raise RuntimeError(f"recorder for {self.path} is closed")
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
+            schema = {"type": "object", "properties": {
+                BATCH_TIMES: {"type": "array", "items": {"type": "integer"}},
+                **{k: {"type": "array", "items": v} for k, v in
+                   _schema_for({k: np.asarray(v)[0] for k, v in payload.items()})["properties"].items()}},
+                "required": list(plain)}
+            schema_id = self._writer.register_schema(topic.strip("/").replace("/", ".") or "root", "jsonschema",
+                                                     json.dumps(schema).encode())
+            channel_id = self._writer.register_channel(topic, "json", schema_id)
+            self._channels[topic] = channel_id
+            self._sequence[channel_id] = 0
+        ns = int(plain[BATCH_TIMES][0])
+        seq = self._sequence[channel_id]
+        self._sequence[channel_id] = seq + 1
+        self._writer.add_message(channel_id, ns, _encode(plain), ns, seq)
+        self.message_count += len(times)
 
     def record_columns(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
         """Log a whole series at once, one message per time (e.g. the post-episode ``/simulation``).
@@ -390,7 +423,6 @@ def read_episode(path: Path) -> Episode:
     total = 0
     for topic, items in messages.items():
         items.sort(key=lambda item: item[0])
-        total += len(items)
         try:
             decoded = [json.loads(data) for _, data in items]
         except (ValueError, UnicodeDecodeError):
@@ -399,10 +431,21 @@ def read_episode(path: Path) -> Episode:
         if not all(isinstance(d, dict) for d in decoded):
             raise UsageError(f"{path}: channel {topic} holds messages that are not JSON objects "
                              "(not an episode written by linn-bench)")
-        arrays: dict[str, np.ndarray] = {"t": np.array([ns for ns, _ in items], dtype=np.int64) / 1e9}
-        fields = list(decoded[0]) if decoded else []
-        for field in fields:
-            arrays[field] = _as_array([d.get(field) for d in decoded], topic, field, path)
+        if decoded and BATCH_TIMES in decoded[0]:  # columnar messages: one per run of rows
+            try:
+                times = [int(ns) for d in decoded for ns in d[BATCH_TIMES]]
+                rows = {f: [r for d in decoded for r in d.get(f, [None] * len(d[BATCH_TIMES]))]
+                        for f in decoded[0] if f != BATCH_TIMES}
+            except (KeyError, TypeError, ValueError):
+                raise UsageError(f"{path}: channel {topic} holds columnar messages without a list of "
+                                 f"{BATCH_TIMES!r} times (not an episode written by linn-bench)") from None
+        else:
+            times = [ns for ns, _ in items]
+            rows = {f: [d.get(f) for d in decoded] for f in (decoded[0] if decoded else [])}
+        total += len(times)
+        arrays: dict[str, np.ndarray] = {"t": np.array(times, dtype=np.int64) / 1e9}
+        for field, values in rows.items():
+            arrays[field] = _as_array(values, topic, field, path)
         channels[topic] = arrays
 
     if not complete:

@@ -7,16 +7,17 @@ This package is physics only: it never imports torch.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
-from dm_control.suite import base
-from dm_control.utils import rewards
 
-CONTROL_PERIOD = 0.01  # s, the sampling time of the paper
+DATA_PERIOD = 0.01  # s, the sampling time of the logged data (the paper's)
+DEFAULT_CONTROL_PERIOD = 0.01  # s, a run's control period unless its config says otherwise (control.period)
 PHYSICS_TIMESTEP = 0.001  # s, set in the MJCF
+_GAUSSIAN_SCALE = math.sqrt(-2 * math.log(0.1))  # dm_control.utils.rewards: value 0.1 at the margin
 DEFAULT_DURATION = 20.0  # s, tracking episode length (DESIGN §5)
 
 
@@ -165,13 +166,17 @@ class SinusoidReference:
 
         return cls(vec("offset", offset), vec("amplitude", amplitude), vec("omega", omega), vec("phase", phase))
 
+    def __post_init__(self) -> None:
+        a, w = np.asarray(self.amplitude), np.asarray(self.omega)
+        # Arrays of the per-step formula, made once (the dataclass is frozen, its fields are tuples).
+        object.__setattr__(self, "_arrays", (np.asarray(self.offset), a, w, np.asarray(self.phase), a * w, -a * w * w))
+
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(q_d, qd_d, qdd_d)`` at time ``t``."""
-        a = np.asarray(self.amplitude)
-        w = np.asarray(self.omega)
-        arg = w * t + np.asarray(self.phase)
+        offset, a, w, phase, aw, minus_aww = self._arrays
+        arg = w * t + phase
         s, c = np.sin(arg), np.cos(arg)
-        return np.asarray(self.offset) + a * s, a * w * c, -a * w * w * s
+        return offset + a * s, aw * c, minus_aww * s
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised ``__call__`` over an array of times; each output has shape (T, n)."""
@@ -189,7 +194,41 @@ def _as_state(value: Sequence[float] | np.ndarray, n: int, name: str) -> np.ndar
     return arr
 
 
-class TrackTask(base.Task):
+class ArmTask(control.Task):
+    """What the tasks take of ``dm_control.suite.base.Task``: a seeded random state, actions applied
+    as actuator controls, the actuators' action spec.
+
+    Defined here so that the project does not import ``dm_control.suite``, whose ``__init__`` loads
+    every suite domain (and SciPy with them), about a second of every command's start-up.
+    """
+
+    def __init__(self, random=None):
+        if not isinstance(random, np.random.RandomState):
+            random = np.random.RandomState(random)
+        self._random = random
+
+    @property
+    def random(self) -> np.random.RandomState:
+        """The task's random state."""
+        return self._random
+
+    def action_spec(self, physics):
+        return mujoco.action_spec(physics)
+
+    def initialize_episode(self, physics) -> None:
+        self.after_step(physics)
+
+    def before_step(self, action, physics) -> None:
+        physics.set_control(getattr(action, "continuous_actions", action))
+
+    def after_step(self, physics) -> None:
+        pass
+
+    def get_termination(self, physics):
+        return None
+
+
+class TrackTask(ArmTask):
     """Follow a sinusoidal reference from a given initial state.
 
     The observation holds the measured ``q``, ``qd`` and the reference ``q_ref``, ``qd_ref``,
@@ -204,22 +243,35 @@ class TrackTask(base.Task):
         self.qd0 = np.asarray(qd0, dtype=float)
         self.perturbation = perturbation
         self.tolerance_rad = tolerance_rad
+        self._cached: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
     def initialize_episode(self, physics: ArmPhysics) -> None:
         physics.set_state_qqd(self.q0, self.qd0)
+        self._cached = None
         super().initialize_episode(physics)
 
+    def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The reference at ``t``, computed once per step (the reward and the observation share it)."""
+        cached = self._cached
+        if cached is None or cached[0] != t:
+            cached = self._cached = (t, self.reference(t))
+        return cached[1]
+
     def get_observation(self, physics: ArmPhysics) -> dict[str, np.ndarray]:
-        q_ref, qd_ref, qdd_ref = self.reference(physics.data.time)
+        q_ref, qd_ref, qdd_ref = self._reference(physics.data.time)
         return {"q": physics.q(), "qd": physics.qd(), "q_ref": q_ref, "qd_ref": qd_ref, "qdd_ref": qdd_ref}
 
     def get_reward(self, physics: ArmPhysics) -> float:
-        q_ref, _, _ = self.reference(physics.data.time)
-        err = float(np.linalg.norm(q_ref - physics.q()))
-        return float(rewards.tolerance(err, bounds=(0.0, self.tolerance_rad), margin=10 * self.tolerance_rad))
+        """``rewards.tolerance(|q_ref − q|, bounds=(0, tol), margin=10 tol)`` (gaussian), in closed form."""
+        d = self._reference(physics.data.time)[0] - physics.data.qpos
+        err = math.sqrt(float(d @ d))
+        tol = self.tolerance_rad
+        if err <= tol:
+            return 1.0
+        return math.exp(-0.5 * ((err - tol) / (10 * tol) * _GAUSSIAN_SCALE) ** 2)
 
 
-class ExciteTask(base.Task):
+class ExciteTask(ArmTask):
     """Open-loop excitation: the agent's action is applied as joint torque.
 
     When ``qd_bound`` is set and any |qd| exceeds it (or the state stops being finite), the arm is
@@ -267,28 +319,49 @@ def make_physics(xml_path: str, perturbation: PlantPerturbation) -> ArmPhysics:
     return physics
 
 
-def make_environment(physics: ArmPhysics, task: base.Task, duration: float | None) -> control.Environment:
-    """Wrap physics and task in a dm-control environment stepping at the control period."""
-    n_sub_steps = int(round(CONTROL_PERIOD / physics.model.opt.timestep))
+def control_substeps(period: float, timestep: float = PHYSICS_TIMESTEP) -> int:
+    """Physics steps per control step for a control period, which must be a multiple of the step.
+
+    Raises:
+        ValueError: unless ``period`` is a positive integer multiple of ``timestep``.
+    """
+    try:
+        ratio = float(period) / timestep
+    except (TypeError, ValueError):
+        ratio = float("nan")
+    k = round(ratio) if np.isfinite(ratio) else 0
+    if k < 1 or abs(ratio - k) > 1e-6 * max(1.0, k):
+        raise ValueError(f"control.period must be a positive multiple of the {timestep * 1e3:g} ms physics step "
+                         f"(e.g. {timestep:g}, {10 * timestep:g}), got {period!r}")
+    return int(k)
+
+
+def make_environment(physics: ArmPhysics, task: ArmTask, duration: float | None,
+                     control_period: float = DEFAULT_CONTROL_PERIOD) -> control.Environment:
+    """Wrap physics and task in a dm-control environment stepping at ``control_period`` (s)."""
+    n_sub_steps = control_substeps(control_period, float(physics.model.opt.timestep))
     time_limit = float("inf") if duration is None else duration
     return control.Environment(physics, task, time_limit=time_limit, n_sub_steps=n_sub_steps)
 
 
 def track_environment(xml_path, n_joints: int, default_reference: dict, reference: dict | None, q0, qd0,
-                      perturbation: PlantPerturbation | None, duration: float | None, random) -> control.Environment:
-    """The ``track`` task of an arm: its reference (defaults overridden key by key) from ``q0, qd0``."""
+                      perturbation: PlantPerturbation | None, duration: float | None, random,
+                      control_period: float = DEFAULT_CONTROL_PERIOD) -> control.Environment:
+    """The ``track`` task of an arm: its reference (defaults overridden key by key) from ``q0, qd0``,
+    one environment step per ``control_period`` seconds."""
     ref = SinusoidReference.build(n_joints, **{**default_reference, **(reference or {})})
     perturbation = perturbation or PlantPerturbation()
     physics = make_physics(xml_path, perturbation)
     task = TrackTask(ref, _as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation, random=random)
-    return make_environment(physics, task, duration)
+    return make_environment(physics, task, duration, control_period)
 
 
 def excite_environment(xml_path, n_joints: int, q0, qd0, perturbation: PlantPerturbation | None,
-                       qd_bound: float | None, duration: float | None, random) -> control.Environment:
-    """The ``excite`` task of an arm: open-loop torques, restarts past ``qd_bound``."""
+                       qd_bound: float | None, duration: float | None, random,
+                       control_period: float = DATA_PERIOD) -> control.Environment:
+    """The ``excite`` task of an arm: open-loop torques held for ``control_period``, restarts past ``qd_bound``."""
     perturbation = perturbation or PlantPerturbation()
     physics = make_physics(xml_path, perturbation)
     task = ExciteTask(_as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation,
                       qd_bound=qd_bound, random=random)
-    return make_environment(physics, task, duration)
+    return make_environment(physics, task, duration, control_period)

@@ -22,7 +22,7 @@ def test_every_task_steps_at_the_control_period(domain, task):
     n = tasks.DOMAINS[domain].N_JOINTS
     assert ts.observation["q"].shape == (n,) and ts.observation["qd"].shape == (n,)
     ts = env.step(np.zeros(n))
-    assert env.physics.data.time == pytest.approx(tasks.CONTROL_PERIOD, abs=1e-12)
+    assert env.physics.data.time == pytest.approx(tasks.DEFAULT_CONTROL_PERIOD, abs=1e-12)
     if task == "track":
         for key in ("q_ref", "qd_ref", "qdd_ref"):
             assert ts.observation[key].shape == (n,)
@@ -118,3 +118,17 @@ def test_excite_restarts_when_qd_passes_its_bound():
             np.testing.assert_allclose(ts.observation["qd"], 0.0)
             break
     assert restarted and env.task.restarts == 1
+
+
+def test_track_reward_is_dm_controls_tolerance():
+    from dm_control.utils import rewards
+
+    env = tasks.load("two_joint", "track")
+    env.reset()
+    physics, task = env.physics, env.task
+    for q in ([0.0, 0.0], [0.003, -0.002], [0.02, 0.01], [0.3, -0.5]):
+        physics.set_state_qqd(np.array(q), np.zeros(2))
+        q_ref, _, _ = task.reference(physics.data.time)
+        err = float(np.linalg.norm(q_ref - physics.q()))
+        expected = rewards.tolerance(err, bounds=(0.0, 0.01), margin=0.1)
+        assert task.get_reward(physics) == pytest.approx(expected, rel=1e-12, abs=1e-15)

@@ -48,3 +48,54 @@ class MujocoPlantModel(ControlModel):
         self._position(q)
         mujoco.mj_fullM(self.model, self.data, self._M)
         return self._M.copy()
+
+    def torque_batch(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`torque` and ``H`` at a batch of states (B, n): ``(p (B, n), H (B, n, n))``.
+
+        Per state only the MuJoCo calls (one position pass, ``H``, three bias evaluations); the sums
+        of :meth:`torque` are then done for all rows at once.
+        """
+        B, n = np.shape(q)
+        H = np.empty((B, n, n))
+        bias = np.empty((3, B, n))  # at qd = 0 (gravity), qd + v, qd − v
+        vel = np.stack([np.zeros((B, n)), qd + v, qd - v])
+        model, data = self.model, self.data
+        for i in range(B):
+            data.qpos[:] = q[i]
+            mujoco.mj_fwdPosition(model, data)
+            mujoco.mj_fullM(model, data, H[i])
+            for j in range(3):
+                data.qvel[:] = vel[j, i]
+                mujoco.mj_fwdVelocity(model, data)
+                mujoco.mj_rne(model, data, 0, bias[j, i])
+        friction = model.dof_frictionloss * np.sign(qd)
+        p = np.matmul(H, a[:, :, None])[:, :, 0] + 0.25 * (bias[1] - bias[2]) + bias[0] + friction
+        return p, H
+
+    def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (10) of the true plant, ``H⁻¹ (tau − C qd − G − F)``, without the condition test.
+
+        The arithmetic of :meth:`ControlModel.forward` (``C qd`` by polarisation) with one position pass.
+        """
+        n = self.n_joints
+        zero = np.zeros(n)
+        self._position(q)
+        M = np.empty((n, n))
+        mujoco.mj_fullM(self.model, self.data, M)
+        gravity = self._bias(zero)
+        coriolis = 0.25 * (self._bias(qd + qd) - self._bias(zero))
+        rest = M @ zero + coriolis + gravity + self.model.dof_frictionloss * np.sign(qd)
+        return np.linalg.solve(M, tau - rest), M
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        if theta is not None:
+            raise TypeError("the true plant has no adaptive weights")
+        B, n = np.shape(q)
+        qdd, H = np.full((B, n), np.nan), np.empty((B, n, n))
+        for i in range(B):
+            try:
+                qdd[i], H[i] = self.forward_unchecked(q[i], qd[i], tau[i])
+            except np.linalg.LinAlgError:
+                H[i] = np.nan
+        return qdd, H

@@ -301,6 +301,112 @@ class LINNControlModel(AdaptiveControlModel):
             out["H_v"] = self.H_factors(phi["H"])
         return out
 
+    def basis_kernel(self, out: dict[str, np.ndarray]):
+        """A function ``kernel(q, qd)`` writing :meth:`basis` into preallocated buffers, no allocation.
+
+        Args:
+            out: part → 1-D buffer of the basis' length (features or last hidden layer, then the
+                constant 1), possibly a view into a larger array; for the convex variant also
+                ``"H_v"`` (V, n, n). The constant 1 is written here, once.
+        """
+        d = feat.dims(self.features, self.n_joints)
+        inputs = {p: (out[p] if not self._hidden[p] else np.empty(d[p])) for p in self._hidden}
+        if self.convex:
+            inputs["H"] = np.empty(d["H"])
+        for p in self._hidden:
+            out[p][-1] = 1.0
+        layers = []  # (W, b, x, z, tanh, last output or None)
+        for p, hidden in self._hidden.items():
+            x = inputs[p]
+            for i, (W, b) in enumerate(hidden):
+                z = out[p][:-1] if i == len(hidden) - 1 else np.empty(W.shape[0])
+                layers.append((W, b, x, z, self._act[p] == "tanh", np.empty(W.shape[0])))
+                x = z
+        features, q_qd = self.features, inputs
+        if self.convex:
+            H_v = out["H_v"]
+            n, V = self.n_joints, self._V
+            base = []
+            h = inputs["H"]
+            for W, b in self._base:
+                z = np.empty(W.shape[0])
+                base.append((W, b, h, z, np.empty(W.shape[0])))
+                h = z
+            L = np.zeros((V, n, n))
+            off = np.empty(self._off[0].shape[0])
+            diag = np.empty(self._diag[0].shape[0])
+            tril, idx = self._tril, np.arange(n)
+            Lt = L.transpose(0, 2, 1)
+
+        def kernel(q: np.ndarray, qd: np.ndarray) -> None:
+            feat.numpy_features_into(features, q, qd, q_qd)
+            for W, b, x, z, tanh, tmp in layers:
+                np.dot(W, x, out=z)
+                z += b
+                if tanh:
+                    np.tanh(z, out=z)
+                else:  # leaky ReLU: max(z, slope z) == where(z > 0, z, slope z) for a slope below 1
+                    np.multiply(z, LEAKY_SLOPE, out=tmp)
+                    np.maximum(z, tmp, out=z)
+            if self.convex:
+                for W, b, x, z, tmp in base:
+                    np.dot(W, x, out=z)
+                    z += b
+                    np.multiply(z, LEAKY_SLOPE, out=tmp)
+                    np.maximum(z, tmp, out=z)
+                np.dot(self._off[0], h, out=off)
+                np.add(off, self._off[1], out=off)
+                L[:, tril[0], tril[1]] = off.reshape(V, -1)
+                np.dot(self._diag[0], h, out=diag)
+                np.add(diag, self._diag[1], out=diag)
+                L[:, idx, idx] = (_np_softplus(diag) + self._diag_min).reshape(V, n)
+                np.matmul(L, Lt, out=H_v)
+
+        return kernel
+
+    def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (10) at one state on preallocated bases (the arithmetic of :meth:`forward`, untested H)."""
+        fast = self.__dict__.get("_forward_buffers")
+        if fast is None:
+            d = feat.dims(self.features, self.n_joints)
+            out = {p: np.empty((layers[-1][0].shape[0] if layers else d[p]) + 1) for p, layers in self._hidden.items()}
+            if self.convex:
+                out["H_v"] = np.empty((self._V, self.n_joints, self.n_joints))
+            fast = self._forward_buffers = (self.basis_kernel(out), out)
+        kernel, basis = fast
+        kernel(q, qd)
+        H, C, G, F = self.matrices(basis)
+        return np.linalg.solve(H, tau - C @ qd - G - F), H
+
+    def basis_batch(self, q: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`basis` at a batch of states (B, n), vectorised."""
+        phi = feat.numpy_features_batch(self.features, q, qd)
+        ones = np.ones((len(q), 1))
+        out = {}
+        for p, layers in self._hidden.items():
+            x = phi[p]
+            tanh = self._act[p] == "tanh"
+            for W, b in layers:
+                z = x @ W.T + b
+                x = np.tanh(z) if tanh else np.where(z > 0, z, LEAKY_SLOPE * z)
+            out[p] = np.concatenate((x, ones), axis=1)
+        if self.convex:
+            out["H_v"] = self.H_factors_batch(phi["H"])
+        return out
+
+    def H_factors_batch(self, phi_H: np.ndarray) -> np.ndarray:
+        """Convex variant: :meth:`H_factors` at a batch of states (B, V, n, n)."""
+        n, V, B = self.n_joints, self._V, len(phi_H)
+        h = phi_H
+        for W, b in self._base:
+            z = h @ W.T + b
+            h = np.where(z > 0, z, LEAKY_SLOPE * z)
+        L = np.zeros((B, V, n, n))
+        L[:, :, self._tril[0], self._tril[1]] = (h @ self._off[0].T + self._off[1]).reshape(B, V, -1)
+        idx = np.arange(n)
+        L[:, :, idx, idx] = (_np_softplus(h @ self._diag[0].T + self._diag[1]) + self._diag_min).reshape(B, V, n)
+        return L @ L.transpose(0, 1, 3, 2)
+
     def H_factors(self, phi_H: np.ndarray) -> np.ndarray:
         """Convex variant: the frozen ``H_v = L_v L_v^T`` at one state (V, n, n)."""
         n, V = self.n_joints, self._V

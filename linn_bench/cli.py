@@ -65,7 +65,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("task", choices=TASKS)
     p.add_argument("--method", required=True, choices=dynamics_methods())
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--episodes", nargs="+", type=Path, default=None, metavar="RUN_DIR_OR_MCAP",
+                   help="also fit on these recorded closed-loop episodes (/joint_state, /command)")
+    p.add_argument("--episodes-only", action="store_true", help="fit on the recorded episodes alone")
+    p.add_argument("--out", type=Path, default=None, help="checkpoint folder of a refit (default under models/)")
     common(p)
+    p = sub.add_parser("reproduce", help="run the paper's experiments and write results/REPRODUCTION.md")
+    p.add_argument("--quick", action="store_true", help="1 seed, short episodes (for tests)")
+    p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
+    p.add_argument("--out-dir", type=Path, default=None,
+                   help="where REPRODUCTION.md and reproduction/ go (default: the results dir)")
+    common(p, seed=False)
     p = sub.add_parser("config", help="print the resolved configuration as JSON")
     p.add_argument("task", choices=TASKS)
     p.add_argument("--method", required=True, choices=list(METHODS))
@@ -137,6 +147,16 @@ def _cmd_train(args: argparse.Namespace) -> None:
     from linn_bench import config, training
 
     cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
+    if args.episodes_only and not args.episodes:
+        raise UsageError("--episodes-only needs --episodes RUN_DIR_OR_MCAP ...")
+    if args.episodes:
+        from linn_bench import refit
+
+        _, train_json, folder = refit.refit(args.task, args.method, args.seed, cfg, args.episodes, args.results_dir,
+                                            episodes_only=args.episodes_only, out_dir=args.out)
+        print(training.format_train_table(train_json))
+        print(f"wrote {folder}/ (start a run from it: --set control.init_from={folder})")
+        return
     cached = training.load_trained(args.task, args.method, args.seed, cfg, args.results_dir)
     _, train_json = cached if cached is not None else training.train_and_save(
         args.task, args.method, args.seed, cfg, args.results_dir)
@@ -165,6 +185,15 @@ def _cmd_identify(args: argparse.Namespace) -> None:
     print(identify.format_identify_table(result))
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> None:
+    from linn_bench import reproduce
+
+    if args.workers < 1:
+        raise UsageError(f"--workers takes a whole number >= 1, got {args.workers}")
+    path = reproduce.reproduce(args.results_dir, quick=args.quick, workers=args.workers, out_dir=args.out_dir)
+    print(f"wrote {path}")
+
+
 def _cmd_replay(args: argparse.Namespace) -> None:
     from linn_bench import replay
 
@@ -190,6 +219,7 @@ def _cmd_plot(args: argparse.Namespace) -> None:
 COMMANDS = {
     "list": _cmd_list, "collect": _cmd_collect, "train": _cmd_train, "config": _cmd_config, "run": _cmd_run,
     "identify": _cmd_identify, "replay": _cmd_replay, "leaderboard": _cmd_leaderboard, "plot": _cmd_plot,
+    "reproduce": _cmd_reproduce,
 }
 
 

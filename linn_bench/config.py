@@ -90,6 +90,9 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None) -> 
     preset = overrides.pop("data.preset", None)
     if preset is not None:
         cfg["data"] = resolve_data_config(task, {"preset": preset})
+        if spec.learned:  # a method's per-preset table, e.g. [three_joint.preset.identifiable.train]
+            for section, table in hyperparams(spec.model_method, "preset", task).get(preset, {}).items():
+                cfg[section] = {**cfg[section], **table}
     for key, value in overrides.items():
         _set(cfg, key, value, n)
     cfg["data"] = resolve_data_config(task, cfg["data"])

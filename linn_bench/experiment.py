@@ -44,18 +44,29 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
     A learned method's model is trained now when the cache lacks it; the oracle gets the true plant,
     perturbations included.
     """
+    from linn_bench import warmstart
+
     spec = get_method(method)
     train_s = None
+    model = None
     if spec.learned:
         model, train_json = prepare_model(task, method, seed, cfg, results_dir, progress)
-        control_model = model.control_model()
         train_s = train_json.get("timing", {}).get("train_s")
+        model = warmstart.load_initial(cfg, task, spec.model_method) or model
+        control_model = model.control_model()
     elif spec.name == "oracle":
         env = tasks.load(task, "track", perturbation=tasks.PlantPerturbation(**cfg["plant"]))
         control_model = MujocoPlantModel(env.physics.model.ptr)
     else:
         control_model = None
-    return SlidingModeController(cfg["control"], control_model, tasks.CONTROL_PERIOD), control_model, train_s
+    controller = SlidingModeController(cfg["control"], control_model, _period(cfg))
+    controller.source_model = model  # the torch model behind control_model (None without one)
+    return controller, control_model, train_s
+
+
+def _period(cfg: dict) -> float:
+    """The run's control period: ``control.period`` when the config has it, else the task constant."""
+    return float(cfg["control"].get("period", tasks.CONTROL_PERIOD))
 
 
 def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None = None,
@@ -69,6 +80,9 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
     if duration is not None:
         overrides["episode.duration"] = float(duration)
     cfg = config_mod.resolve(task, method, overrides)
+    from linn_bench import warmstart
+
+    warmstart.resolve_init(cfg)
     if cfg["episode"]["duration"] <= 0:
         from linn_bench.errors import UsageError
 
@@ -115,8 +129,45 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
     if sim is not None and not sim.ok:
         result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * tasks.CONTROL_PERIOD, 6)
         result["metrics"]["sim_failure"] = sim.reason
+    _headline_metrics(result["metrics"], control_model, log, cfg)
+    final = _save_final_model(controller, control_model, out_dir, task, method, seed, cfg)
+    result["files"]["final_model"] = final
     atomic_write(out_dir / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
     return result
+
+
+def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: dict) -> None:
+    """Add the headline BFRs (final model, one step and windows) and rename the whole-episode open loop.
+
+    ``bfr_*_sim`` (the final model simulated open loop over the whole episode) scores even the true
+    model 0 on these open-loop-unstable arms, so it keeps its value under ``bfr_*_openloop_episode``.
+    """
+    from linn_bench.metrics import headline_bfr
+
+    for joint in ("q", "qd"):
+        if f"bfr_{joint}_sim" in metrics_out:
+            metrics_out[f"bfr_{joint}_openloop_episode"] = metrics_out.pop(f"bfr_{joint}_sim")
+    if control_model is None:
+        for key in ("bfr_q_onestep_final", "bfr_qd_onestep_final"):
+            metrics_out[key] = None
+        return
+    window = cfg["episode"]["sim_window_s"]
+    metrics_out.update(headline_bfr(control_model, log.q, log.qd, log.tau, log.q_next, log.qd_next, _period(cfg),
+                                    window))
+
+
+def _save_final_model(controller, control_model, out_dir: Path, task: str, method: str, seed: int,
+                      cfg: dict) -> str | None:
+    """Checkpoint an adaptive run's final weights in ``final_model/``; its folder name, or None."""
+    from linn_bench import warmstart
+
+    model = getattr(controller, "source_model", None)
+    if model is None or not getattr(controller, "adaptive", False) or not hasattr(model, "_set_out"):
+        return None
+    warmstart.save_final(model, control_model, out_dir, task, get_method(method).model_method,
+                         extra={"seed": int(seed), "run_method": method, "init_from": cfg["control"].get("init_from", ""),
+                                "kind": "final weights of an adaptive run"})
+    return warmstart.FINAL_MODEL_DIR
 
 
 def _simulate_final(control_model, cfg: dict, log: TrackingLog):
@@ -192,10 +243,9 @@ def format_summary(result: dict) -> str:
         ("eps_max (N m)", fmt(m["eps_max"], ".3g")),
         ("tau_rms (N m)", fmt(m["tau_rms"], ".3g")),
         ("chattering (N m/step)", fmt(m["chattering"], ".3g")),
-        ("bfr_q_onestep (%)", fmt(m["bfr_q_onestep"], ".2f")),
-        ("bfr_qd_onestep (%)", fmt(m["bfr_qd_onestep"], ".2f")),
-        ("bfr_q_sim (%)", fmt(m["bfr_q_sim"], ".2f")),
-        ("bfr_qd_sim (%)", fmt(m["bfr_qd_sim"], ".2f")),
+        ("bfr_q_onestep_final (%)", fmt(m.get("bfr_q_onestep_final"), ".2f")),
+        ("bfr_qd_onestep_final (%)", fmt(m.get("bfr_qd_onestep_final"), ".2f")),
+        ("bfr_qd_openloop_episode (%)", fmt(m.get("bfr_qd_openloop_episode"), ".2f")),
         (f"bfr_qd_window (%, {m.get('sim_window_s', 1.0):g} s)", fmt(m["bfr_qd_window"], ".2f")),
         ("train_s", "—" if t["train_s"] is None else f"{t['train_s']:.2f}"),
         ("control µs/step (median, p99)", f"{t['control_step_us_median']:.1f}, {t['control_step_us_p99']:.1f}"),

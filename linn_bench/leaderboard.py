@@ -51,8 +51,8 @@ class Column:
 COLUMNS = (
     Column("tracking_rmse_final", "tracking RMSE, final (rad)", "metrics", "tracking_rmse_final", True),
     Column("eps_max", "ε_max (N m)", "metrics", "eps_max", True),
-    Column("bfr_qd_sim", "BFR q̇, simulated (%)", "metrics", "bfr_qd_sim", True),
-    Column("bfr_qd_window", "BFR q̇, 0.25 s windows (%)", "metrics", "bfr_qd_window", True),
+    Column("bfr_qd_onestep_final", "BFR q̇, one step, final model (%)", "metrics", "bfr_qd_onestep_final", True),
+    Column("bfr_qd_window", "BFR q̇, 0.25 s windows, final model (%)", "metrics", "bfr_qd_window", True),
     Column("train_s", "train (s)", "timing", "train_s", False),
     Column("control_step_us_median", "control (µs/step, median)", "timing", "control_step_us_median", False),
 )
@@ -205,11 +205,12 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime) 
         "Diverged runs are counted in the *diverged* column and excluded from every mean. "
         f"“{DASH}” means no value (e.g. a method without a learned model has no BFR).",
         "- tracking RMSE, final: over the last half of the episode; "
-        "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, simulated: the final "
-        "(fine-tuned) model's forward simulation from the initial state under the episode's torques, "
-        "against the plant, over the whole episode (a simulation that fails scores 0); BFR q̇, windows: "
-        "the same, restarted from the plant's state every 0.25 s; control: median wall time of the "
-        "controller's work in one 10 ms control step.",
+        "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, one step: the final "
+        "(fine-tuned) model's one-step predictions from every recorded state of the closed-loop episode "
+        "under its torques; BFR q̇, windows: the final model simulated open loop under the episode's "
+        "torques, restarted from the plant's state every 0.25 s (the true model scores ≥ 99 % on both; "
+        "the whole-episode open-loop figure, on which it scores 0, stays in result.json as "
+        "bfr_qd_openloop_episode); control: median wall time of the controller's work in one control step.",
         "",
     ]
     header = ["task", "method", "seeds", "diverged"] + [c.title for c in COLUMNS]

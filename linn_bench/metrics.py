@@ -222,3 +222,110 @@ def _inverse_no_grad(model: DynamicsModel, q: torch.Tensor, qd: torch.Tensor, qd
             return model.inverse_dynamics(q, qd, qdd).numpy()
     except RuntimeError:
         return model.inverse_dynamics(q, qd, qdd).detach().numpy()
+
+
+# ---------------------------------------------------------------------------------------------
+# The headline identification metrics (issue 9): the final (fine-tuned) model along a recorded
+# closed-loop trajectory. The true model scores >= 99 % on every one of them on both arms.
+
+#: RK4 step used by the headline metrics (s): the physics step, whatever the sample period.
+HEADLINE_RK4_STEP = 0.001
+
+
+def _rk4_substeps(dt: float) -> int:
+    return max(1, int(round(dt / HEADLINE_RK4_STEP)))
+
+
+def onestep_predictions(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                        dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-sample predictions ``(q̂[k+1], q̂d[k+1])`` from every true state ``(q[k], qd[k])``.
+
+    Rows whose step failed (singular H, non-finite, blow-up) are NaN.
+    """
+    T, n = np.shape(tau)
+    q_hat, qd_hat = np.full((T, n), np.nan), np.full((T, n), np.nan)
+    substeps = _rk4_substeps(dt)
+    for k in range(T):
+        sim = simulate(control_model, q[k], qd[k], tau[k:k + 1], dt, substeps)
+        if sim.ok:
+            q_hat[k], qd_hat[k] = sim.q[0], sim.qd[0]
+    return q_hat, qd_hat
+
+
+def windowed_predictions(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float,
+                         window_s: float, segment: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop simulation under the logged torques, restarted from the true state every ``window_s``.
+
+    A window also restarts where ``segment`` changes (a new episode or a restart in a dataset). A
+    window whose simulation fails leaves NaN from the failing sample to its end.
+    """
+    T, n = np.shape(tau)
+    step = max(1, int(round(window_s / dt)))
+    substeps = _rk4_substeps(dt)
+    starts = set(range(0, T, step))
+    if segment is not None and T:
+        starts |= set((np.flatnonzero(np.diff(np.asarray(segment)) != 0) + 1).tolist())
+    edges = sorted(starts) + [T]
+    q_hat, qd_hat = np.full((T, n), np.nan), np.full((T, n), np.nan)
+    for a, b in zip(edges[:-1], edges[1:]):
+        sim = simulate(control_model, q[a], qd[a], tau[a:b], dt, substeps)
+        q_hat[a:b], qd_hat[a:b] = sim.q, sim.qd
+    return q_hat, qd_hat
+
+
+def _scored_bfr(x: np.ndarray, x_hat: np.ndarray) -> tuple[list[float], float]:
+    """BFR per joint over the rows where the truth is finite; a failed prediction scores as the mean.
+
+    A failed (NaN) prediction is replaced by the truth's mean, the worst fit that still gives a
+    finite score (it adds the sample's whole variance to the error). Returns the BFR and the
+    fraction of failed rows.
+    """
+    valid = np.all(np.isfinite(x), axis=1)
+    x, x_hat = x[valid], x_hat[valid].copy()
+    if not len(x):
+        return [0.0] * x.shape[1], 1.0
+    failed = ~np.all(np.isfinite(x_hat), axis=1)
+    x_hat[failed] = x.mean(axis=0)
+    return bfr(x, x_hat).tolist(), float(failed.mean())
+
+
+def headline_bfr(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, q_next: np.ndarray,
+                 qd_next: np.ndarray, dt: float, window_s: float, segment: np.ndarray | None = None,
+                 suffix: str = "") -> dict[str, Any]:
+    """The headline BFRs of a (fine-tuned) model along a recorded trajectory.
+
+    Args:
+        control_model: the model as it is now (after an adaptive episode: its final weights).
+        q, qd: the true state at the start of every sample (T, n).
+        tau: the held torque of every sample (T, n).
+        q_next, qd_next: the true state at its end (T, n); NaN rows are left out.
+        dt: sample period (s); RK4 integrates at :data:`HEADLINE_RK4_STEP`.
+        window_s: length of the restarted open-loop windows (s).
+        segment: optional segment ids; windows also restart where it changes.
+        suffix: appended to every key (e.g. ``"_heldout"``).
+
+    Returns:
+        ``bfr_q_onestep_final``, ``bfr_qd_onestep_final`` (one-sample predictions of the final model
+        from every true state), ``bfr_q_window``, ``bfr_qd_window`` (``window_s`` open-loop windows),
+        ``onestep_final_failed``, ``window_failed`` (fractions of samples whose prediction failed) and
+        ``window_s``; all keys with ``suffix``.
+    """
+    q, qd, tau = (np.asarray(a, dtype=float) for a in (q, qd, tau))
+    q_next, qd_next = np.asarray(q_next, dtype=float), np.asarray(qd_next, dtype=float)
+    out: dict[str, Any] = {}
+    with np.errstate(over="ignore", invalid="ignore"):
+        q1, qd1 = onestep_predictions(control_model, q, qd, tau, dt)
+        qw, qdw = windowed_predictions(control_model, q, qd, tau, dt, window_s, segment)
+    out["bfr_q_onestep_final"], _ = _scored_bfr(q_next, q1)
+    out["bfr_qd_onestep_final"], out["onestep_final_failed"] = _scored_bfr(qd_next, qd1)
+    out["bfr_q_window"], _ = _scored_bfr(q_next, qw)
+    out["bfr_qd_window"], out["window_failed"] = _scored_bfr(qd_next, qdw)
+    out["window_s"] = float(window_s)
+    return {f"{k}{suffix}": v for k, v in out.items()}
+
+
+def dataset_headline_bfr(control_model: ControlModel, data: Dataset, window_s: float,
+                         suffix: str = "_heldout") -> dict[str, Any]:
+    """:func:`headline_bfr` along a dataset's logged trajectories (e.g. a held-out closed-loop one)."""
+    return headline_bfr(control_model, data.q0, data.qd0, data.tau, data.q1, data.qd1, data.dt, window_s,
+                        data.segment, suffix)

@@ -31,7 +31,8 @@ def two_joint_inverse(q, qd, qdd):
 @pytest.fixture(scope="module")
 def datasets(session_results):
     out = {}
-    for task, preset in (("two_joint", "paper"), ("two_joint", "workspace"), ("three_joint", "paper")):
+    for task, preset in (("two_joint", "paper"), ("two_joint", "workspace"), ("three_joint", "paper"),
+                         ("three_joint", "identifiable")):
         out[(task, preset)] = get_dataset(task, {"preset": preset}, 0, session_results, progress=False)
     return out
 
@@ -55,12 +56,22 @@ def test_two_joint_sizes_split_and_ranges(datasets):
         assert set(np.unique(paper.tau[:, j])) <= set(levels[j])
 
 
-def test_three_joint_is_five_closed_loop_periods(datasets):
+def test_three_joint_paper_is_five_closed_loop_periods_all_for_training(datasets):
+    """Section 4.2: 5,000 samples of five trajectories train; a sixth (T = 12 s) is the held-out test."""
     ds = datasets[("three_joint", "paper")]
-    assert ds.n_samples == 5000
+    assert ds.n_samples == 6200
+    assert [e["samples"] for e in ds.meta["episodes"]] == [500, 700, 1000, 1300, 1500, 1200]
+    assert ds.split == {"train": [0, 5000], "test": [5000, 6200]}
+    assert len(ds.segments()) == 6
+    # no dither: the logged torque is the PD + nominal-gravity law, a smooth function of time
+    assert np.max(np.abs(np.diff(ds.tau[:500], axis=0))) < 5.0
+
+
+def test_three_joint_identifiable_is_dithered_with_t15_as_test(datasets):
+    ds = datasets[("three_joint", "identifiable")]
     assert [e["samples"] for e in ds.meta["episodes"]] == [500, 700, 1000, 1300, 1500]
     assert ds.split == {"train": [0, 3500], "test": [3500, 5000]}
-    assert len(ds.segments()) == 5
+    assert np.max(np.abs(np.diff(ds.tau[:500, 1]))) > 15.0  # the ±10 N m dither on joint 2
 
 
 @pytest.mark.parametrize("preset,tolerance", [("paper", 0.02), ("workspace", 1e-3)])
@@ -76,8 +87,9 @@ def test_two_joint_true_inverse_dynamics_reproduces_the_torques(datasets, preset
     assert np.all(_rel_rms(err, ds.tau) < tolerance)
 
 
-def test_three_joint_mujoco_inverse_dynamics_reproduces_the_torques(datasets):
-    ds = datasets[("three_joint", "paper")]
+@pytest.mark.parametrize("preset", ["paper", "identifiable"])
+def test_three_joint_mujoco_inverse_dynamics_reproduces_the_torques(datasets, preset):
+    ds = datasets[("three_joint", preset)]
     physics = tasks.load("three_joint", "track").physics
     pred = np.empty_like(ds.tau)
     for i in range(ds.n_samples):

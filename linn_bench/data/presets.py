@@ -45,8 +45,28 @@ DEFAULTS: dict[str, dict[str, dict]] = {
         },
     },
     "three_joint": {
+        # Section 4.2 as printed: five closed-loop trajectories, one period each, no dither, all
+        # 5,000 samples for training; a sixth trajectory (T = 12 s, not a training period) is the
+        # held-out closed-loop test. The offline fit is gradient descent on eq. (9) (linn.toml).
         "paper": {
             "preset": "paper",
+            "periods": [5.0, 7.0, 10.0, 13.0, 15.0],
+            "offset_deg": [27.5, 42.5, 50.0],
+            "amplitude_deg": [27.5, 42.5, 47.0],
+            "test_periods": [12.0],
+            "kp": [150.0, 600.0, 300.0],
+            "kd": [20.0, 60.0, 25.0],
+            "nominal_mass_scale": 0.8,
+            "dither_amplitude": [0.0, 0.0, 0.0],
+            "bit_period": 0.05,
+            "noise_std_q": 0.0,
+            "noise_std_qd": 0.0,
+        },
+        # Beyond the paper: a PRBS dither on the same trajectories makes the dictionary model
+        # identifiable, and exact least squares then recovers it (linn.toml's preset table).
+        # The T = 15 s trajectory is the test part.
+        "identifiable": {
+            "preset": "identifiable",
             "periods": [5.0, 7.0, 10.0, 13.0, 15.0],
             "offset_deg": [27.5, 42.5, 50.0],
             "amplitude_deg": [27.5, 42.5, 47.0],
@@ -153,12 +173,14 @@ def plan_episodes(task: str, cfg: dict, seed: int) -> list[EpisodePlan]:
             return kp * (target - obs["q"]) - kd * obs["qd"] + gravity(obs["q"]) + signal[min(k, len(signal) - 1)]
 
         return [EpisodePlan("excite", {"q0": setpoints[0]}, workspace_policy, cfg["n_samples"], "workspace")]
-    if task == "three_joint" and preset == "paper":
+    if task == "three_joint" and preset in ("paper", "identifiable"):
         kp, kd = np.asarray(cfg["kp"]), np.asarray(cfg["kd"])
         gravity = _nominal_gravity("three_joint", cfg["nominal_mass_scale"])
         plans = []
         amp = np.asarray(cfg["dither_amplitude"], dtype=float)
-        for period in cfg["periods"]:
+        # Test periods that are not training periods are extra trajectories (collect puts them last).
+        extra = [p for p in cfg.get("test_periods", []) if p not in cfg["periods"]]
+        for period in [*cfg["periods"], *extra]:
             dither = prbs(rng, np.stack([-amp, amp], axis=1), cfg["bit_period"], period, dt)
             reference = {
                 "offset": list(np.deg2rad(cfg["offset_deg"])),

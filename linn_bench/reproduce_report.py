@@ -1,0 +1,630 @@
+"""The reproduction report: claim table, control-period table, gain study, and the figures.
+
+Every verdict is computed from the numbers with the threshold stated in its line, so a rerun that
+gives other numbers gives its own verdicts.
+"""
+
+from __future__ import annotations
+
+import datetime
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from linn_bench.fileio import write_bytes_atomically
+
+R, P, N, T = "reproduced", "partly", "not reproduced", "not testable"
+
+
+def _rp():
+    from linn_bench import reproduce
+
+    return reproduce
+
+
+def _train_json(result: dict, task: str, model_method: str) -> dict | None:
+    """The train.json of the model a run used (from its folder's model cache)."""
+    folder = result.get("_folder")
+    if not folder:
+        return None
+    for path in (Path(folder) / "models" / task / model_method).glob(f"**/seed{result.get('seed', 0)}/train.json"):
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+    return None
+
+
+def _tj_metric(by_seed: dict[int, dict], task: str, model_method: str, *keys: str) -> np.ndarray:
+    rows = []
+    for seed in sorted(by_seed):
+        tj = _train_json(by_seed[seed], task, model_method)
+        value: Any = tj
+        for k in keys:
+            value = value.get(k) if isinstance(value, dict) else None
+        rows.append(np.atleast_1d(np.asarray(value, dtype=float)) if value is not None else None)
+    width = max((len(r) for r in rows if r is not None), default=1)
+    return np.array([r if r is not None else np.full(width, np.nan) for r in rows]) if rows else np.full((0, 1), np.nan)
+
+
+def _mean(x: np.ndarray) -> float:
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+def _per_joint_mean(x: np.ndarray) -> np.ndarray:
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    with np.errstate(all="ignore"):
+        return np.array([np.nanmean(c) if np.isfinite(c).any() else np.nan for c in x.T])
+
+
+class Ctx:
+    """What the claim functions need: the results, the plan and the helpers."""
+
+    def __init__(self, plan, res, refits, heldout):
+        self.plan, self.res, self.refits, self.heldout_scores = plan, res, refits, heldout
+        self.rp = _rp()
+
+    def period(self, task: str, method: str):
+        return self.rp.default_period_of(task, method, self.plan.periods)
+
+    def v(self, prefix: str, task: str, method: str, period=None) -> str:
+        p = self.period(task, method) if period is None else period
+        return f"{prefix}-{self.rp._pname(p)}"
+
+    def get(self, prefix: str, task: str, method: str, period=None) -> dict[int, dict]:
+        return self.res.get(self.v(prefix, task, method, period), task, method)
+
+    def m(self, prefix: str, task: str, method: str, key: str, period=None, ok_only: bool = True) -> np.ndarray:
+        return self.rp.metric(self.get(prefix, task, method, period), key, ok_only=ok_only)
+
+    def cmd(self, prefix: str, task: str, method: str, period=None) -> str:
+        return self.res.command(self.v(prefix, task, method, period), task, method)
+
+    def div(self, prefix: str, task: str, method: str, period=None) -> str:
+        return self.rp.diverged_text(self.get(prefix, task, method, period))
+
+    def all_ok(self, prefix: str, task: str, method: str, period=None) -> bool:
+        d = self.get(prefix, task, method, period)
+        return bool(d) and all(r.get("status") == "ok" for r in d.values())
+
+    def ho(self, variant: str, method: str, key: str) -> np.ndarray:
+        return self.rp.heldout(self.heldout_scores, variant, method, key)
+
+    def pn(self, period) -> str:
+        return "10 ms" if period == 0.01 else "1 ms" if period == 0.001 else "the task default"
+
+
+def ms(x, fmt=".3g"):
+    return _rp().ms(x, fmt)
+
+
+# ---------------------------------------------------------------------------------------------
+# The claims
+
+
+def claims(c: Ctx) -> list[dict[str, str]]:
+    rows = []
+
+    def row(claim, paper, ours, verdict, why, command):
+        rows.append({"claim": claim, "paper": paper, "ours": ours, "verdict": verdict, "why": why, "command": command})
+
+    tj, th = "two_joint", "three_joint"
+    # C1: E1 tracking error -> 0
+    p = c.period(tj, "linn")
+    rmse = c.m("paper", tj, "linn", "tracking_rmse_final")
+    worst = np.nanmax(_per_joint_mean(rmse)) if rmse.size else np.nan
+    v = R if worst < 1e-3 else P if worst < 1e-2 else N
+    row("E1 (two_joint, linear eq. (21) LINN): tracking error converges to 0 after a few steps", "Fig. 3: → 0",
+        f"final-half RMSE {ms(rmse)} rad at {c.pn(p)} ({c.div('paper', tj, 'linn')}); initial error 0.09 rad",
+        v, "threshold: < 1e-3 rad (1 % of the 0.1 rad reference) reproduced, < 1e-2 partly; the error shrinks "
+        "but settles at a bias the 12 adapted E1 features cannot remove" if v != R else "below 1 % of the reference",
+        c.cmd("paper", tj, "linn"))
+    # C2: E1 one-step prediction error -> 0
+    b1 = c.m("paper", tj, "linn", "bfr_qd_onestep_final")
+    bo = c.m("paper", tj, "linn", "bfr_qd_onestep")
+    low = np.nanmin(_per_joint_mean(b1)) if b1.size else np.nan
+    v = R if low >= 95 else P if low >= 80 else N
+    row("E1: one-step predictions of the fine-tuned LINN converge to the plant (Fig. 4(a))", "Fig. 4(a): error → 0",
+        f"BFR q̇ one step, final model {ms(b1)} %; online (weights of each moment) {ms(bo)} %",
+        v, "threshold: ≥ 95 % on every joint reproduced, ≥ 80 % partly (the true model scores ≥ 99 %)", c.cmd("paper", tj, "linn"))
+    # C3: eps_max and training MSE
+    eps = c.m("paper", tj, "linn-offline", "eps_max", ok_only=False)
+    mse = _tj_metric(c.get("paper", tj, "linn-offline"), tj, "linn", "metrics", "train_tau_mse")
+    eps_mean = _per_joint_mean(eps)
+    ratio = np.array([eps_mean[0] / 40.41, eps_mean[-1] / 5.82]) if eps.size else np.array([np.nan])
+    mse_ratio = _mean(mse) / 1187.87
+    v = R if np.all((ratio > 0.5) & (ratio < 2)) and 0.5 < mse_ratio < 2 else N
+    row("E1: mismatch bound ε_max = p − p̂ and training MSE of the offline model", "ε_max = [40.41, 5.82] N m; MSE 1187.87",
+        f"ε_max {ms(eps)} N m (offline model in the loop); training MSE {ms(mse)}",
+        v, f"within a factor 2 of both numbers counts as reproduced; ours are {ms(ratio.reshape(1, -1), '.2g')} × and "
+        f"{mse_ratio:.2g} × the paper's: our PRBS data restart the arm (DESIGN §3), so both depend on data the paper "
+        "does not specify", c.cmd("paper", tj, "linn-offline"))
+    # C4: online fine-tuning beats the same model without it
+    parts, better = [], []
+    for task in (tj, th):
+        a = c.m("paper", task, "linn", "tracking_rmse_final")
+        o = c.m("paper", task, "linn-offline", "tracking_rmse_final")
+        ba = c.m("paper", task, "linn", "bfr_qd_window", ok_only=False)
+        bo_ = c.m("paper", task, "linn-offline", "bfr_qd_window", ok_only=False)
+        ok_a, ok_o = c.all_ok("paper", task, "linn"), c.all_ok("paper", task, "linn-offline")
+        track_better = (ok_a and not ok_o) or (ok_a and ok_o and _mean(a) < _mean(o))
+        bfr_better = _mean(ba) >= _mean(bo_)
+        better.append((track_better, bfr_better))
+        parts.append(f"{task} at {c.pn(c.period(task, 'linn'))}: RMSE {ms(a)} vs {ms(o)} rad "
+                     f"({c.div('paper', task, 'linn')} vs {c.div('paper', task, 'linn-offline')}); "
+                     f"BFR q̇ windows {ms(ba, '.3g')} vs {ms(bo_, '.3g')} %")
+    n_t, n_b = sum(t for t, _ in better), sum(b for _, b in better)
+    v = R if n_t == 2 and n_b == 2 else P if n_t + n_b >= 2 else N
+    row("Online fine-tuning (linn) beats the same offline model in the same SMC (linn-offline)", "Sec. 4 (qualitative)",
+        "; ".join(parts), v, f"fine-tuned better on tracking on {n_t}/2 arms and on identification on {n_b}/2 arms",
+        c.cmd("paper", tj, "linn") + " ; … --method linn-offline")
+    # C5: the learned ODE of E1 cannot be solved at some states
+    fails = []
+    for seed, r in sorted(c.get("paper", tj, "linn-offline").items()):
+        tjs = _train_json(r, tj, "linn") or {}
+        met = tjs.get("metrics", {})
+        fails.append((met.get("onestep_failed", 0) or 0, met.get("sim_failed_at_s"), r.get("metrics", {}).get("sim_failed_at_s")))
+    n_fail = sum(1 for a, b, d in fails if a or b is not None or d is not None)
+    v = R if n_fail > 0 else N
+    detail = ", ".join(f"seed {i}: one-step failures {a}, test simulation fails at {b} s, episode simulation fails at {d} s"
+                       for i, (a, b, d) in enumerate(fails))
+    row("E1: the learned ODE (10) cannot be solved at some states and inputs", "Sec. 4.1 (qualitative)",
+        detail or "—", v, f"the offline E1 model's forward simulation fails (singular Ĥ or blow-up) for {n_fail}/{len(fails)} "
+        "seeds, where the true model's does not", "linn-bench train two_joint --method linn --seed 0")
+    # C6: E2 similar to E3
+    parts, verdicts = [], []
+    for period in c.plan.periods:
+        e2 = c.m("paper", tj, "linn-mlp", "tracking_rmse_final", period)
+        e3 = c.m("paper", tj, "linn-aug", "tracking_rmse_final", period)
+        b2 = c.m("paper", tj, "linn-mlp", "bfr_qd_window", period, ok_only=False)
+        b3 = c.m("paper", tj, "linn-aug", "bfr_qd_window", period, ok_only=False)
+        ok2 = c.all_ok("paper", tj, "linn-mlp", period)
+        close = ok2 and _mean(e2) < 3 * _mean(e3) + 1e-4 and _mean(b2) > _mean(b3) - 5
+        verdicts.append(R if close else P if ok2 else N)
+        parts.append(f"{c.pn(period)}: E2 RMSE {ms(e2)} ({c.div('paper', tj, 'linn-mlp', period)}), BFR {ms(b2)} %; "
+                     f"E3 RMSE {ms(e3)}, BFR {ms(b3)} %")
+    dp = c.period(tj, "linn-mlp")
+    v = verdicts[list(c.plan.periods).index(dp)] if dp in c.plan.periods else verdicts[0]
+    row("E2 (4×64 tanh LINN) reaches an accuracy similar to E3 (augmented features)", "Fig. 4(b) ≈ 4(c)",
+        "; ".join(parts), v, "similar: E2 does not diverge, RMSE within 3× of E3's and windowed BFR within 5 points; "
+        f"verdict at E2's default period ({c.pn(dp)})", c.cmd("paper", tj, "linn-mlp", dp))
+    # C7: E3 BFR below 100 %
+    b3 = c.m("paper", tj, "linn-aug", "bfr_qd_window")
+    bor = c.m("paper", tj, "oracle", "bfr_qd_window")
+    h_err = _tj_metric(c.get("paper", tj, "linn-aug"), tj, "linn-aug", "metrics", "H_rel_err")
+    gap = np.nanmax(_per_joint_mean(bor) - _per_joint_mean(b3)) if b3.size and bor.size else np.nan
+    v = R if gap > 1 else N
+    row("E3: BFR below 100 % although the augmented features span eq. (20) (effect of data and optimisation)",
+        "Fig. 4(c) < 100 %", f"E3 BFR q̇ windows {ms(b3)} %, oracle {ms(bor)} %; offline H relative error {ms(h_err)}",
+        v, "reproduced only if E3 is more than 1 point below the true model: exact least squares on our data "
+        "recovers eq. (20) almost exactly, so the gap is " + (f"{gap:.2g} points" if np.isfinite(gap) else "unknown"),
+        c.cmd("paper", tj, "linn-aug"))
+    # C8: E4 comparable to E2 while adapting fewer weights
+    n_e2, n_e4 = _adapted_weights(tj, "linn-mlp"), _adapted_weights(tj, "linn-convex")
+    e4 = c.m("paper", tj, "linn-convex", "tracking_rmse_final")
+    e2 = c.m("paper", tj, "linn-mlp", "tracking_rmse_final", dp)
+    b4 = c.m("paper", tj, "linn-convex", "bfr_qd_window")
+    b2 = c.m("paper", tj, "linn-mlp", "bfr_qd_window", dp)
+    ok4, ok2 = c.all_ok("paper", tj, "linn-convex"), c.all_ok("paper", tj, "linn-mlp", dp)
+    comparable = ok4 and ok2 and _mean(b4) > _mean(b2) - 10
+    v = R if comparable and n_e4 < n_e2 else P if ok4 and n_e4 < n_e2 else N
+    row("E4 (convex H, V = 4, law (19)) is comparable to E2 while fine-tuning fewer weights", "Fig. 4(d) ≈ 4(b)",
+        f"adapted weights E4 {n_e4} vs E2 {n_e2}; E4 RMSE {ms(e4)} rad, BFR {ms(b4)} % ({c.div('paper', tj, 'linn-convex')}); "
+        f"E2 RMSE {ms(e2)}, BFR {ms(b2)} % ({c.div('paper', tj, 'linn-mlp', dp)})",
+        v, "comparable: both track and E4's windowed BFR is within 10 points of E2's", c.cmd("paper", tj, "linn-convex"))
+    # C9: larger V improves E4
+    pV = c.period(tj, "linn-convex")
+    byV = {}
+    for V in c.rp.V_VALUES:
+        if V == 4:
+            byV[V] = (c.m("paper", tj, "linn-convex", "bfr_qd_window", pV), c.m("paper", tj, "linn-convex", "tracking_rmse_final", pV))
+        else:
+            d = c.res.get(f"V{V}-{c.rp._pname(pV)}", tj, "linn-convex")
+            byV[V] = (c.rp.metric(d, "bfr_qd_window"), c.rp.metric(d, "tracking_rmse_final"))
+    means = [(V, _mean(b), _mean(r)) for V, (b, r) in byV.items()]
+    finite = [m for m in means if np.isfinite(m[1])]
+    if len(finite) >= 3:
+        bfrs = [m[1] for m in finite]
+        mono = all(b2_ >= b1_ - 1 for b1_, b2_ in zip(bfrs, bfrs[1:]))
+        v = R if mono and bfrs[-1] > bfrs[0] + 1 else P if bfrs[-1] > bfrs[0] else N
+    else:
+        v = T
+    row("A larger V improves the fine-tuned E4 model (V = 1, 2, 4, 8)", "Sec. 4.1 (qualitative)",
+        "; ".join(f"V={V}: BFR {ms(byV[V][0])} %, RMSE {ms(byV[V][1])} rad" for V in byV),
+        v, "reproduced: mean windowed BFR never drops by more than 1 point as V grows and V = 8 beats V = 1 by > 1 point",
+        "linn-bench run two_joint --method linn-convex --seed {0,1,2} --set model.V={1,2,4,8}")
+    # C10: three_joint acceptable control despite the poor model
+    p3 = c.period(th, "linn")
+    mse3 = _tj_metric(c.get("paper", th, "linn"), th, "linn", "metrics", "train_tau_mse")
+    r3 = c.m("paper", th, "linn", "tracking_rmse_final")
+    ok3 = c.all_ok("paper", th, "linn")
+    worst = np.nanmax(_per_joint_mean(r3)) if r3.size else np.nan
+    v = R if ok3 and worst < 0.05 else P if ok3 else N
+    others = [f"{c.pn(q)}: linn {c.div('paper', th, 'linn', q)}, linn-offline {c.div('paper', th, 'linn-offline', q)}"
+              for q in c.plan.periods]
+    row("three_joint: acceptable control despite the poor offline model (insufficient closed-loop data)",
+        "MSE 66.83; Fig. 5", f"paper preset (5 undithered closed-loop periods, Adam on (9)): training MSE {ms(mse3)}; "
+        f"linn at {c.pn(p3)} final RMSE {ms(r3)} rad ({c.div('paper', th, 'linn')}); " + "; ".join(others),
+        v, "acceptable: no seed diverges in 20 s and final RMSE < 0.05 rad on every joint", c.cmd("paper", th, "linn"))
+    # C11: three_joint identification improves with fine-tuning
+    vname = c.v("paper", th, "linn")
+    ho_a, ho_o = c.ho(vname, "linn", "bfr_qd_window_heldout"), c.ho(vname, "linn-offline", "bfr_qd_window_heldout")
+    ep_a = c.m("paper", th, "linn", "bfr_qd_window", ok_only=False)
+    ep_o = c.m("paper", th, "linn-offline", "bfr_qd_window", ok_only=False)
+    j23 = lambda x: np.atleast_2d(x)[:, 1:3] if np.atleast_2d(x).shape[1] >= 3 else np.atleast_2d(x)  # noqa: E731
+    improves = _mean(j23(ho_a)) > _mean(j23(ho_o)) and _mean(j23(ep_a)) >= _mean(j23(ep_o))
+    near = np.all(_per_joint_mean(j23(ep_a)) > np.array([91.40, 89.40]) - 10) if ep_a.size else False
+    v = R if improves and near else P if improves else N
+    row("three_joint: online fine-tuning improves identification; BFR_q̇ of joints 2, 3 after fine-tuning",
+        "BFR_q̇ = [91.40, 89.40] %", f"joints 2/3, 0.25 s windows: tracking episode final {ms(j23(ep_a))} vs offline "
+        f"{ms(j23(ep_o))} %; held-out T = 12 s trajectory final {ms(j23(ho_a))} vs offline {ms(j23(ho_o))} %",
+        v, "reproduced: the final model beats the offline one on the held-out trajectory and on the episode, and is "
+        "within 10 points of the paper's numbers; partly: it improves but stays far below", c.cmd("paper", th, "linn"))
+    # C12: refit offline on closed-loop data
+    rv = c.v("refit", th, "linn")
+    ref_off = c.res.get(rv, th, "linn-offline")
+    ref_ad = c.res.get(rv, th, "linn")
+    warm = c.res.get(c.v("warm", th, "linn"), th, "linn-offline")
+    if ref_off:
+        t_ref = c.rp.metric(ref_off, "tracking_rmse_final")
+        t_off = c.m("paper", th, "linn-offline", "tracking_rmse_final")
+        t_ad = c.m("paper", th, "linn", "tracking_rmse_final")
+        t_rad = c.rp.metric(ref_ad, "tracking_rmse_final")
+        h_ref, h_off = c.ho(rv, "linn-offline", "bfr_qd_window_heldout"), ho_o
+        h_rad = c.ho(rv, "linn", "bfr_qd_window_heldout")
+        h_warm = c.ho(c.v("warm", th, "linn"), "linn-offline", "bfr_qd_window_heldout")
+        ok_ref = all(r.get("status") == "ok" for r in ref_off.values())
+        ok_off = c.all_ok("paper", th, "linn-offline")
+        control_better = (ok_ref and not ok_off) or (ok_ref and ok_off and _mean(t_ref) < _mean(t_off))
+        id_better = _mean(h_ref) > _mean(h_off)
+        v = R if control_better and id_better else P if control_better or id_better else N
+        mse_rec = [r["train_json"]["metrics"].get("recorded_tau_mse") for r in c.refits if r.get("ok")]
+        row("Refitting the LINN offline on the closed-loop data improves control and identification",
+            "Sec. 4.2, last sentence (qualitative)",
+            f"offline model refitted on preset data + the adaptive run's episode: in the SMC without adaptation "
+            f"RMSE {ms(t_ref)} rad ({c.rp.diverged_text(ref_off)}) vs the original {ms(t_off)} "
+            f"({c.div('paper', th, 'linn-offline')}); held-out BFR q̇ {ms(h_ref)} vs {ms(h_off)} %; with adaptation "
+            f"RMSE {ms(t_rad)} ({c.rp.diverged_text(ref_ad)}) vs {ms(t_ad)}, held-out BFR {ms(h_rad)} %; "
+            f"warm start from the final weights, no adaptation: {c.rp.diverged_text(warm)}, held-out BFR {ms(h_warm)} %; "
+            f"refit τ MSE on the recorded episode {ms(np.array(mse_rec, dtype=float).reshape(-1, 1))}",
+            v, "control better: the refit offline model tracks (or tracks better) where the original diverges; "
+            "identification better: higher held-out windowed BFR",
+            "linn-bench train three_joint --method linn --episodes <linn run dir> ; linn-bench run three_joint "
+            "--method linn-offline --set control.init_from=<refit folder>")
+    else:
+        row("Refitting the LINN offline on the closed-loop data improves control and identification",
+            "Sec. 4.2 (qualitative)", "—", T, "no recorded adaptive three_joint episode to refit on", "—")
+    # C13: cost
+    cost = _cost_rows(c)
+    lin_train = max(cost["linn"][th]["train_s"], cost["linn"][tj]["train_s"])
+    lin_step = max(cost["linn"][th]["step_us"], cost["linn"][tj]["step_us"])
+    others = [cost[m][t] for m in ("lnn", "delan") for t in (tj, th)]
+    cheaper = all(lin_train < o["train_s"] and lin_step < o["step_us"] for o in others)
+    v = R if cheaper else P if all(lin_step < o["step_us"] for o in others) else N
+    text = "; ".join(f"{m} {t}: train {cost[m][t]['train_s']:.3g} s{cost[m][t]['note']}, control "
+                     f"{cost[m][t]['step_us']:.3g} µs/step" for m in ("linn", "lnn", "delan") for t in (tj, th))
+    row("LINN is cheaper to train and to run than LNN (Cranmer) and DeLaN (Lutter)", "Sec. 3.1 (qualitative)", text,
+        v, "train time and median controller time per control step, the same machine and run; LNN/DeLaN training "
+        "time = measured s/epoch × their protocol's epochs", "linn-bench run two_joint --method lnn --set train.epochs=20")
+    return rows
+
+
+def _adapted_weights(task: str, method: str) -> int:
+    """How many weights the update law adapts for this method's model."""
+    from linn_bench import config
+    from linn_bench.methods import get_method
+
+    cfg = config.resolve(task, method)
+    spec = get_method(method)
+    n = 2 if task == "two_joint" else 3
+    model = spec.build_model(task, n, cfg["model"])
+    return int(sum(np.size(w) for w in model.control_model().weights.values()))
+
+
+def _cost_rows(c: Ctx) -> dict[str, dict[str, dict[str, Any]]]:
+    from linn_bench import config
+
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for method in ("linn", "lnn", "delan"):
+        out[method] = {}
+        for task in ("two_joint", "three_joint"):
+            if method == "linn":
+                d = c.get("paper", task, "linn")
+                train = _mean(c.rp.metric(d, "train_s", "timing", ok_only=False))
+                step = _mean(c.rp.metric(d, "control_step_us_median", "timing", ok_only=False))
+                out[method][task] = {"train_s": train, "step_us": step, "note": ""}
+                continue
+            d = c.res.get("cost", task, method)
+            spe = _mean(_tj_metric(d, task, method, "timing", "seconds_per_epoch"))
+            epochs = config.resolve(task, method)["train"]["epochs"]
+            step = _mean(c.rp.metric(d, "control_step_us_median", "timing", ok_only=False))
+            out[method][task] = {"train_s": spe * epochs, "step_us": step,
+                                 "note": f" ({spe:.3g} s/epoch × {epochs})"}
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables beyond the claims
+
+
+def period_table(c: Ctx) -> list[str]:
+    """Every paper experiment at every control period."""
+    lines = ["| task | method | period | diverged | final RMSE (rad) | BFR q̇ one step, final (%) | BFR q̇ 0.25 s windows (%) | chattering (N m/step) |",
+             "| --- | --- | --- | --- | ---: | ---: | ---: | ---: |"]
+    for task, methods in (("two_joint", c.rp.TWO_JOINT_METHODS), ("three_joint", c.rp.THREE_JOINT_METHODS)):
+        for method in methods:
+            for period in c.plan.periods:
+                d = c.get("paper", task, method, period)
+                if not d:
+                    continue
+                default = " (default)" if period == c.period(task, method) and len(c.plan.periods) > 1 else ""
+                lines.append(f"| {task} | {method} | {c.pn(period)}{default} | {c.rp.diverged_text(d)} | "
+                             f"{ms(c.rp.metric(d, 'tracking_rmse_final'))} | {ms(c.rp.metric(d, 'bfr_qd_onestep_final'))} | "
+                             f"{ms(c.rp.metric(d, 'bfr_qd_window'))} | {ms(c.rp.metric(d, 'chattering'))} |")
+    return lines
+
+
+def lstsq_table(c: Ctx) -> list[str]:
+    """Exact least squares on the paper's undithered three_joint data, and the identifiable preset."""
+    lines = ["| three_joint data / fit | method | period | training MSE | Ĥ relative error (test) | Ĉq̇ rel. err. | Ĝ rel. err. | diverged | final RMSE (rad) |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | --- | ---: |"]
+    for prefix, label in (("paper", "paper (undithered), Adam on (9)"), ("lstsq", "paper (undithered), exact least squares"),
+                          ("identifiable", "identifiable (dithered), exact least squares")):
+        for method in ("linn-offline", "linn"):
+            for period in c.plan.periods:
+                d = c.res.get(f"{prefix}-{c.rp._pname(period)}", "three_joint", method)
+                if not d:
+                    continue
+                tjm = lambda k: _tj_metric(d, "three_joint", "linn", "metrics", k)  # noqa: E731
+                lines.append(f"| {label} | {method} | {c.pn(period)} | {ms(tjm('train_tau_mse'))} | {ms(tjm('H_rel_err'))} | "
+                             f"{ms(tjm('Cqd_rel_err'))} | {ms(tjm('G_rel_err'))} | {c.rp.diverged_text(d)} | "
+                             f"{ms(c.rp.metric(d, 'tracking_rmse_final'))} |")
+    return lines
+
+
+def gain_rows(c: Ctx) -> list[dict[str, Any]]:
+    out = []
+    for period in c.plan.periods:
+        for f, kappa, leak in c.rp.GAIN_GRID:
+            d = c.res.get(f"gain-f{f:g}-k{kappa:g}-{leak}-{c.rp._pname(period)}", "two_joint", "linn")
+            if not d:
+                continue
+            rm = c.rp.metric(d, "tracking_rmse_final")
+            ch = c.rp.metric(d, "chattering")
+            bw = c.rp.metric(d, "bfr_qd_window")
+            out.append({"period": period, "f": f, "kappa": kappa, "leak": leak, "rmse": rm, "chat": ch, "bfr": bw,
+                        "div": c.rp.diverged_text(d), "rmse_mean": _mean(rm), "chat_mean": _mean(ch)})
+    return out
+
+
+def gain_table(c: Ctx, rows: list[dict[str, Any]]) -> list[str]:
+    lines = ["| period | f | κ | leak | diverged | final RMSE (rad) | chattering (N m/step) | BFR q̇ windows (%) |",
+             "| --- | ---: | ---: | --- | --- | ---: | ---: | ---: |"]
+    for r in rows:
+        lines.append(f"| {c.pn(r['period'])} | {r['f']:g} | {r['kappa']:g} | {r['leak']} | {r['div']} | {ms(r['rmse'])} | "
+                     f"{ms(r['chat'])} | {ms(r['bfr'])} |")
+    return lines
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+
+
+def _fig_save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return write_bytes_atomically(path, buf.getvalue())
+
+
+def _episode(result: dict):
+    from linn_bench.recording import read_episode
+
+    path = Path(result.get("_run_dir", "")) / "episode.mcap"
+    return read_episode(path) if path.is_file() else None
+
+
+def _final_control_model(result: dict):
+    from linn_bench import checkpoint
+
+    final = Path(result.get("_run_dir", "")) / "final_model"
+    return checkpoint.load(final).control_model() if final.is_dir() else None
+
+
+def figures(c: Ctx, fig_dir: Path, gains: list[dict[str, Any]]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from linn_bench import metrics
+
+    written = []
+    # Fig. 3 / Fig. 5 analogues: tracking and control inputs, seed 0
+    for name, task, title in (("fig3_two_joint_E1_tracking.png", "two_joint", "E1 (two_joint, linn)"),
+                              ("fig5_three_joint_tracking.png", "three_joint", "three_joint, linn (paper preset)")):
+        r = c.get("paper", task, "linn").get(0)
+        ep = _episode(r) if r else None
+        if ep is None:
+            continue
+        js, ref, cmd = ep.channel("/joint_state"), ep.channel("/reference"), ep.channel("/command")
+        n = js["q"].shape[1]
+        fig, axes = plt.subplots(n, 2, figsize=(10, 2.2 * n + 0.8), sharex=True, squeeze=False)
+        for j in range(n):
+            axes[j, 0].plot(js["t"], js["q"][:, j], label=f"q{j + 1}")
+            axes[j, 0].plot(ref["t"], ref["q"][:, j], "--", label=f"q{j + 1},d")
+            axes[j, 0].legend(fontsize="small", loc="upper right")
+            axes[j, 0].set_ylabel("rad")
+            axes[j, 1].plot(cmd["t"], cmd["tau"][:, j], color="tab:green", linewidth=0.8)
+            axes[j, 1].set_ylabel(f"τ{j + 1} (N m)")
+        axes[-1, 0].set_xlabel("t (s)")
+        axes[-1, 1].set_xlabel("t (s)")
+        fig.suptitle(f"{title}, seed 0, control period {c.pn(c.period(task, 'linn'))}: {r.get('status')}")
+        fig.tight_layout()
+        written.append(_fig_save(fig, fig_dir / name).name)
+    # Fig. 4 analogue: one-step predictions of q̇ of the fine-tuned models E1-E4
+    exps = [("E1 linn", "linn"), ("E2 linn-mlp", "linn-mlp"), ("E3 linn-aug", "linn-aug"), ("E4 linn-convex", "linn-convex")]
+    fig, axes = plt.subplots(2, 4, figsize=(16, 6), sharex=True, squeeze=False)
+    any_panel = False
+    for col, (label, method) in enumerate(exps):
+        r = c.get("paper", "two_joint", method).get(0)
+        ep = _episode(r) if r else None
+        cm = _final_control_model(r) if r else None
+        if ep is None or cm is None:
+            continue
+        js, cmd = ep.channel("/joint_state"), ep.channel("/command")
+        q, qd, tau, t = js["q"], js["qd"], cmd["tau"], js["t"]
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
+        q1, qd1 = metrics.onestep_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt)
+        score = metrics.bfr(qd[1:], np.where(np.isfinite(qd1), qd1, qd[1:].mean(axis=0)))
+        for j in range(2):
+            ax = axes[j, col]
+            ax.plot(t[1:], qd[1:, j], label="plant q̇")
+            ax.plot(t[1:], qd1[:, j], "--", label=f"one step, final model (BFR {score[j]:.1f} %)")
+            ax.legend(fontsize="x-small", loc="upper right")
+            ax.set_title(f"{label}, q̇{j + 1}", fontsize="small")
+        any_panel = True
+    if any_panel:
+        fig.suptitle("Fig. 4 analogue: one-step predictions of the fine-tuned models along the closed-loop episode (seed 0)")
+        fig.tight_layout()
+        written.append(_fig_save(fig, fig_dir / "fig4_two_joint_onestep.png").name)
+    else:
+        plt.close(fig)
+    # Fig. 6 analogue: windowed simulation of q̇2, q̇3 of the fine-tuned and the offline three_joint model
+    r = c.get("paper", "three_joint", "linn").get(0)
+    ep = _episode(r) if r else None
+    cm = _final_control_model(r) if r else None
+    if ep is not None and cm is not None:
+        js, cmd = ep.channel("/joint_state"), ep.channel("/command")
+        q, qd, tau, t = js["q"], js["qd"], cmd["tau"], js["t"]
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
+        window = (r.get("config") or {}).get("episode", {}).get("sim_window_s", 0.25)
+        qw, qdw = metrics.windowed_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt, window)
+        score = metrics.bfr(qd[1:], np.where(np.isfinite(qdw), qdw, qd[1:].mean(axis=0)))
+        fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+        for ax, j in zip(axes, (1, 2)):
+            ax.plot(t[1:], qd[1:, j], label=f"plant q̇{j + 1}")
+            ax.plot(t[1:], qdw[:, j], "--", label=f"final model, {window:g} s windows (BFR {score[j]:.1f} %)")
+            ax.legend(fontsize="small", loc="upper right")
+            ax.set_ylabel("rad/s")
+        axes[-1].set_xlabel("t (s)")
+        fig.suptitle("Fig. 6 analogue: three_joint, simulated q̇2,3 of the fine-tuned LINN (paper: BFR 91.40 / 89.40 %)")
+        fig.tight_layout()
+        written.append(_fig_save(fig, fig_dir / "fig6_three_joint_windows.png").name)
+    # The E1 gain frontier: tracking against torque chattering
+    if gains:
+        fig, ax = plt.subplots(figsize=(8, 6))
+        for period, marker in zip(c.plan.periods, ("o", "s", "^")):
+            pts = [g for g in gains if g["period"] == period and np.isfinite(g["rmse_mean"])]
+            if not pts:
+                continue
+            ax.scatter([g["chat_mean"] for g in pts], [g["rmse_mean"] for g in pts], marker=marker,
+                       label=f"control period {c.pn(period)}")
+            for g in pts:
+                ax.annotate(f"f={g['f']:g} κ={g['kappa']:g} {g['leak'][0]}", (g["chat_mean"], g["rmse_mean"]),
+                            fontsize=6, alpha=0.8)
+        front = _frontier([(g["chat_mean"], g["rmse_mean"]) for g in gains if np.isfinite(g["rmse_mean"])])
+        if front:
+            ax.plot(*zip(*front), "k-", linewidth=0.8, label="frontier (no point better in both)")
+        oracle = _mean(c.m("paper", "two_joint", "oracle", "tracking_rmse_final"))
+        if np.isfinite(oracle):
+            ax.axhline(oracle, color="grey", linestyle=":", label=f"oracle {oracle:.2g} rad")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("torque chattering, mean |Δτ| per control step (N m), joint mean")
+        ax.set_ylabel("final-half tracking RMSE (rad), joint mean")
+        ax.set_title("E1 gain study (two_joint linn; seeds averaged; leak z = zero, o = offline)")
+        ax.legend(fontsize="small")
+        fig.tight_layout()
+        written.append(_fig_save(fig, fig_dir / "fig_e1_gain_frontier.png").name)
+    return written
+
+
+def _frontier(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    pts = sorted(points)
+    front, best = [], float("inf")
+    for x, y in pts:
+        if y < best:
+            front.append((x, y))
+            best = y
+    return front
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def render_report(plan, res, refits, heldout, trained, elapsed, fig_dir: Path, out_dir: Path) -> str:
+    """The Markdown report (and, as a side effect, the figures in ``fig_dir``)."""
+    c = Ctx(plan, res, refits, heldout)
+    rows = claims(c)
+    gains = gain_rows(c)
+    figs = figures(c, fig_dir, gains)
+    when = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    from linn_bench.leaderboard import machine_description
+
+    n_runs = sum(len(d) for d in res.by.values())
+    rel = lambda name: f"{FIG}/{name}"  # noqa: E731
+    lines = [
+        "# Reproduction of “Physics-guided and Neural Network Learning-based Sliding Mode Control”",
+        "",
+        f"- Made by: `linn-bench reproduce{' --quick' if plan.quick else ''}` ({n_runs} runs, seeds "
+        f"{', '.join(map(str, plan.seeds))}, {plan.duration:g} s episodes, {elapsed / 60:.1f} min wall)",
+        f"- Date: {when}; machine: {machine_description()}",
+        f"- Control periods: {', '.join(c.pn(p) for p in plan.periods)}; each claim is judged at its experiment's "
+        "default period (`hyperparams/control.toml`), the other period is in the tables below.",
+        "- Ours: mean ± sample std over seeds (joints separated by “/”); a diverged run is left out of the means and "
+        "counted. BFR = 100 % · max(1 − ‖x − x̂‖ / ‖x − x̄‖, 0). Headline BFRs are of the *final* (fine-tuned) "
+        "model along the recorded closed-loop episode: one step ahead from every recorded state, and 0.25 s "
+        "open-loop windows restarted from the plant's state; the true model scores ≥ 99 % on both (row 0).",
+    ]
+    if plan.quick:
+        lines += ["- **Quick mode**: one seed, 3 s episodes, 3-epoch training of the Adam-trained E2/E4 models. "
+                  "The numbers and verdicts below test the machinery, not the paper."]
+    lines += ["", "## Claims", "",
+              "| # | claim | paper | ours | verdict | why | command |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    oracle_rows = []
+    for task in ("two_joint", "three_joint"):
+        for period in plan.periods:
+            d = c.get("paper", task, "oracle", period)
+            for key in ("bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window"):
+                x = c.rp.metric(d, key)
+                if x.size:
+                    oracle_rows.append(np.nanmin(x))
+    low = min(oracle_rows) if oracle_rows else float("nan")
+    lines.append(f"| 0 | (metric check) the true model scores ≥ 99 % on every headline BFR, both arms, every period | — | "
+                 f"lowest oracle headline BFR {low:.3f} % | {R if low >= 99 else N} | a BFR the true model fails measures "
+                 f"the arm, not the model | `linn-bench run two_joint --method oracle` |")
+    for i, r in enumerate(rows, start=1):
+        cells = [str(i), r["claim"], r["paper"], r["ours"], f"**{r['verdict']}**", r["why"], f"`{r['command']}`"]
+        lines.append("| " + " | ".join(x.replace("|", "\\|").replace("\n", " ") for x in cells) + " |")
+    lines += ["", "## Every experiment at both control periods", "",
+              "The paper's controller is continuous-time; here the controller and the update law are a zero-order "
+              "hold with an explicit Euler step at `control.period` over a 1 ms MuJoCo plant.", ""]
+    lines += period_table(c)
+    lines += ["", "## three_joint: the paper regime, exact least squares, and the identifiable preset", ""]
+    lines += lstsq_table(c)
+    lines += ["", "## E1 gain study (beyond the paper)", "",
+              f"two_joint `linn`, f ∈ {{1, 5, 20}}, κ ∈ {{0.01, 0.1}}, leak ∈ {{zero, offline}}, both periods, seeds "
+              f"{', '.join(map(str, plan.seeds))}. The oracle tracks to "
+              f"{ms(c.m('paper', 'two_joint', 'oracle', 'tracking_rmse_final'))} rad.", ""]
+    lines += gain_table(c, gains)
+    lines += ["", "## Figures", ""]
+    lines += [f"- [{name}]({rel(name)})" for name in figs]
+    lines += ["", "## Notes", "",
+              "- Refit (claim 12): `linn-bench train three_joint --method linn --episodes <run dir>` fits eq. (9) on "
+              "the preset's training data plus the adaptive run's recorded `/joint_state` and `/command`; the runs "
+              "then start from it with `--set control.init_from=<folder>` (the checkpoint's SHA-256 is part of the "
+              "run's config). `warm` = the adaptive run's own final weights (`<run dir>/final_model/`).",
+              "- Held-out scores (claims 11, 12) are on the sixth closed-loop trajectory (T = 12 s), not a training period.",
+              "- Raw numbers of every run: `reproduction/summary.json`."]
+    return "\n".join(lines) + "\n"
+
+
+FIG = "reproduction"

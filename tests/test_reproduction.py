@@ -1,0 +1,167 @@
+"""Issue 9: headline BFRs score the true model, adapted-weights checkpoints and warm starts, refits on
+recorded closed-loop episodes, and the reproduce command's plan."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from linn_bench import analytic, checkpoint, config, experiment, metrics, refit, warmstart
+from linn_bench.cli import main
+from linn_bench.control import SlidingModeController
+from linn_bench.models.linn import build
+from linn_bench.recording import read_episode
+
+HEADLINE = ("bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window")
+SMALL = {"base_hidden": [8, 8, 8], "cg_hidden": [8, 8], "hidden": [8, 8]}
+
+
+def _periods() -> list[float | None]:
+    return [0.01, 0.001] if "period" in config.resolve("two_joint", "oracle")["control"] else [None]
+
+
+@pytest.mark.parametrize("task", ["two_joint", "three_joint"])
+@pytest.mark.parametrize("period", _periods())
+def test_oracle_scores_at_least_99_on_every_headline_bfr(tmp_path: Path, task: str, period) -> None:
+    sets = {"episode.record": False} | ({} if period is None else {"control.period": period})
+    result = experiment.run(task, "oracle", 0, sets, duration=3.0, results_dir=tmp_path, progress=False)
+    m = result["metrics"]
+    for key in HEADLINE:
+        assert len(m[key]) == (2 if task == "two_joint" else 3)
+        assert min(m[key]) >= 99.0, (key, m[key])
+    # the whole-episode open loop keeps its value, under a name saying what it is, off the headline
+    assert "bfr_qd_openloop_episode" in m and "bfr_qd_sim" not in m
+
+
+def test_leaderboard_shows_only_headline_bfrs() -> None:
+    from linn_bench.leaderboard import COLUMNS
+
+    shown = {c.name for c in COLUMNS if c.name.startswith("bfr")}
+    assert shown and shown <= set(HEADLINE)
+
+
+def test_headline_bfr_scores_a_wrong_model_low_and_counts_failures() -> None:
+    """A model with the wrong mass matrix scores well below the true one, on the same trajectory."""
+    from linn_bench.models.base import ControlModel
+
+    class Scaled(ControlModel):
+        n_joints = 2
+
+        def __init__(self, scale):
+            self.scale = scale
+
+        def torque(self, q, qd, a, v):
+            H = analytic.two_joint_H(q[None])[0] * self.scale
+            C = analytic.two_joint_C(q[None], qd[None])[0]
+            return H @ a + C @ v + analytic.two_joint_G(q[None])[0] + 0.02 * np.sign(qd)
+
+        def mass_matrix(self, q, qd):
+            return analytic.two_joint_H(q[None])[0] * self.scale
+
+    rng = np.random.default_rng(0)
+    T, dt = 200, 0.01
+    truth = Scaled(1.0)
+    q, qd = np.zeros((T + 1, 2)), np.zeros((T + 1, 2))
+    q[0] = [0.3, -0.2]
+    tau = rng.normal(0, 3, size=(T, 2)) + analytic.two_joint_G(np.tile(q[0], (T, 1)))
+    for k in range(T):
+        sim = metrics.simulate(truth, q[k], qd[k], tau[k:k + 1], dt, 10)
+        q[k + 1], qd[k + 1] = sim.q[0], sim.qd[0]
+    good = metrics.headline_bfr(truth, q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
+    bad = metrics.headline_bfr(Scaled(2.0), q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
+    assert min(good["bfr_qd_onestep_final"] + good["bfr_qd_window"]) > 99.9
+    assert max(bad["bfr_qd_window"]) < 90.0 and max(bad["bfr_qd_onestep_final"]) < 99.0
+    singular = metrics.headline_bfr(Scaled(0.0), q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
+    assert singular["onestep_final_failed"] == 1.0 and singular["bfr_qd_window"] == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("cfg", [{"variant": "linear"}, {"variant": "mlp", **SMALL}, {"variant": "convex", **SMALL}])
+def test_adapted_weights_round_trip(tmp_path: Path, cfg: dict) -> None:
+    torch.manual_seed(3)
+    model = build("two_joint", 2, cfg)
+    cm = model.control_model()
+    rng = np.random.default_rng(1)
+    for W in cm.weights.values():
+        W += rng.normal(0, 0.1, size=W.shape)  # what an adaptive episode does, in place
+    warmstart.save_final(model, cm, tmp_path, "two_joint", model.method)
+    loaded = checkpoint.load(tmp_path / warmstart.FINAL_MODEL_DIR, task="two_joint").control_model()
+    for part, W in cm.weights.items():
+        np.testing.assert_allclose(loaded.weights[part], W, rtol=0, atol=1e-15)
+    q, qd, a, v = np.array([0.3, -0.2]), np.array([0.1, 0.5]), np.array([1.0, -2.0]), np.array([0.2, 0.3])
+    np.testing.assert_allclose(loaded.torque(q, qd, a, v), cm.torque(q, qd, a, v), rtol=1e-13, atol=1e-13)
+    assert not np.allclose(model.control_model().torque(q, qd, a, v), cm.torque(q, qd, a, v))
+
+
+def test_init_from_is_checked(tmp_path: Path) -> None:
+    assert main(["run", "two_joint", "--method", "linn", "--results-dir", str(tmp_path),
+                 "--set", f"control.init_from={tmp_path / 'nowhere'}"]) == 2
+
+
+@pytest.mark.slow
+def test_final_weights_checkpoint_and_warm_start(session_results: Path, tmp_path: Path) -> None:
+    first = experiment.run("two_joint", "linn", 0, {}, duration=2.0, results_dir=tmp_path / "a", progress=False)
+    run_dir = tmp_path / "a" / "runs" / "two_joint" / "linn" / "seed0"
+    if "run_dir" in first:
+        run_dir = tmp_path / "a" / first["run_dir"]
+    assert first["files"]["final_model"] == "final_model"
+    saved = checkpoint.load(run_dir / "final_model", task="two_joint")
+    meta = checkpoint.read_config(run_dir / "final_model")
+
+    second = experiment.run("two_joint", "linn", 0, {"control.init_from": str(run_dir)}, duration=0.5,
+                            results_dir=tmp_path / "b", progress=False)
+    assert second["config"]["control"]["init_from_sha256"] == meta["tensors_sha256"]
+    ep = read_episode((tmp_path / "b" / (second.get("run_dir") or "runs/two_joint/linn/seed0")) / "episode.mcap")
+    js, ref, model_ch = ep.channel("/joint_state"), ep.channel("/reference"), ep.channel("/model")
+    cfg = second["config"]
+    expected = SlidingModeController(cfg["control"], saved.control_model(), 0.01).compute(
+        js["q"][0], js["qd"][0], ref["q"][0], ref["qd"][0], ref["qdd"][0]).p_hat
+    np.testing.assert_allclose(model_ch["p_hat"][0], expected, rtol=1e-12, atol=1e-12)
+    offline = experiment.run("two_joint", "linn", 0, {}, duration=0.5, results_dir=tmp_path / "c", progress=False)
+    ep_off = read_episode((tmp_path / "c" / (offline.get("run_dir") or "runs/two_joint/linn/seed0")) / "episode.mcap")
+    assert not np.allclose(ep_off.channel("/model")["p_hat"][0], model_ch["p_hat"][0])  # the warm start took effect
+
+
+@pytest.mark.slow
+def test_refit_on_a_true_plant_episode_recovers_the_model_on_its_states(tmp_path: Path, capsys) -> None:
+    """The oracle's episode obeys eq. (20); a linear fit on the augmented features (which span (20)) on
+    that episode alone must give back eq. (20)'s torques on the states the episode visited."""
+    result = experiment.run("two_joint", "oracle", 0, {}, duration=10.0, results_dir=tmp_path, progress=False)
+    run_dir = tmp_path / (result.get("run_dir") or "runs/two_joint/oracle/seed0")
+    out = tmp_path / "refit"
+    assert main(["train", "two_joint", "--method", "linn-aug", "--results-dir", str(tmp_path), "--episodes",
+                 str(run_dir), "--episodes-only", "--out", str(out)]) == 0
+    assert "init_from" in capsys.readouterr().out
+    model = checkpoint.load(out, task="two_joint")
+    data = refit.episodes_dataset([run_dir], "two_joint")
+    assert data.n_samples == 999
+    t = {k: torch.as_tensor(getattr(data, k)) for k in ("q", "qd", "qdd")}
+    with torch.no_grad():
+        tau_hat = model.inverse_dynamics(t["q"], t["qd"], t["qdd"]).numpy()
+    H = analytic.two_joint_H(data.q)
+    C = analytic.two_joint_C(data.q, data.qd)
+    tau_true = (np.einsum("bij,bj->bi", H, data.qdd) + np.einsum("bij,bj->bi", C, data.qd)
+                + analytic.two_joint_G(data.q) + 0.02 * np.sign(data.qd))
+    rel = np.sqrt(np.mean((tau_hat - tau_true) ** 2, axis=0)) / np.sqrt(np.mean(tau_true ** 2, axis=0))
+    assert np.all(rel < 0.01), rel
+    train_json = json.loads((out / "train.json").read_text())
+    assert train_json["n_recorded"] == 999 and train_json["training"]["n_train"] == 999
+
+
+def test_reproduce_plan_covers_every_claim() -> None:
+    from linn_bench import reproduce
+
+    plan = reproduce.make_plan(quick=False)
+    assert plan.seeds == (0, 1, 2) and plan.duration == 20.0
+    have = {(j.task, j.method) for j in plan.jobs}
+    for need in [("two_joint", m) for m in ("linn", "linn-offline", "linn-mlp", "linn-aug", "linn-convex", "oracle",
+                                            "lnn", "delan")] + [("three_joint", m) for m in ("linn", "linn-offline")]:
+        assert need in have
+    Vs = {dict(j.overrides).get("model.V", 4) for j in plan.jobs if j.method == "linn-convex"}
+    assert Vs == {1, 2, 4, 8}
+    # every (variant, task, method, seed) is one run
+    keys = [(j.variant, j.task, j.method, j.seed) for j in plan.jobs]
+    assert len(keys) == len(set(keys))

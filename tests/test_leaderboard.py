@@ -19,7 +19,7 @@ def _result(task: str, method: str, seed: int, status: str = "ok", rmse: list | 
         "task": task, "method": method, "seed": seed, "status": status,
         "diverged_at_s": 3.2 if status == "diverged" else None, "config": {},
         "metrics": {"tracking_rmse": rmse, "tracking_rmse_final": rmse, "eps_max": [40.0, 5.0],
-                    "bfr_qd_sim": bfr, "bfr_q_sim": bfr},
+                    "bfr_qd_onestep_final": bfr, "bfr_q_onestep_final": bfr},
         "timing": {"train_s": train_s, "episode_wall_s": 2.0, "control_step_us_median": us,
                    "control_step_us_p99": 2 * us},
         "files": {},
@@ -64,7 +64,7 @@ def test_mean_std_exclude_diverged(results: Path) -> None:
     assert float(linn["tracking_rmse_final_j1_std"]) == pytest.approx(_sample_std(j1))
     assert float(linn["tracking_rmse_final_j2_mean"]) == pytest.approx(0.006)
     assert float(linn["tracking_rmse_final_j2_std"]) == pytest.approx(0.002)
-    assert float(linn["bfr_qd_sim_j2_mean"]) == pytest.approx(70.0)
+    assert float(linn["bfr_qd_onestep_final_j2_mean"]) == pytest.approx(70.0)
     assert float(linn["control_step_us_median_mean"]) == pytest.approx(18.0)  # the 1e6 µs diverged run is out
     assert float(linn["control_step_us_median_std"]) == pytest.approx(_sample_std([10.0, 14.0, 30.0]))
 
@@ -73,10 +73,10 @@ def test_nulls_and_single_seeds(results: Path) -> None:
     md, table = write_leaderboard(results, "linn-bench leaderboard")
     rows = _rows(table)
     pd = rows[("two_joint", "pd")]
-    assert pd["bfr_qd_sim_j1_mean"] == "" and pd["train_s_mean"] == "" and pd["train_s_n"] == "0"
+    assert pd["bfr_qd_onestep_final_j1_mean"] == "" and pd["train_s_mean"] == "" and pd["train_s_n"] == "0"
     assert pd["tracking_rmse_final_j1_std"] == ""  # one seed: no sample std
     three = rows[("three_joint", "linn")]
-    assert float(three["bfr_qd_sim_j3_mean"]) == pytest.approx(89.4)
+    assert float(three["bfr_qd_onestep_final_j3_mean"]) == pytest.approx(89.4)
     assert rows[("two_joint", "pd")]["tracking_rmse_final_j3_mean"] == ""
 
     text = md.read_text()

@@ -13,7 +13,7 @@ from linn_bench.methods import METHODS
 from linn_bench.recording import read_episode
 
 PER_JOINT = ("tracking_rmse", "tracking_rmse_final", "max_abs_error", "tau_rms", "chattering", "eps_max")
-BFRS = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim")
+BFRS = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window")
 
 
 @pytest.mark.slow

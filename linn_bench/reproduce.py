@@ -114,7 +114,8 @@ class Plan:
 
 
 #: E1 gain study grid (f, kappa, leak); crossed with the control periods and seeds.
-GAIN_GRID = [(f, k, leak) for f in (1.0, 5.0, 20.0) for k in (0.01, 0.1) for leak in ("zero", "offline")]
+GAIN_GRID = [(f, k, "zero") for f in (1.0, 5.0, 20.0) for k in (0.1, 0.01)] + [(1.0, 0.1, "offline"),
+                                                                               (20.0, 0.01, "offline")]
 V_VALUES = (1, 2, 4, 8)
 TWO_JOINT_METHODS = ("linn", "linn-offline", "linn-mlp", "linn-aug", "linn-convex", "oracle")
 THREE_JOINT_METHODS = ("linn", "linn-offline", "oracle")
@@ -419,11 +420,18 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
         for t in collected:
             if not t["ok"]:
                 print(f"data collection failed: {t['error']}", file=sys.stderr)
-        trained = _map(pool, _train_job, _train_keys(plan.jobs, root), "train")
+        slow_first = {"linn-convex": 0, "lnn": 1, "linn-mlp": 2, "delan": 3}
+        keys = sorted(_train_keys(plan.jobs, root), key=lambda k: slow_first.get(k[1], 9))
+        trained = _map(pool, _train_job, keys, "train")
         failed = [t for t in trained if not t["ok"]]
         for t in failed:
             print(f"training failed: {t['error']}", file=sys.stderr)
-        raw = _map(pool, _run_job, [(job, str(root)) for job in plan.jobs], "runs")
+        order = sorted(range(len(plan.jobs)), key=lambda i: (dict(plan.jobs[i].overrides).get("control.period", 0.01),
+                                                             plan.jobs[i].task != "three_joint"))
+        ran = _map(pool, _run_job, [(plan.jobs[i], str(root)) for i in order], "runs")
+        raw = [None] * len(plan.jobs)
+        for i, result in zip(order, ran):
+            raw[i] = result
         res = Results()
         for job, result in zip(plan.jobs, raw):
             res.add(job, result)

@@ -45,6 +45,17 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _minutes(text: str) -> float:
+    """A positive number of minutes (``reproduce --budget-min``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"takes a positive number of minutes, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command."""
     from linn_bench.methods import METHODS, dynamics_methods
@@ -74,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="run the paper's experiments and write results/REPRODUCTION.md")
     p.add_argument("--quick", action="store_true", help="1 seed, short episodes (for tests)")
     p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
+    p.add_argument("--budget-min", type=_minutes, default=None,
+                   help="start no new run after this many minutes; report what finished")
     p.add_argument("--out-dir", type=Path, default=None,
                    help="where REPRODUCTION.md and reproduction/ go (default: the results dir)")
     common(p, seed=False)
@@ -206,9 +219,15 @@ def _cmd_identify(args: argparse.Namespace) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> None:
     from linn_bench import reproduce
 
+    experiment_dir = args.results_dir if args.out_dir is None else args.out_dir
+    from linn_bench import experiment
+
+    experiment.check_writable_dir(args.results_dir)
+    experiment.check_writable_dir(experiment_dir, "--out-dir")
     if args.workers < 1:
         raise UsageError(f"--workers takes a whole number >= 1, got {args.workers}")
-    path = reproduce.reproduce(args.results_dir, quick=args.quick, workers=args.workers, out_dir=args.out_dir)
+    path = reproduce.reproduce(args.results_dir, quick=args.quick, workers=args.workers, out_dir=args.out_dir,
+                               budget_min=args.budget_min)
     print(f"wrote {path}")
 
 

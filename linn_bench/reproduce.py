@@ -257,20 +257,59 @@ def _train_job(args: tuple[str, str, int, dict, str]) -> dict:
 
 
 def _run_job(args: tuple[Job, str]) -> dict:
-    """Stage 2/3: one tracking run; returns its result (or the error that stopped it)."""
+    """Stage 2/3: one tracking run; returns its result (or the error that stopped it).
+
+    A run whose run directory already holds a ``result.json`` (same configuration, same seed: an
+    earlier, interrupted reproduction) is read back instead of run again.
+    """
     job, root = args
-    from linn_bench import experiment
+    from linn_bench import config, experiment, paths, warmstart
 
     folder = job_folder(Path(root), job.variant, job.sets)
     try:
-        result = experiment.run(job.task, job.method, job.seed, job.sets, job.duration, folder, progress=False)
-        run_dir = result.get("run_dir")
-        result["_run_dir"] = str(folder / run_dir) if run_dir else str(experiment.run_dir(folder, job.task, job.method,
-                                                                                            job.seed))
+        cfg = config.resolve(job.task, job.method, {**job.sets, "episode.duration": job.duration})
+        warmstart.resolve_init(cfg)
+        done = paths.run_dir(folder, job.task, job.method, job.seed, cfg) / "result.json"
+        if done.is_file():
+            try:
+                result = json.loads(done.read_text())
+                result["_reused"] = True
+            except (OSError, ValueError):
+                result = None
+        else:
+            result = None
+        if result is None:
+            result = experiment.run(job.task, job.method, job.seed, job.sets, job.duration, folder, progress=False)
+        result["_run_dir"] = str(folder / result["run_dir"])
         result["_folder"] = str(folder)
         return result
     except Exception as err:
         return {"status": "error", "error": f"{type(err).__name__}: {err}", "trace": traceback.format_exc(limit=4)}
+
+
+def _tier(plan: Plan, job: Job) -> int:
+    """Run order: 0 the paper's runs at their default period, 1 the V sweep and costs, 2 the other
+    period and the beyond-the-paper presets, 3 the gain study."""
+    if job.variant.startswith("gain-"):
+        return 3
+    if job.variant.startswith("V") or job.variant == "cost":
+        return 1
+    if job.variant.startswith("paper-"):
+        period = dict(job.overrides).get("control.period")
+        return 0 if period == default_period_of(job.task, job.method, plan.periods) else 2
+    return 2
+
+
+def _longest_first(jobs: list[Job]) -> list[Job]:
+    return sorted(jobs, key=lambda j: (dict(j.overrides).get("control.period", 0.01), j.task != "three_joint"))
+
+
+def _run_into(res: "Results", pool, jobs: list[Job], root: Path, label: str, deadline: float | None) -> None:
+    ordered = _longest_first(jobs)
+    for job, result in zip(ordered, _map(pool, _run_job, [(j, str(root)) for j in ordered], label, deadline)):
+        if result is not None:
+            res.add(job, result)
+    res.planned += len(jobs)
 
 
 def _pool(workers: int):
@@ -280,19 +319,41 @@ def _pool(workers: int):
                                                   initializer=_worker_init)
 
 
-def _map(pool, fn, items: list, label: str) -> list:
-    """``fn`` over ``items`` (in the pool when there is one), in order, with a progress line."""
+def _map(pool, fn, items: list, label: str, deadline: float | None = None) -> list:
+    """``fn`` over ``items`` (in the pool when there is one), in order, with a progress line.
+
+    Past ``deadline`` (a ``time.monotonic()`` value) no new item is started; the items that did not
+    run are None.
+    """
     out: list = [None] * len(items)
     t0 = time.perf_counter()
+
+    def show(done: int) -> None:
+        print(f"\r{label}: {done}/{len(items)} ({time.perf_counter() - t0:.0f} s)", end="", file=sys.stderr)
+
     if pool is None:
         for i, item in enumerate(items):
+            if deadline is not None and time.monotonic() > deadline:
+                break
             out[i] = fn(item)
-            print(f"\r{label}: {i + 1}/{len(items)} ({time.perf_counter() - t0:.0f} s)", end="", file=sys.stderr)
+            show(i + 1)
     else:
         futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
-        for done, fut in enumerate(concurrent.futures.as_completed(futures), start=1):
-            out[futures[fut]] = fut.result()
-            print(f"\r{label}: {done}/{len(items)} ({time.perf_counter() - t0:.0f} s)", end="", file=sys.stderr)
+        pending, done = set(futures), 0
+        while pending:
+            timeout = None if deadline is None else max(0.0, deadline - time.monotonic())
+            finished, pending = concurrent.futures.wait(pending, timeout=timeout,
+                                                        return_when=concurrent.futures.FIRST_COMPLETED)
+            for fut in finished:
+                if not fut.cancelled():
+                    out[futures[fut]] = fut.result()
+                    done += 1
+            show(done)
+            if deadline is not None and time.monotonic() > deadline and pending:
+                for fut in pending:
+                    fut.cancel()
+                deadline = None  # wait for the ones already running
+                pending = {f for f in pending if not f.cancelled()}
     print(file=sys.stderr)
     return out
 
@@ -327,6 +388,7 @@ class Results:
     def __init__(self) -> None:
         self.by: dict[tuple[str, str, str], dict[int, dict]] = {}
         self.jobs: dict[tuple[str, str, str], Job] = {}
+        self.planned = 0
 
     def add(self, job: Job, result: dict) -> None:
         self.by.setdefault((job.variant, job.task, job.method), {})[job.seed] = result
@@ -396,7 +458,7 @@ def diverged_text(results: dict[int, dict]) -> str:
 
 
 def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers: int = 2,
-              out_dir: Path | None = None) -> Path:
+              out_dir: Path | None = None, budget_min: float | None = None) -> Path:
     """Run every experiment and write ``REPRODUCTION.md`` and ``reproduction/``.
 
     Args:
@@ -404,11 +466,14 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
         quick: 1 seed, 3 s episodes, 3-epoch training of the Adam-trained models (tests).
         workers: process pool size.
         out_dir: where the report and figures go (default ``results_dir``).
+        budget_min: after this many minutes no new run is started; the report is written from the
+            runs that finished (it says how many), and a rerun picks up the rest from their run dirs.
 
     Returns:
         The report's path.
     """
     t_start = time.perf_counter()
+    deadline = None if budget_min is None else time.monotonic() + 60.0 * budget_min
     results_dir = Path(results_dir)
     out_dir = Path(out_dir) if out_dir is not None else results_dir
     root = results_dir / WORK_DIR
@@ -416,34 +481,26 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
     plan = make_plan(quick)
     pool = _pool(workers)
     try:
-        collected = _map(pool, _collect_job, _dataset_keys(plan.jobs, root), "datasets")
+        collected = _map(pool, _collect_job, _dataset_keys(plan.jobs, root), "datasets", deadline)
         for t in collected:
-            if not t["ok"]:
+            if t is not None and not t["ok"]:
                 print(f"data collection failed: {t['error']}", file=sys.stderr)
         slow_first = {"linn-convex": 0, "lnn": 1, "linn-mlp": 2, "delan": 3}
         keys = sorted(_train_keys(plan.jobs, root), key=lambda k: slow_first.get(k[1], 9))
-        trained = _map(pool, _train_job, keys, "train")
+        trained = [t for t in _map(pool, _train_job, keys, "train", deadline) if t is not None]
         failed = [t for t in trained if not t["ok"]]
         for t in failed:
             print(f"training failed: {t['error']}", file=sys.stderr)
-        order = sorted(range(len(plan.jobs)), key=lambda i: (dict(plan.jobs[i].overrides).get("control.period", 0.01),
-                                                             plan.jobs[i].task != "three_joint"))
-        ran = _map(pool, _run_job, [(plan.jobs[i], str(root)) for i in order], "runs")
-        raw = [None] * len(plan.jobs)
-        for i, result in zip(order, ran):
-            raw[i] = result
+        early = [j for j in plan.jobs if _tier(plan, j) < 2]
+        late = [j for j in plan.jobs if _tier(plan, j) >= 2]
         res = Results()
-        for job, result in zip(plan.jobs, raw):
-            res.add(job, result)
+        _run_into(res, pool, early, root, "runs (paper settings)", deadline)
         stage3 = _closed_loop_jobs(plan, res, root)
+        refits = []
         if stage3:
-            refits = _map(pool, _refit_job, [spec for spec, _ in stage3 if spec is not None], "refit")
-            jobs3 = _warm_jobs(plan, res, stage3, refits)
-            raw3 = _map(pool, _run_job, [(job, str(root)) for job in jobs3], "warm-start runs")
-            for job, result in zip(jobs3, raw3):
-                res.add(job, result)
-        else:
-            refits = []
+            refits = [r for r in _map(pool, _refit_job, [spec for spec, _ in stage3], "refit", deadline) if r is not None]
+            _run_into(res, pool, _warm_jobs(plan, res, stage3, refits), root, "warm-start runs", deadline)
+        _run_into(res, pool, late, root, "runs (other period, presets, gain study)", deadline)
     finally:
         if pool is not None:
             pool.shutdown()

@@ -26,11 +26,14 @@ def _rp():
 
 
 def _train_json(result: dict, task: str, model_method: str) -> dict | None:
-    """The train.json of the model a run used (from its folder's model cache)."""
+    """The train.json of the model a run used (its ``model_cache`` folder, else a search of its folder's cache)."""
     folder = result.get("_folder")
     if not folder:
         return None
-    for path in (Path(folder) / "models" / task / model_method).glob(f"**/seed{result.get('seed', 0)}/train.json"):
+    cache = (result.get("model_cache") or {}).get("dir")
+    candidates = [Path(folder) / cache / "train.json"] if cache else []
+    candidates += sorted((Path(folder) / "models" / task / model_method).glob(f"**/seed{result.get('seed', 0)}/train.json"))
+    for path in candidates:
         try:
             return json.loads(path.read_text())
         except (OSError, ValueError):
@@ -577,6 +580,9 @@ def render_report(plan, res, refits, heldout, trained, elapsed, fig_dir: Path, o
         f"- Made by: `linn-bench reproduce{' --quick' if plan.quick else ''}` ({n_runs} runs, seeds "
         f"{', '.join(map(str, plan.seeds))}, {plan.duration:g} s episodes, {elapsed / 60:.1f} min wall)",
         f"- Date: {when}; machine: {machine_description()}",
+        f"- Runs finished: {n_runs} of {res.planned} planned"
+        + ("" if n_runs >= res.planned else " — the time budget ran out; a claim without its runs says so "
+           "(rerun the same command to finish: finished runs are read back from their run directories)"),
         f"- Control periods: {', '.join(c.pn(p) for p in plan.periods)}; each claim is judged at its experiment's "
         "default period (`hyperparams/control.toml`), the other period is in the tables below.",
         "- Ours: mean ± sample std over seeds (joints separated by “/”); a diverged run is left out of the means and "

@@ -13,9 +13,12 @@ from linn_bench.runner import run_tracking
 PERIODS = (0.001, 0.01)
 
 
-def test_default_period_is_the_papers_10_ms():
-    for task in ("two_joint", "three_joint"):
-        assert config.resolve(task, "linn")["control"]["period"] == 0.01
+def test_default_periods_follow_the_reproduction():
+    """10 ms (the paper's sampling time) for E1; 1 ms where the evidence needs it (issue 9): E2 and three_joint."""
+    assert config.resolve("two_joint", "linn")["control"]["period"] == 0.01
+    assert config.resolve("two_joint", "linn-mlp")["control"]["period"] == 0.001
+    for method in ("linn", "linn-offline", "oracle"):
+        assert config.resolve("three_joint", method)["control"]["period"] == 0.001
 
 
 @pytest.mark.parametrize("bad", [0.0015, 0.0, -0.01, 1e-4, "fast", float("inf"), True])

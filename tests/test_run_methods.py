@@ -38,7 +38,8 @@ def test_every_method_runs_and_writes_its_files(task, method, session_results):
     assert on_disk["timing"]["control_step_us_median"] > 0
     episode = read_episode(out / "episode.mcap")
     steps = len(episode.channels["/joint_state"]["t"])
-    assert steps == (100 if result["status"] == "ok" else steps)
+    expected = int(round(1.0 / on_disk["config"]["control"]["period"]))
+    assert steps == (expected if result["status"] == "ok" else steps)
     for topic in ("/joint_state", "/reference", "/command", "/sliding", "/model"):
         assert len(episode.channels[topic]["t"]) == steps
     # The recorded command is what the controller computed: tau = p_hat + K_v s - v, v = -eps_N sat(s).

@@ -87,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="process pool size (default 2)")
     p.add_argument("--budget-min", type=_minutes, default=None,
                    help="start no new run after this many minutes; report what finished")
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing: write the report from the runs an earlier reproduce finished")
     p.add_argument("--out-dir", type=Path, default=None,
                    help="where REPRODUCTION.md and reproduction/ go (default: the results dir)")
     common(p, seed=False)
@@ -227,7 +229,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
     if args.workers < 1:
         raise UsageError(f"--workers takes a whole number >= 1, got {args.workers}")
     path = reproduce.reproduce(args.results_dir, quick=args.quick, workers=args.workers, out_dir=args.out_dir,
-                               budget_min=args.budget_min)
+                               budget_min=args.budget_min, report_only=args.report_only)
     print(f"wrote {path}")
 
 

@@ -5,9 +5,11 @@ control period when ``control.period`` is a setting), then writes ``REPRODUCTION
 claim: the paper's statement and number, ours as mean ± std over seeds, a verdict with one line of
 why, and the command that measures it) and paper-style figures into ``reproduction/``.
 
-Stages: (1) every distinct model is trained once, in a process pool; (2) the tracking runs, in the
-pool; (3) what depends on earlier runs (offline refit on the recorded closed-loop episodes, warm
-starts from final weights); (4) held-out scores, tables and figures in this process.
+Stages, in a process pool: (0) every dataset is collected once; (1) the runs of the claims at their
+default control period (each model is trained once, by the first run that needs it, under the
+model cache's lock); (2) what depends on them (offline refit on the recorded closed-loop episodes,
+warm starts from final weights); (3) the other control period, the beyond-the-paper presets and the
+E1 gain study; then held-out scores, tables and figures in this process.
 
 Each run variant writes into its own folder under ``<results>/reproduction-work/<variant>/`` whose
 ``models/`` and ``datasets/`` are links to one shared cache, so runs that differ only in their
@@ -256,13 +258,14 @@ def _train_job(args: tuple[str, str, int, dict, str]) -> dict:
         return {"ok": False, "error": f"{type(err).__name__}: {err}", "trace": traceback.format_exc(limit=3)}
 
 
-def _run_job(args: tuple[Job, str]) -> dict:
+def _run_job(args: tuple) -> dict | None:
     """Stage 2/3: one tracking run; returns its result (or the error that stopped it).
 
     A run whose run directory already holds a ``result.json`` (same configuration, same seed: an
     earlier, interrupted reproduction) is read back instead of run again.
     """
-    job, root = args
+    job, root = args[:2]
+    reuse_only = len(args) > 2 and args[2]
     from linn_bench import config, experiment, paths, warmstart
 
     folder = job_folder(Path(root), job.variant, job.sets)
@@ -278,6 +281,8 @@ def _run_job(args: tuple[Job, str]) -> dict:
                 result = None
         else:
             result = None
+        if result is None and reuse_only:
+            return None
         if result is None:
             result = experiment.run(job.task, job.method, job.seed, job.sets, job.duration, folder, progress=False)
         result["_run_dir"] = str(folder / result["run_dir"])
@@ -304,9 +309,11 @@ def _longest_first(jobs: list[Job]) -> list[Job]:
     return sorted(jobs, key=lambda j: (dict(j.overrides).get("control.period", 0.01), j.task != "three_joint"))
 
 
-def _run_into(res: "Results", pool, jobs: list[Job], root: Path, label: str, deadline: float | None) -> None:
+def _run_into(res: "Results", pool, jobs: list[Job], root: Path, label: str, deadline: float | None,
+              reuse_only: bool = False) -> None:
     ordered = _longest_first(jobs)
-    for job, result in zip(ordered, _map(pool, _run_job, [(j, str(root)) for j in ordered], label, deadline)):
+    items = [(j, str(root), reuse_only) for j in ordered]
+    for job, result in zip(ordered, _map(pool, _run_job, items, label, deadline)):
         if result is not None:
             res.add(job, result)
     res.planned += len(jobs)
@@ -458,7 +465,7 @@ def diverged_text(results: dict[int, dict]) -> str:
 
 
 def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers: int = 2,
-              out_dir: Path | None = None, budget_min: float | None = None) -> Path:
+              out_dir: Path | None = None, budget_min: float | None = None, report_only: bool = False) -> Path:
     """Run every experiment and write ``REPRODUCTION.md`` and ``reproduction/``.
 
     Args:
@@ -468,6 +475,7 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
         out_dir: where the report and figures go (default ``results_dir``).
         budget_min: after this many minutes no new run is started; the report is written from the
             runs that finished (it says how many), and a rerun picks up the rest from their run dirs.
+        report_only: run nothing; write the report from the runs an earlier reproduction finished.
 
     Returns:
         The report's path.
@@ -479,28 +487,29 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
     root = results_dir / WORK_DIR
     root.mkdir(parents=True, exist_ok=True)
     plan = make_plan(quick)
-    pool = _pool(workers)
+    pool = None if report_only else _pool(workers)
     try:
-        collected = _map(pool, _collect_job, _dataset_keys(plan.jobs, root), "datasets", deadline)
+        if report_only:
+            collected = []
+        else:
+            collected = _map(pool, _collect_job, _dataset_keys(plan.jobs, root), "datasets", deadline)
         for t in collected:
             if t is not None and not t["ok"]:
                 print(f"data collection failed: {t['error']}", file=sys.stderr)
-        slow_first = {"linn-convex": 0, "lnn": 1, "linn-mlp": 2, "delan": 3}
-        keys = sorted(_train_keys(plan.jobs, root), key=lambda k: slow_first.get(k[1], 9))
-        trained = [t for t in _map(pool, _train_job, keys, "train", deadline) if t is not None]
-        failed = [t for t in trained if not t["ok"]]
-        for t in failed:
-            print(f"training failed: {t['error']}", file=sys.stderr)
+        # Models are trained by the first run that needs them (under the cache's lock), so that the
+        # runs of the claims, which come first, do not wait for the models of the later studies.
+        trained: list[dict] = []
         early = [j for j in plan.jobs if _tier(plan, j) < 2]
         late = [j for j in plan.jobs if _tier(plan, j) >= 2]
         res = Results()
-        _run_into(res, pool, early, root, "runs (paper settings)", deadline)
+        _run_into(res, pool, early, root, "runs (paper settings)", deadline, report_only)
         stage3 = _closed_loop_jobs(plan, res, root)
         refits = []
         if stage3:
-            refits = [r for r in _map(pool, _refit_job, [spec for spec, _ in stage3], "refit", deadline) if r is not None]
-            _run_into(res, pool, _warm_jobs(plan, res, stage3, refits), root, "warm-start runs", deadline)
-        _run_into(res, pool, late, root, "runs (other period, presets, gain study)", deadline)
+            specs = [{**spec, "reuse_only": report_only} for spec, _ in stage3]
+            refits = [r for r in _map(pool, _refit_job, specs, "refit", deadline) if r is not None]
+            _run_into(res, pool, _warm_jobs(plan, res, stage3, refits), root, "warm-start runs", deadline, report_only)
+        _run_into(res, pool, late, root, "runs (other period, presets, gain study)", deadline, report_only)
     finally:
         if pool is not None:
             pool.shutdown()
@@ -547,9 +556,17 @@ def _closed_loop_jobs(plan: Plan, res: Results, root: Path) -> list[tuple[dict |
     return out
 
 
-def _refit_job(spec: dict) -> dict:
+def _refit_job(spec: dict) -> dict | None:
     from linn_bench import config, refit
 
+    done = Path(spec["out"]) / "train.json"
+    if done.is_file():  # an earlier reproduction's refit
+        try:
+            return {"ok": True, "seed": spec["seed"], "folder": spec["out"], "train_json": json.loads(done.read_text())}
+        except (OSError, ValueError):
+            pass
+    if spec.get("reuse_only"):
+        return None
     try:
         cfg = config.resolve(spec["task"], spec["method"], spec["sets"])
         _, train_json, folder = refit.refit(spec["task"], spec["method"], spec["seed"], cfg,
@@ -563,9 +580,11 @@ def _refit_job(spec: dict) -> dict:
 def _warm_jobs(plan: Plan, res: Results, stage3: list, refits: list[dict]) -> list[Job]:
     """Runs from the refit model (offline and adaptive) and from the adaptive run's final weights."""
     jobs = []
-    for (spec, base), refit_out in zip(stage3, refits):
+    by_seed = {r["seed"]: r for r in refits}
+    for spec, base in stage3:
         ps = tuple(base.overrides)
         seed = base.seed
+        refit_out = by_seed.get(seed, {})
         if refit_out.get("ok"):
             for method in ("linn-offline", "linn"):
                 jobs.append(Job(f"refit-{_pname(_main_period(plan, 'three_joint', 'linn'))}", "three_joint", method,

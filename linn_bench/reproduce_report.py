@@ -113,7 +113,10 @@ def ms(x, fmt=".3g"):
 def claims(c: Ctx) -> list[dict[str, str]]:
     rows = []
 
-    def row(claim, paper, ours, verdict, why, command):
+    def row(claim, paper, ours, verdict, why, command, need=()):
+        missing = [f"{t} {m}" for (pre, t, m) in need if not c.get(pre, t, m)]
+        if missing:
+            verdict, why = T, f"its runs ({', '.join(missing)}) did not finish within the time budget"
         rows.append({"claim": claim, "paper": paper, "ours": ours, "verdict": verdict, "why": why, "command": command})
 
     tj, th = "two_joint", "three_joint"
@@ -126,7 +129,7 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         f"final-half RMSE {ms(rmse)} rad at {c.pn(p)} ({c.div('paper', tj, 'linn')}); initial error 0.09 rad",
         v, "threshold: < 1e-3 rad (1 % of the 0.1 rad reference) reproduced, < 1e-2 partly; the error shrinks "
         "but settles at a bias the 12 adapted E1 features cannot remove" if v != R else "below 1 % of the reference",
-        c.cmd("paper", tj, "linn"))
+        c.cmd("paper", tj, "linn"), need=[("paper", tj, "linn")])
     # C2: E1 one-step prediction error -> 0
     b1 = c.m("paper", tj, "linn", "bfr_qd_onestep_final")
     bo = c.m("paper", tj, "linn", "bfr_qd_onestep")
@@ -134,7 +137,7 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     v = R if low >= 95 else P if low >= 80 else N
     row("E1: one-step predictions of the fine-tuned LINN converge to the plant (Fig. 4(a))", "Fig. 4(a): error → 0",
         f"BFR q̇ one step, final model {ms(b1)} %; online (weights of each moment) {ms(bo)} %",
-        v, "threshold: ≥ 95 % on every joint reproduced, ≥ 80 % partly (the true model scores ≥ 99 %)", c.cmd("paper", tj, "linn"))
+        v, "threshold: ≥ 95 % on every joint reproduced, ≥ 80 % partly (the true model scores ≥ 99 %)", c.cmd("paper", tj, "linn"), need=[("paper", tj, "linn")])
     # C3: eps_max and training MSE
     eps = c.m("paper", tj, "linn-offline", "eps_max", ok_only=False)
     mse = _tj_metric(c.get("paper", tj, "linn-offline"), tj, "linn", "metrics", "train_tau_mse")
@@ -146,7 +149,7 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         f"ε_max {ms(eps)} N m (offline model in the loop); training MSE {ms(mse)}",
         v, f"within a factor 2 of both numbers counts as reproduced; ours are {ms(ratio.reshape(1, -1), '.2g')} × and "
         f"{mse_ratio:.2g} × the paper's: our PRBS data restart the arm (DESIGN §3), so both depend on data the paper "
-        "does not specify", c.cmd("paper", tj, "linn-offline"))
+        "does not specify", c.cmd("paper", tj, "linn-offline"), need=[("paper", tj, "linn-offline")])
     # C4: online fine-tuning beats the same model without it
     parts, better = [], []
     for task in (tj, th):
@@ -165,7 +168,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     v = R if n_t == 2 and n_b == 2 else P if n_t + n_b >= 2 else N
     row("Online fine-tuning (linn) beats the same offline model in the same SMC (linn-offline)", "Sec. 4 (qualitative)",
         "; ".join(parts), v, f"fine-tuned better on tracking on {n_t}/2 arms and on identification on {n_b}/2 arms",
-        c.cmd("paper", tj, "linn") + " ; … --method linn-offline")
+        c.cmd("paper", tj, "linn") + " ; … --method linn-offline",
+        need=[("paper", t, m) for t in (tj, th) for m in ("linn", "linn-offline")])
     # C5: the learned ODE of E1 cannot be solved at some states
     fails = []
     for seed, r in sorted(c.get("paper", tj, "linn-offline").items()):
@@ -178,7 +182,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
                        for i, (a, b, d) in enumerate(fails))
     row("E1: the learned ODE (10) cannot be solved at some states and inputs", "Sec. 4.1 (qualitative)",
         detail or "—", v, f"the offline E1 model's forward simulation fails (singular Ĥ or blow-up) for {n_fail}/{len(fails)} "
-        "seeds, where the true model's does not", "linn-bench train two_joint --method linn --seed 0")
+        "seeds, where the true model's does not", "linn-bench train two_joint --method linn --seed 0",
+        need=[("paper", tj, "linn-offline")])
     # C6: E2 similar to E3
     parts, verdicts = [], []
     for period in c.plan.periods:
@@ -195,7 +200,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     v = verdicts[list(c.plan.periods).index(dp)] if dp in c.plan.periods else verdicts[0]
     row("E2 (4×64 tanh LINN) reaches an accuracy similar to E3 (augmented features)", "Fig. 4(b) ≈ 4(c)",
         "; ".join(parts), v, "similar: E2 does not diverge, RMSE within 3× of E3's and windowed BFR within 5 points; "
-        f"verdict at E2's default period ({c.pn(dp)})", c.cmd("paper", tj, "linn-mlp", dp))
+        f"verdict at E2's default period ({c.pn(dp)})", c.cmd("paper", tj, "linn-mlp", dp),
+        need=[("paper", tj, "linn-mlp"), ("paper", tj, "linn-aug")])
     # C7: E3 BFR below 100 %
     b3 = c.m("paper", tj, "linn-aug", "bfr_qd_window")
     bor = c.m("paper", tj, "oracle", "bfr_qd_window")
@@ -206,7 +212,7 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         "Fig. 4(c) < 100 %", f"E3 BFR q̇ windows {ms(b3)} %, oracle {ms(bor)} %; offline H relative error {ms(h_err)}",
         v, "reproduced only if E3 is more than 1 point below the true model: exact least squares on our data "
         "recovers eq. (20) almost exactly, so the gap is " + (f"{gap:.2g} points" if np.isfinite(gap) else "unknown"),
-        c.cmd("paper", tj, "linn-aug"))
+        c.cmd("paper", tj, "linn-aug"), need=[("paper", tj, "linn-aug"), ("paper", tj, "oracle")])
     # C8: E4 comparable to E2 while adapting fewer weights
     n_e2, n_e4 = _adapted_weights(tj, "linn-mlp"), _adapted_weights(tj, "linn-convex")
     e4 = c.m("paper", tj, "linn-convex", "tracking_rmse_final")
@@ -219,7 +225,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     row("E4 (convex H, V = 4, law (19)) is comparable to E2 while fine-tuning fewer weights", "Fig. 4(d) ≈ 4(b)",
         f"adapted weights E4 {n_e4} vs E2 {n_e2}; E4 RMSE {ms(e4)} rad, BFR {ms(b4)} % ({c.div('paper', tj, 'linn-convex')}); "
         f"E2 RMSE {ms(e2)}, BFR {ms(b2)} % ({c.div('paper', tj, 'linn-mlp', dp)})",
-        v, "comparable: both track and E4's windowed BFR is within 10 points of E2's", c.cmd("paper", tj, "linn-convex"))
+        v, "comparable: both track and E4's windowed BFR is within 10 points of E2's", c.cmd("paper", tj, "linn-convex"),
+        need=[("paper", tj, "linn-convex"), ("paper", tj, "linn-mlp")])
     # C9: larger V improves E4
     pV = c.period(tj, "linn-convex")
     byV = {}
@@ -253,7 +260,7 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     row("three_joint: acceptable control despite the poor offline model (insufficient closed-loop data)",
         "MSE 66.83; Fig. 5", f"paper preset (5 undithered closed-loop periods, Adam on (9)): training MSE {ms(mse3)}; "
         f"linn at {c.pn(p3)} final RMSE {ms(r3)} rad ({c.div('paper', th, 'linn')}); " + "; ".join(others),
-        v, "acceptable: no seed diverges in 20 s and final RMSE < 0.05 rad on every joint", c.cmd("paper", th, "linn"))
+        v, "acceptable: no seed diverges in 20 s and final RMSE < 0.05 rad on every joint", c.cmd("paper", th, "linn"), need=[("paper", th, "linn")])
     # C11: three_joint identification improves with fine-tuning
     vname = c.v("paper", th, "linn")
     ho_a, ho_o = c.ho(vname, "linn", "bfr_qd_window_heldout"), c.ho(vname, "linn-offline", "bfr_qd_window_heldout")
@@ -267,7 +274,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         "BFR_q̇ = [91.40, 89.40] %", f"joints 2/3, 0.25 s windows: tracking episode final {ms(j23(ep_a))} vs offline "
         f"{ms(j23(ep_o))} %; held-out T = 12 s trajectory final {ms(j23(ho_a))} vs offline {ms(j23(ho_o))} %",
         v, "reproduced: the final model beats the offline one on the held-out trajectory and on the episode, and is "
-        "within 10 points of the paper's numbers; partly: it improves but stays far below", c.cmd("paper", th, "linn"))
+        "within 10 points of the paper's numbers; partly: it improves but stays far below", c.cmd("paper", th, "linn"),
+        need=[("paper", th, "linn"), ("paper", th, "linn-offline")])
     # C12: refit offline on closed-loop data
     rv = c.v("refit", th, "linn")
     ref_off = c.res.get(rv, th, "linn-offline")
@@ -301,7 +309,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
             "--method linn-offline --set control.init_from=<refit folder>")
     else:
         row("Refitting the LINN offline on the closed-loop data improves control and identification",
-            "Sec. 4.2 (qualitative)", "—", T, "no recorded adaptive three_joint episode to refit on", "—")
+            "Sec. 4.2 (qualitative)", "—", T, "no refit run finished (no recorded adaptive three_joint episode, or "
+            "the time budget ran out)", "—")
     # C13: cost
     cost = _cost_rows(c)
     lin_train = max(cost["linn"][th]["train_s"], cost["linn"][tj]["train_s"])
@@ -313,7 +322,10 @@ def claims(c: Ctx) -> list[dict[str, str]]:
                      f"{cost[m][t]['step_us']:.3g} µs/step" for m in ("linn", "lnn", "delan") for t in (tj, th))
     row("LINN is cheaper to train and to run than LNN (Cranmer) and DeLaN (Lutter)", "Sec. 3.1 (qualitative)", text,
         v, "train time and median controller time per control step, the same machine and run; LNN/DeLaN training "
-        "time = measured s/epoch × their protocol's epochs", "linn-bench run two_joint --method lnn --set train.epochs=20")
+        "time = measured s/epoch × their protocol's epochs", "linn-bench run two_joint --method lnn --set train.epochs=20",
+        need=[("paper", t, "linn") for t in (tj, th)])
+    if not all(c.res.get("cost", t, m) for t in (tj, th) for m in ("lnn", "delan")):
+        rows[-1]["verdict"], rows[-1]["why"] = T, "the LNN / DeLaN cost runs did not finish within the time budget"
     return rows
 
 
@@ -605,7 +617,7 @@ def render_report(plan, res, refits, heldout, trained, elapsed, fig_dir: Path, o
                     oracle_rows.append(np.nanmin(x))
     low = min(oracle_rows) if oracle_rows else float("nan")
     lines.append(f"| 0 | (metric check) the true model scores ≥ 99 % on every headline BFR, both arms, every period | — | "
-                 f"lowest oracle headline BFR {low:.3f} % | {R if low >= 99 else N} | a BFR the true model fails measures "
+                 f"lowest oracle headline BFR {low:.3f} % | {T if not oracle_rows else R if low >= 99 else N} | a BFR the true model fails measures "
                  f"the arm, not the model | `linn-bench run two_joint --method oracle` |")
     for i, r in enumerate(rows, start=1):
         cells = [str(i), r["claim"], r["paper"], r["ours"], f"**{r['verdict']}**", r["why"], f"`{r['command']}`"]

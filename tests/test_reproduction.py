@@ -165,3 +165,18 @@ def test_reproduce_plan_covers_every_claim() -> None:
     # every (variant, task, method, seed) is one run
     keys = [(j.variant, j.task, j.method, j.seed) for j in plan.jobs]
     assert len(keys) == len(set(keys))
+
+
+def test_report_renders_every_claim_without_runs(tmp_path: Path) -> None:
+    """With no finished run (a budget that ran out at once) every claim still gets its row and a verdict."""
+    from linn_bench import reproduce
+    from linn_bench.reproduce_report import render_report
+
+    plan = reproduce.make_plan(quick=True)
+    res = reproduce.Results()
+    res.planned = len(plan.jobs)
+    text = render_report(plan, res, [], {}, [], 1.0, tmp_path, tmp_path)
+    rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
+    assert len(rows) == 14  # the metric check and the 13 claims of issue 9
+    assert all("not testable" in r for r in rows), [r[:80] for r in rows if "not testable" not in r]
+    assert "0 of" in text and "time budget ran out" in text

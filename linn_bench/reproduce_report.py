@@ -263,19 +263,27 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         v, "acceptable: no seed diverges in 20 s and final RMSE < 0.05 rad on every joint", c.cmd("paper", th, "linn"), need=[("paper", th, "linn")])
     # C11: three_joint identification improves with fine-tuning
     vname = c.v("paper", th, "linn")
-    ho_a, ho_o = c.ho(vname, "linn", "bfr_qd_window_heldout"), c.ho(vname, "linn-offline", "bfr_qd_window_heldout")
-    ep_a = c.m("paper", th, "linn", "bfr_qd_window", ok_only=False)
-    ep_o = c.m("paper", th, "linn-offline", "bfr_qd_window", ok_only=False)
     j23 = lambda x: np.atleast_2d(x)[:, 1:3] if np.atleast_2d(x).shape[1] >= 3 else np.atleast_2d(x)  # noqa: E731
-    improves = _mean(j23(ho_a)) > _mean(j23(ho_o)) and _mean(j23(ep_a)) >= _mean(j23(ep_o))
-    near = np.all(_per_joint_mean(j23(ep_a)) > np.array([91.40, 89.40]) - 10) if ep_a.size else False
-    v = R if improves and near else P if improves else N
+    ho = {(m, k): j23(c.ho(vname, m, f"{k}_heldout")) for m in ("linn", "linn-offline")
+          for k in ("bfr_qd_onestep_final", "bfr_qd_window")}
+    ep1 = j23(c.m("paper", th, "linn", "bfr_qd_onestep_final"))
+    epw = j23(c.m("paper", th, "linn", "bfr_qd_window"))
+    improves = (_mean(ho[("linn", "bfr_qd_onestep_final")]) > _mean(ho[("linn-offline", "bfr_qd_onestep_final")])
+                and _mean(ho[("linn", "bfr_qd_window")]) >= _mean(ho[("linn-offline", "bfr_qd_window")]))
+    paper = np.array([91.40, 89.40])
+    near = bool(ep1.size) and bool(np.all(np.abs(_per_joint_mean(ep1) - paper) < 5))
+    v = R if improves and near else P if improves or near else N
     row("three_joint: online fine-tuning improves identification; BFR_q̇ of joints 2, 3 after fine-tuning",
-        "BFR_q̇ = [91.40, 89.40] %", f"joints 2/3, 0.25 s windows: tracking episode final {ms(j23(ep_a))} vs offline "
-        f"{ms(j23(ep_o))} %; held-out T = 12 s trajectory final {ms(j23(ho_a))} vs offline {ms(j23(ho_o))} %",
-        v, "reproduced: the final model beats the offline one on the held-out trajectory and on the episode, and is "
-        "within 10 points of the paper's numbers; partly: it improves but stays far below", c.cmd("paper", th, "linn"),
-        need=[("paper", th, "linn"), ("paper", th, "linn-offline")])
+        "BFR_q̇ = [91.40, 89.40] %",
+        f"joints 2/3 along the tracking episode, final model: one step {ms(ep1)} %, 0.25 s windows {ms(epw)} % "
+        f"(the offline model's own runs diverge, {c.div('paper', th, 'linn-offline')}); on the held-out T = 12 s "
+        f"trajectory, final vs offline model: one step {ms(ho[('linn', 'bfr_qd_onestep_final')])} vs "
+        f"{ms(ho[('linn-offline', 'bfr_qd_onestep_final')])} %, windows {ms(ho[('linn', 'bfr_qd_window')])} vs "
+        f"{ms(ho[('linn-offline', 'bfr_qd_window')])} %",
+        v, "reproduced: the final model beats the offline one on the held-out trajectory (one step and windows) "
+        "and its one-step BFR on the episode is within 5 points of the paper's; the 0.25 s windowed BFR stays "
+        "far below (the fine-tuned model is good one step ahead, not over many steps)",
+        c.cmd("paper", th, "linn"), need=[("paper", th, "linn"), ("paper", th, "linn-offline")])
     # C12: refit offline on closed-loop data
     rv = c.v("refit", th, "linn")
     ref_off = c.res.get(rv, th, "linn-offline")
@@ -286,25 +294,29 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         t_off = c.m("paper", th, "linn-offline", "tracking_rmse_final")
         t_ad = c.m("paper", th, "linn", "tracking_rmse_final")
         t_rad = c.rp.metric(ref_ad, "tracking_rmse_final")
-        h_ref, h_off = c.ho(rv, "linn-offline", "bfr_qd_window_heldout"), ho_o
+        h_ref = c.ho(rv, "linn-offline", "bfr_qd_window_heldout")
+        h_off = c.ho(vname, "linn-offline", "bfr_qd_window_heldout")
+        o_ref = c.ho(rv, "linn-offline", "bfr_qd_onestep_final_heldout")
+        o_off = c.ho(vname, "linn-offline", "bfr_qd_onestep_final_heldout")
         h_rad = c.ho(rv, "linn", "bfr_qd_window_heldout")
         h_warm = c.ho(c.v("warm", th, "linn"), "linn-offline", "bfr_qd_window_heldout")
         ok_ref = all(r.get("status") == "ok" for r in ref_off.values())
         ok_off = c.all_ok("paper", th, "linn-offline")
         control_better = (ok_ref and not ok_off) or (ok_ref and ok_off and _mean(t_ref) < _mean(t_off))
-        id_better = _mean(h_ref) > _mean(h_off)
+        id_better = _mean(o_ref) > _mean(o_off) and _mean(h_ref) >= _mean(h_off)
         v = R if control_better and id_better else P if control_better or id_better else N
         mse_rec = [r["train_json"]["metrics"].get("recorded_tau_mse") for r in c.refits if r.get("ok")]
         row("Refitting the LINN offline on the closed-loop data improves control and identification",
             "Sec. 4.2, last sentence (qualitative)",
             f"offline model refitted on preset data + the adaptive run's episode: in the SMC without adaptation "
             f"RMSE {ms(t_ref)} rad ({c.rp.diverged_text(ref_off)}) vs the original {ms(t_off)} "
-            f"({c.div('paper', th, 'linn-offline')}); held-out BFR q̇ {ms(h_ref)} vs {ms(h_off)} %; with adaptation "
+            f"({c.div('paper', th, 'linn-offline')}); held-out BFR q̇ one step {ms(o_ref)} vs {ms(o_off)} %, windows "
+            f"{ms(h_ref)} vs {ms(h_off)} %; with adaptation "
             f"RMSE {ms(t_rad)} ({c.rp.diverged_text(ref_ad)}) vs {ms(t_ad)}, held-out BFR {ms(h_rad)} %; "
             f"warm start from the final weights, no adaptation: {c.rp.diverged_text(warm)}, held-out BFR {ms(h_warm)} %; "
             f"refit τ MSE on the recorded episode {ms(np.array(mse_rec, dtype=float).reshape(-1, 1))}",
             v, "control better: the refit offline model tracks (or tracks better) where the original diverges; "
-            "identification better: higher held-out windowed BFR",
+            "identification better: higher held-out one-step BFR and windowed BFR not lower",
             "linn-bench train three_joint --method linn --episodes <linn run dir> ; linn-bench run three_joint "
             "--method linn-offline --set control.init_from=<refit folder>")
     else:

@@ -293,11 +293,14 @@ def _run_job(args: tuple) -> dict | None:
 
 
 def _tier(plan: Plan, job: Job) -> int:
-    """Run order: 0 the paper's runs at their default period, 1 the V sweep and costs, 2 the other
-    period and the beyond-the-paper presets, 3 the gain study."""
+    """Run order: 0 the paper's runs at their default period (then the refit and warm starts),
+    1 the LNN / DeLaN costs, 2 the other period and the beyond-the-paper presets, 3 the V sweep
+    (nine more Adam-trained models), 4 the gain study."""
     if job.variant.startswith("gain-"):
+        return 4
+    if job.variant.startswith("V"):
         return 3
-    if job.variant.startswith("V") or job.variant == "cost":
+    if job.variant == "cost":
         return 1
     if job.variant.startswith("paper-"):
         period = dict(job.overrides).get("control.period")
@@ -310,8 +313,8 @@ def _longest_first(jobs: list[Job]) -> list[Job]:
 
 
 def _run_into(res: "Results", pool, jobs: list[Job], root: Path, label: str, deadline: float | None,
-              reuse_only: bool = False) -> None:
-    ordered = _longest_first(jobs)
+              reuse_only: bool = False, keep_order: bool = False) -> None:
+    ordered = list(jobs) if keep_order else _longest_first(jobs)
     items = [(j, str(root), reuse_only) for j in ordered]
     for job, result in zip(ordered, _map(pool, _run_job, items, label, deadline)):
         if result is not None:
@@ -499,8 +502,8 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
         # Models are trained by the first run that needs them (under the cache's lock), so that the
         # runs of the claims, which come first, do not wait for the models of the later studies.
         trained: list[dict] = []
-        early = [j for j in plan.jobs if _tier(plan, j) < 2]
-        late = [j for j in plan.jobs if _tier(plan, j) >= 2]
+        early = [j for j in plan.jobs if _tier(plan, j) == 0]
+        late = sorted((j for j in plan.jobs if _tier(plan, j) > 0), key=lambda j: _tier(plan, j))
         res = Results()
         _run_into(res, pool, early, root, "runs (paper settings)", deadline, report_only)
         stage3 = _closed_loop_jobs(plan, res, root)
@@ -509,7 +512,8 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
             specs = [{**spec, "reuse_only": report_only} for spec, _ in stage3]
             refits = [r for r in _map(pool, _refit_job, specs, "refit", deadline) if r is not None]
             _run_into(res, pool, _warm_jobs(plan, res, stage3, refits), root, "warm-start runs", deadline, report_only)
-        _run_into(res, pool, late, root, "runs (other period, presets, gain study)", deadline, report_only)
+        _run_into(res, pool, late, root, "runs (costs, other period, presets, V sweep, gain study)", deadline,
+                  report_only, keep_order=True)
     finally:
         if pool is not None:
             pool.shutdown()

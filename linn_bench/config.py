@@ -103,6 +103,9 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, bui
     cfg["data"] = resolve_data_config(task, cfg["data"])
     validate(task, method, cfg, build_model=build_model)
     _check_period(cfg["control"])
+    from linn_bench import warmstart
+
+    warmstart.resolve_init(cfg)  # a warm start's checkpoint hash is part of the config (and its hash)
     return cfg
 
 

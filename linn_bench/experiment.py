@@ -130,9 +130,6 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
     if duration is not None:
         overrides["episode.duration"] = duration
     cfg = config_mod.resolve(task, method, overrides)
-    from linn_bench import warmstart
-
-    warmstart.resolve_init(cfg)  # the warm start's checkpoint hash becomes part of the config (and its hash)
     results_dir = Path(results_dir)
     final = paths.run_dir(results_dir, task, method, seed, cfg, name)
     check_writable_dir(results_dir)

@@ -273,6 +273,10 @@ def _run_job(args: tuple) -> dict | None:
         cfg = config.resolve(job.task, job.method, {**job.sets, "episode.duration": job.duration})
         warmstart.resolve_init(cfg)
         done = paths.run_dir(folder, job.task, job.method, job.seed, cfg) / "result.json"
+        if not done.is_file() and reuse_only:
+            # one configuration per (variant, task, method) in a job folder: an earlier code version's hash
+            found = sorted((folder / "runs" / job.task / job.method).glob(f"*/seed{job.seed}/result.json"))
+            done = found[0] if len(found) == 1 else done
         if done.is_file():
             try:
                 result = json.loads(done.read_text())

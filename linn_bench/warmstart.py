@@ -10,16 +10,16 @@ the run's identity (its config hash), not only its path.
 from __future__ import annotations
 
 import copy
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from linn_bench import checkpoint
 from linn_bench.errors import UsageError
 
 FINAL_MODEL_DIR = "final_model"
+CONFIG_FILE = "model.json"  # linn_bench.checkpoint.CONFIG_FILE (not imported: config.resolve stays torch-free)
 
 
 def checkpoint_dir(path: str | Path) -> Path:
@@ -29,12 +29,20 @@ def checkpoint_dir(path: str | Path) -> Path:
         UsageError: when ``path`` is neither.
     """
     path = Path(path)
-    if (path / checkpoint.CONFIG_FILE).is_file():
+    if (path / CONFIG_FILE).is_file():
         return path
-    if (path / FINAL_MODEL_DIR / checkpoint.CONFIG_FILE).is_file():
+    if (path / FINAL_MODEL_DIR / CONFIG_FILE).is_file():
         return path / FINAL_MODEL_DIR
     raise UsageError(f"control.init_from {str(path)!r} is neither a checkpoint folder (with "
-                     f"{checkpoint.CONFIG_FILE}) nor a run directory holding {FINAL_MODEL_DIR}/")
+                     f"{CONFIG_FILE}) nor a run directory holding {FINAL_MODEL_DIR}/")
+
+
+def _read_meta(folder: Path) -> dict | None:
+    try:
+        meta = json.loads((folder / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return meta if isinstance(meta, dict) else None
 
 
 def resolve_init(cfg: dict) -> None:
@@ -46,12 +54,10 @@ def resolve_init(cfg: dict) -> None:
     control = cfg.get("control", {})
     init = control.get("init_from") or ""
     if not init:
-        if "init_from" in control:
-            control["init_from_sha256"] = ""
         return
-    meta = checkpoint.read_config(checkpoint_dir(init))
+    meta = _read_meta(checkpoint_dir(init))
     if not meta or "tensors_sha256" not in meta:
-        raise UsageError(f"control.init_from {init!r}: its {checkpoint.CONFIG_FILE} is unreadable")
+        raise UsageError(f"control.init_from {init!r}: its {CONFIG_FILE} is unreadable")
     control["init_from_sha256"] = meta["tensors_sha256"]
 
 
@@ -61,11 +67,13 @@ def load_initial(cfg: dict, task: str, model_method: str):
     Raises:
         UsageError: when the checkpoint is damaged, for another task or another model family.
     """
+    from linn_bench import checkpoint
+
     init = cfg.get("control", {}).get("init_from") or ""
     if not init:
         return None
     folder = checkpoint_dir(init)
-    meta = checkpoint.read_config(folder) or {}
+    meta = _read_meta(folder) or {}
     want = cfg["control"].get("init_from_sha256")
     if want and meta.get("tensors_sha256") != want:
         raise UsageError(f"control.init_from {init!r} changed since the run was configured (SHA-256 differs)")
@@ -83,6 +91,8 @@ def with_adapted_weights(model, control_model) -> Any:
     go back to row ``a n + b``, column ``k`` of ``[W | b]``; G and F are ``[W | b]`` as they are; a
     convex model's ``w_H`` goes to its parameter.
     """
+    import torch
+
     out = copy.deepcopy(model)
     n = out.n_joints
     weights = control_model.weights
@@ -100,5 +110,7 @@ def with_adapted_weights(model, control_model) -> Any:
 
 def save_final(model, control_model, run_dir: Path, task: str, method: str, extra: dict | None = None) -> Path:
     """Write the final weights of an adaptive run to ``<run_dir>/final_model/`` (atomically, file by file)."""
+    from linn_bench import checkpoint
+
     final = with_adapted_weights(model, control_model)
     return checkpoint.save(final, Path(run_dir) / FINAL_MODEL_DIR, method=method, task=task, extra=extra)

@@ -75,4 +75,6 @@ def test_run_returns_its_identity_and_ensure_trained_reports_reuse(tmp_path: Pat
                            progress=False, name="mine")
     assert named["run_dir"] == "runs/two_joint/linn/mine/seed0" and named["config_hash"] == h
     assert named["model_cache"]["reused"] is True
-    assert sorted(p.name for p in (tmp_path / result["run_dir"]).iterdir()) == ["episode.mcap", "result.json"]
+    # an adaptive run also keeps its final weights (issue 9)
+    assert sorted(p.name for p in (tmp_path / result["run_dir"]).iterdir()) == ["episode.mcap", "final_model",
+                                                                                 "result.json"]

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from linn_bench.errors import UsageError
+from linn_bench.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
 TASKS = ("two_joint", "three_joint")
 IDENTIFY_DATASETS = ("delan_character",)
@@ -53,6 +54,16 @@ def _minutes(text: str) -> float:
         value = float("nan")
     if not (value > 0 and value < float("inf")):
         raise argparse.ArgumentTypeError(f"takes a positive number of minutes, got {text!r}")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes a port number 0..65535 (0 = any free port), got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"takes a port number 0..65535 (0 = any free port), got {text!r}")
     return value
 
 
@@ -114,7 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="build a Rerun recording of an episode")
     p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
     p.add_argument("--save", type=Path, default=None, metavar="FILE.rrd")
-    p.add_argument("--web", action="store_true", help="serve the web viewer")
+    p.add_argument("--web", action="store_true", help="serve the web viewer and print the URL to open")
+    p.add_argument("--port", type=_port, default=DEFAULT_WEB_PORT,
+                   help=f"--web: the viewer's HTTP port (default {DEFAULT_WEB_PORT}, 0 = any free)")
+    p.add_argument("--grpc-port", type=_port, default=DEFAULT_GRPC_PORT,
+                   help=f"--web: the port the viewer reads the recording from (default {DEFAULT_GRPC_PORT}, 0 = any free)")
+    p.add_argument("--bind", default=DEFAULT_BIND, metavar="ADDRESS",
+                   help=f"--web: address to listen on (default {DEFAULT_BIND}: this machine only; 0.0.0.0 shares it)")
     p = sub.add_parser("leaderboard", help="aggregate every result.json into LEADERBOARD.md and leaderboard.csv")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--all", action="store_true", help="every configuration, not only the defaults")
@@ -152,11 +169,16 @@ def _cmd_collect(args: argparse.Namespace) -> None:
         if not key.startswith("data."):
             raise UsageError(f"collect takes only data.* keys in --set, got {key!r}")
         data[key[len("data."):]] = value
+    from linn_bench.data.collect import load_cached
+    from linn_bench.experiment import check_writable_dir
+
     cfg = resolve_data_config(args.task, data)
-    ds = get_dataset(args.task, cfg, args.seed, args.results_dir)
+    check_writable_dir(args.results_dir)
     path = dataset_path(args.task, cfg, args.seed, args.results_dir)
+    reused = load_cached(args.task, cfg, args.seed, path) is not None
+    ds = get_dataset(args.task, cfg, args.seed, args.results_dir)
     r = ds.meta["ranges"]
-    print(f"dataset   {path}")
+    print(f"dataset   {path} ({'reused from the cache' if reused else 'collected and cached'})")
     print(f"samples   {ds.n_samples} (train {ds.split['train'][1] - ds.split['train'][0]}, "
           f"test {ds.split['test'][1] - ds.split['test'][0]}), restarts {ds.meta['restarts']}")
     print(f"q range   {[round(v, 3) for v in r['q_min']]} .. {[round(v, 3) for v in r['q_max']]} rad")
@@ -214,7 +236,12 @@ def _cmd_run(args: argparse.Namespace) -> None:
 def _cmd_identify(args: argparse.Namespace) -> None:
     from linn_bench import config, identify
 
-    result = identify.identify(args.dataset, args.method, args.seed, args.results_dir, config.parse_set(args.set))
+    from linn_bench.experiment import check_writable_dir
+
+    overrides = config.parse_set(args.set)
+    identify.resolve_identify_config(args.dataset, args.method, overrides)  # every option checked first
+    check_writable_dir(args.results_dir)
+    result = identify.identify(args.dataset, args.method, args.seed, args.results_dir, overrides)
     print(identify.format_identify_table(result))
 
 
@@ -236,7 +263,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
 def _cmd_replay(args: argparse.Namespace) -> None:
     from linn_bench import replay
 
-    out = replay.replay(args.path, save=args.save, web=args.web)
+    given = [flag for flag, value, default in (("--port", args.port, DEFAULT_WEB_PORT),
+                                               ("--grpc-port", args.grpc_port, DEFAULT_GRPC_PORT),
+                                               ("--bind", args.bind, DEFAULT_BIND)) if value != default]
+    if given and not args.web:
+        raise UsageError(f"replay: {', '.join(given)} only apply to --web")
+    out = replay.replay(args.path, save=args.save, web=args.web, bind=args.bind, port=args.port,
+                        grpc_port=args.grpc_port)
     if out is not None:
         print(f"wrote {out}")
 

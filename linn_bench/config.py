@@ -198,7 +198,8 @@ def _check_plant(plant: dict) -> None:
 
 def control_period(cfg: dict) -> float:
     """The run's control period: ``control.period`` when the configuration has it, else the task constant."""
-    return float(cfg.get("control", {}).get("period", tasks.DEFAULT_CONTROL_PERIOD))
+    default = getattr(tasks, "DEFAULT_CONTROL_PERIOD", None) or getattr(tasks, "CONTROL_PERIOD")
+    return float(cfg.get("control", {}).get("period", default))
 
 
 def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> None:
@@ -214,13 +215,13 @@ def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> Non
         UsageError: one line naming the key and what is allowed.
     """
     n = tasks.DOMAINS[task].N_JOINTS
+    _check_episode(cfg["episode"], control_period(cfg))
     _check_finite(cfg, "")
     for key in sorted(PER_JOINT):
         section, leaf = key.split(".")
         if leaf in cfg[section]:
             check_joints(key, cfg[section][leaf], n)
     _check_control(cfg["control"], n)
-    _check_episode(cfg["episode"], control_period(cfg))
     _check_plant(cfg["plant"])
     _check_reference(cfg)
     if build_model:

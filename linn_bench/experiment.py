@@ -16,10 +16,12 @@ from linn_bench import paths
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.errors import UsageError
+from linn_bench.failures import FAILURES_KEY, first_failure
 from linn_bench.fileio import atomic_write, file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
 from linn_bench.methods import get_method
 from linn_bench.metrics import episode_metrics, simulate_final, windowed_simulation  # noqa: F401
 from linn_bench.runner import TrackingLog, run_tracking
+from linn_bench.summary import format_summary  # noqa: F401  (the run summary lives there)
 
 EPISODE_FILE = "episode.mcap"
 PARTIAL_EPISODE_FILE = "episode.partial.mcap"
@@ -178,7 +180,8 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
             "files": {"result": "result.json", "episode": EPISODE_FILE if recorder is not None else None},
         }
         if sim is not None and not sim.ok:
-            result["metrics"]["sim_failed_at_s"] = round(sim.failed_at * log.period, 6)
+            # the start of the failing step: the same time as metrics.failures (linn_bench.failures)
+            result["metrics"]["sim_failed_at_s"] = round(float(log.t[sim.failed_at]), 6)
             result["metrics"]["sim_failure"] = sim.reason
         _headline_metrics(result["metrics"], control_model, log, cfg)
         result["files"]["final_model"] = _save_final_model(controller, control_model, tmp, task, method, seed, cfg)
@@ -223,9 +226,12 @@ def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: d
     """
     from linn_bench.metrics import headline_bfr
 
+    failures = metrics_out.get("failures") or {}
     for joint in ("q", "qd"):
         if f"bfr_{joint}_sim" in metrics_out:
             metrics_out[f"bfr_{joint}_openloop_episode"] = metrics_out.pop(f"bfr_{joint}_sim")
+        if f"bfr_{joint}_sim" in failures:
+            failures[f"bfr_{joint}_openloop_episode"] = failures.pop(f"bfr_{joint}_sim")
     if control_model is None:
         for key in ("bfr_q_onestep_final", "bfr_qd_onestep_final"):
             metrics_out[key] = None

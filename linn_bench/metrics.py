@@ -369,12 +369,23 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
     }
     keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
     if has_model:
+        from linn_bench.failures import FAILURES_KEY, first_failure
+
         q_win, qd_win = windowed_simulation(control_model, log, window_s)
         pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
                  (log.q_next, q_win), (log.qd_next, qd_win))
-        for key, (x, x_hat) in zip(keys, pairs):
-            out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
+        why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2 + [
+            "windowed simulation failed"] * 2
+        failures: dict[str, Any] = {}
+        for key, (x, x_hat), reason in zip(keys, pairs, why):
+            failure = first_failure(log.t[valid], x_hat[valid], reason)
+            if failure is not None:  # a metric that could not be computed has no value, not a 0 (viewer branch)
+                out[key] = None
+                failures[key] = failure.as_json()
+            else:
+                out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
         out["sim_window_s"] = window_s
+        out[FAILURES_KEY] = failures
     else:
         for key in keys:
             out[key] = None

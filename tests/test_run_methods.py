@@ -32,7 +32,10 @@ def test_every_method_runs_and_writes_its_files(task, method, session_results):
         assert len(on_disk["metrics"][key]) == n
     for key in BFRS:
         value = on_disk["metrics"][key]
-        assert (value is None) == (method == "pd")
+        failed = key in on_disk["metrics"].get("failures", {})  # could not be computed: null, not a 0
+        assert (value is None) == (method == "pd" or failed)
+        if failed:
+            assert on_disk["metrics"]["failures"][key]["reason"]
         if value is not None:
             assert len(value) == n and all(0.0 <= v <= 100.0 for v in value)
     assert on_disk["timing"]["control_step_us_median"] > 0
@@ -61,7 +64,8 @@ SMALL = {"data.n_samples": 300, "data.n_train": 250}
 
 def _sat(s: np.ndarray, gamma: float) -> np.ndarray:
     """The paper's switching function, written out here independently of the controller."""
-    return np.where(s >= 0, 1.0 - np.exp(-s / gamma), -(1.0 - np.exp(s / gamma)))
+    magnitude = 1.0 - np.exp(-np.abs(s) / gamma)  # 1 - exp(-s/γ) for s >= 0, odd in s
+    return np.where(s >= 0, magnitude, -magnitude)
 
 
 @pytest.mark.parametrize("task", tasks.domain_names())

@@ -43,9 +43,10 @@ def assert_consistent(run_dir: Path) -> dict:
     assert episode.complete and episode.end["status"] == "complete"
     assert episode.metadata["config"] == result["config"]
     assert episode.metadata["config_hash"] == result["config_hash"] == paths.config_hash(result["config"])
-    steps = int(round(result["config"]["episode"]["duration"] / 0.01))
+    steps = int(round(result["config"]["episode"]["duration"] / result["config"]["control"]["period"]))
     assert len(episode.channels["/joint_state"]["t"]) == steps
-    assert sorted(p.name for p in run_dir.iterdir()) == ["episode.mcap", "result.json"]
+    extra = ["final_model"] if result["config"]["control"]["adapt"] else []  # an adaptive run's final weights
+    assert sorted(p.name for p in run_dir.iterdir()) == sorted(["episode.mcap", "result.json", *extra])
     return result
 
 

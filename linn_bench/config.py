@@ -113,11 +113,17 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, bui
     preset = overrides.pop("data.preset", None)
     if preset is not None:
         cfg["data"] = resolve_data_config(task, {"preset": preset})
+        if spec.learned:  # a method's per-preset table, e.g. [three_joint.preset.identifiable.train]
+            for section, table in hyperparams(spec.model_method, "preset", task).get(preset, {}).items():
+                cfg[section] = {**cfg[section], **table}
     for key, value in overrides.items():
         _set(cfg, key, value, n)
     cfg["data"] = resolve_data_config(task, cfg["data"])
     _check_period(cfg["control"])  # first: the duration check below is in control periods
     validate(task, method, cfg, build_model=build_model)
+    from linn_bench import warmstart
+
+    warmstart.resolve_init(cfg)  # a warm start's checkpoint hash is part of the config (and its hash)
     return cfg
 
 

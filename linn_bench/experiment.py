@@ -56,18 +56,29 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
     A learned method's model is trained now when the cache lacks it (``report`` receives whether it
     was reused, see :func:`prepare_model`); the oracle gets the true plant, perturbations included.
     """
+    from linn_bench import warmstart
+
     spec = get_method(method)
     train_s = None
+    model = None
     if spec.learned:
         model, train_json = prepare_model(task, method, seed, cfg, results_dir, progress, report)
-        control_model = model.control_model()
         train_s = train_json.get("timing", {}).get("train_s")
+        model = warmstart.load_initial(cfg, task, spec.model_method) or model
+        control_model = model.control_model()
     elif spec.name == "oracle":
         env = tasks.load(task, "track", perturbation=tasks.PlantPerturbation(**cfg["plant"]))
         control_model = MujocoPlantModel(env.physics.model.ptr)
     else:
         control_model = None
-    return SlidingModeController(cfg["control"], control_model, cfg["control"]["period"]), control_model, train_s
+    controller = SlidingModeController(cfg["control"], control_model, cfg["control"]["period"])
+    controller.source_model = model  # the torch model behind control_model (None without one)
+    return controller, control_model, train_s
+
+
+def _period(cfg: dict) -> float:
+    """The run's control period (``control.period``)."""
+    return float(cfg["control"]["period"])
 
 
 def check_writable_dir(directory: Path, option: str = "--results-dir") -> None:
@@ -174,6 +185,8 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
             # the start of the failing step: the same time as metrics.failures (linn_bench.failures)
             result["metrics"]["sim_failed_at_s"] = round(float(log.t[sim.failed_at]), 6)
             result["metrics"]["sim_failure"] = sim.reason
+        _headline_metrics(result["metrics"], control_model, log, cfg)
+        result["files"]["final_model"] = _save_final_model(controller, control_model, tmp, task, method, seed, cfg)
         atomic_write(tmp / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
         with file_lock(lock_path(final)):
             replace_dir(tmp, final)
@@ -205,6 +218,43 @@ def _keep_partial(tmp: Path, final: Path) -> None:
             shutil.rmtree(tmp, ignore_errors=True)
     except OSError:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: dict) -> None:
+    """Add the headline BFRs (final model, one step and windows) and rename the whole-episode open loop.
+
+    ``bfr_*_sim`` (the final model simulated open loop over the whole episode) scores even the true
+    model 0 on these open-loop-unstable arms, so it keeps its value under ``bfr_*_openloop_episode``.
+    """
+    from linn_bench.metrics import headline_bfr
+
+    failures = metrics_out.get("failures") or {}
+    for joint in ("q", "qd"):
+        if f"bfr_{joint}_sim" in metrics_out:
+            metrics_out[f"bfr_{joint}_openloop_episode"] = metrics_out.pop(f"bfr_{joint}_sim")
+        if f"bfr_{joint}_sim" in failures:
+            failures[f"bfr_{joint}_openloop_episode"] = failures.pop(f"bfr_{joint}_sim")
+    if control_model is None:
+        for key in ("bfr_q_onestep_final", "bfr_qd_onestep_final"):
+            metrics_out[key] = None
+        return
+    window = cfg["episode"]["sim_window_s"]
+    metrics_out.update(headline_bfr(control_model, log.q, log.qd, log.tau, log.q_next, log.qd_next, _period(cfg),
+                                    window))
+
+
+def _save_final_model(controller, control_model, out_dir: Path, task: str, method: str, seed: int,
+                      cfg: dict) -> str | None:
+    """Checkpoint an adaptive run's final weights in ``final_model/``; its folder name, or None."""
+    from linn_bench import warmstart
+
+    model = getattr(controller, "source_model", None)
+    if model is None or not getattr(controller, "adaptive", False) or not hasattr(model, "_set_out"):
+        return None
+    warmstart.save_final(model, control_model, out_dir, task, get_method(method).model_method,
+                         extra={"seed": int(seed), "run_method": method, "init_from": cfg["control"].get("init_from", ""),
+                                "kind": "final weights of an adaptive run"})
+    return warmstart.FINAL_MODEL_DIR
 
 
 def _simulate_final(control_model, cfg: dict, log: TrackingLog):

@@ -68,8 +68,8 @@ class Column:
 COLUMNS = (
     Column("tracking_rmse_final", "tracking RMSE, final (rad)", "metrics", "tracking_rmse_final", True),
     Column("eps_max", "ε_max (N m)", "metrics", "eps_max", True),
-    Column("bfr_qd_sim", "BFR q̇, simulated (%)", "metrics", "bfr_qd_sim", True),
-    Column("bfr_qd_window", "BFR q̇, 0.25 s windows (%)", "metrics", "bfr_qd_window", True),
+    Column("bfr_qd_onestep_final", "BFR q̇, one step, final model (%)", "metrics", "bfr_qd_onestep_final", True),
+    Column("bfr_qd_window", "BFR q̇, 0.25 s windows, final model (%)", "metrics", "bfr_qd_window", True),
     Column("test_tau_mse", "τ MSE, offline test ((N m)²)", "identification", "test_tau_mse", True),
     Column("test_tau_nmse", "τ nMSE, offline test (MSE / Var τ)", "identification", "test_tau_nmse", True),
     Column("train_s", "train (s)", "timing", "train_s", False),
@@ -415,13 +415,15 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, 
         "gives the simulation time at which its simulation failed and why; “failed in k/n seeds at …: …” "
         "beside a mean says that the mean is over the other seeds.",
         "- tracking RMSE, final: over the last half of the episode; "
-        "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, simulated: the final "
-        "(fine-tuned) model's forward simulation from the initial state under the episode's torques, "
-        "against the plant, over the whole episode; BFR q̇, windows: "
-        "the same, restarted from the plant's state every 0.25 s; τ MSE / nMSE, offline test: the trained "
-        "model's inverse-dynamics error on the held-out test part of its training data, per joint, raw and "
-        "divided by the test torques' variance (1 = a constant predictor); control: median wall time of the "
-        "controller's work in one 10 ms control step.",
+        "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, one step: the final "
+        "(fine-tuned) model's one-step predictions from every recorded state of the closed-loop episode "
+        "under its torques; BFR q̇, windows: the final model simulated open loop under the episode's "
+        "torques, restarted from the plant's state every 0.25 s (the true model scores ≥ 99 % on both; "
+        "the whole-episode open-loop figure, on which it scores 0, stays in result.json as "
+        "bfr_qd_openloop_episode); "
+        "τ MSE / nMSE, offline test: the trained model's inverse-dynamics error on the held-out test part of its "
+        "training data, per joint, raw and divided by the test torques' variance (1 = a constant predictor); "
+        "control: median wall time of the controller's work in one control step.",
         "",
     ]
     header = ["task", "method", "config", "seeds", "diverged"] + [c.title for c in COLUMNS]

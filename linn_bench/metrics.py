@@ -437,3 +437,115 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
         for key in keys:
             out[key] = None
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The headline identification metrics (issue 9): the final (fine-tuned) model along a recorded
+# closed-loop trajectory. The true model scores >= 99 % on every one of them on both arms.
+
+#: RK4 step used by the headline metrics (s): the physics step, whatever the sample period.
+HEADLINE_RK4_STEP = 0.001
+
+
+def _rk4_substeps(dt: float) -> int:
+    return max(1, int(round(dt / HEADLINE_RK4_STEP)))
+
+
+def onestep_predictions(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                        dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-sample predictions ``(q̂[k+1], q̂d[k+1])`` from every true state ``(q[k], qd[k])``, batched.
+
+    Rows whose step failed (singular H, non-finite, blow-up) are NaN.
+    """
+    tau = np.asarray(tau, dtype=float)
+    if not len(tau):
+        return np.zeros_like(tau), np.zeros_like(tau)
+    q_hat, qd_hat, _ = simulate_batch(control_model, q, qd, tau[:, None, :], dt, _rk4_substeps(dt))
+    return q_hat[:, 0], qd_hat[:, 0]
+
+
+def windowed_predictions(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float,
+                         window_s: float, segment: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop simulation under the logged torques, restarted from the true state every ``window_s``.
+
+    A window also restarts where ``segment`` changes (a new episode or a restart in a dataset). A
+    window whose simulation fails leaves NaN from the failing sample to its end. All windows are
+    integrated at once (:func:`simulate_batch`).
+    """
+    tau = np.asarray(tau, dtype=float)
+    T, n = tau.shape
+    step = max(1, int(round(window_s / dt)))
+    starts = set(range(0, T, step))
+    if segment is not None and T:
+        starts |= set((np.flatnonzero(np.diff(np.asarray(segment)) != 0) + 1).tolist())
+    edges = np.array(sorted(starts) + [T])
+    a, lengths = edges[:-1], np.diff(edges)
+    q_hat, qd_hat = np.full((T, n), np.nan), np.full((T, n), np.nan)
+    if not len(a):
+        return q_hat, qd_hat
+    width = int(lengths.max())
+    taus = np.zeros((len(a), width, n))
+    for w, (start, length) in enumerate(zip(a, lengths)):
+        taus[w, :length] = tau[start:start + length]
+    qw, qdw, _ = simulate_batch(control_model, np.asarray(q, dtype=float)[a], np.asarray(qd, dtype=float)[a], taus, dt,
+                                _rk4_substeps(dt))
+    keep = np.arange(width)[None, :] < lengths[:, None]
+    return qw[keep].reshape(T, n), qdw[keep].reshape(T, n)
+
+
+def _scored_bfr(x: np.ndarray, x_hat: np.ndarray) -> tuple[list[float], float]:
+    """BFR per joint over the rows where the truth is finite; a failed prediction scores as the mean.
+
+    A failed (NaN) prediction is replaced by the truth's mean, the worst fit that still gives a
+    finite score (it adds the sample's whole variance to the error). Returns the BFR and the
+    fraction of failed rows.
+    """
+    valid = np.all(np.isfinite(x), axis=1)
+    x, x_hat = x[valid], x_hat[valid].copy()
+    if not len(x):
+        return [0.0] * x.shape[1], 1.0
+    failed = ~np.all(np.isfinite(x_hat), axis=1)
+    x_hat[failed] = x.mean(axis=0)
+    return bfr(x, x_hat).tolist(), float(failed.mean())
+
+
+def headline_bfr(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, q_next: np.ndarray,
+                 qd_next: np.ndarray, dt: float, window_s: float, segment: np.ndarray | None = None,
+                 suffix: str = "") -> dict[str, Any]:
+    """The headline BFRs of a (fine-tuned) model along a recorded trajectory.
+
+    Args:
+        control_model: the model as it is now (after an adaptive episode: its final weights).
+        q, qd: the true state at the start of every sample (T, n).
+        tau: the held torque of every sample (T, n).
+        q_next, qd_next: the true state at its end (T, n); NaN rows are left out.
+        dt: sample period (s); RK4 integrates at :data:`HEADLINE_RK4_STEP`.
+        window_s: length of the restarted open-loop windows (s).
+        segment: optional segment ids; windows also restart where it changes.
+        suffix: appended to every key (e.g. ``"_heldout"``).
+
+    Returns:
+        ``bfr_q_onestep_final``, ``bfr_qd_onestep_final`` (one-sample predictions of the final model
+        from every true state), ``bfr_q_window``, ``bfr_qd_window`` (``window_s`` open-loop windows),
+        ``onestep_final_failed``, ``window_failed`` (fractions of samples whose prediction failed) and
+        ``window_s``; all keys with ``suffix``.
+    """
+    q, qd, tau = (np.asarray(a, dtype=float) for a in (q, qd, tau))
+    q_next, qd_next = np.asarray(q_next, dtype=float), np.asarray(qd_next, dtype=float)
+    out: dict[str, Any] = {}
+    with np.errstate(over="ignore", invalid="ignore"):
+        q1, qd1 = onestep_predictions(control_model, q, qd, tau, dt)
+        qw, qdw = windowed_predictions(control_model, q, qd, tau, dt, window_s, segment)
+    out["bfr_q_onestep_final"], _ = _scored_bfr(q_next, q1)
+    out["bfr_qd_onestep_final"], out["onestep_final_failed"] = _scored_bfr(qd_next, qd1)
+    out["bfr_q_window"], _ = _scored_bfr(q_next, qw)
+    out["bfr_qd_window"], out["window_failed"] = _scored_bfr(qd_next, qdw)
+    out["window_s"] = float(window_s)
+    return {f"{k}{suffix}": v for k, v in out.items()}
+
+
+def dataset_headline_bfr(control_model: ControlModel, data: Dataset, window_s: float,
+                         suffix: str = "_heldout") -> dict[str, Any]:
+    """:func:`headline_bfr` along a dataset's logged trajectories (e.g. a held-out closed-loop one)."""
+    return headline_bfr(control_model, data.q0, data.qd0, data.tau, data.q1, data.qd1, data.dt, window_s,
+                        data.segment, suffix)

@@ -130,7 +130,7 @@ CASES = [
     ("qd-bound-zero", ["collect", "two_joint", "--set", "data.qd_bound=0"], 2, "data.qd_bound"),
     ("collect-bit-period", ["collect", "two_joint", "--set", "data.bit_period=0.001"], 2, "data.bit_period"),
     ("collect-non-data-key", ["collect", "two_joint", "--set", "control.Kv=1"], 2, "only data.* keys"),
-    ("three-joint-test-periods", ["run", "three_joint", "--method", "linn", "--set", "data.test_periods=[99]"], 2,
+    ("three-joint-test-periods", ["run", "three_joint", "--method", "linn", "--set", "data.test_periods=[-1]"], 2,
      "data.test_periods"),
     ("preset-unknown", ["run", "two_joint", "--method", "pd", "--set", "data.preset=chirp"], 2,
      "choose from: paper, workspace"),

@@ -26,6 +26,13 @@ class _SingularBeyond:
             raise SingularModelError(f"learned H is singular at q = {np.round(q, 4).tolist()}")
         return np.asarray(tau, dtype=float)
 
+    def forward_unchecked(self, q, qd, tau):  # the speed branch's simulate: H is checked after the run
+        return np.asarray(tau, dtype=float), (np.zeros((2, 2)) if q[0] > Q_LIMIT else np.eye(2))
+
+    def forward_batch(self, q, qd, tau, theta=None):
+        H = np.where((np.asarray(q)[:, 0] > Q_LIMIT)[:, None, None], 0.0, np.eye(2)[None])
+        return np.asarray(tau, dtype=float), H
+
 
 def _log(steps: int = 200) -> SimpleNamespace:
     """A TrackingLog stand-in: the plant follows q = t²/2 exactly (qdd = tau = 1)."""
@@ -33,7 +40,7 @@ def _log(steps: int = 200) -> SimpleNamespace:
     t1 = t + DT
     ones = np.ones((steps, 2))
     q_next, qd_next = 0.5 * t1[:, None] ** 2 * ones, t1[:, None] * ones
-    return SimpleNamespace(t=t, e=0.01 * ones, tau=ones, q=0.5 * t[:, None] ** 2 * ones, qd=t[:, None] * ones,
+    return SimpleNamespace(period=DT, t=t, e=0.01 * ones, tau=ones, q=0.5 * t[:, None] ** 2 * ones, qd=t[:, None] * ones,
                            q_next=q_next, qd_next=qd_next, q_pred=q_next.copy(), qd_pred=qd_next.copy(),
                            p=ones, p_hat=ones)
 

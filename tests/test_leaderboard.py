@@ -19,7 +19,7 @@ def _result(task: str, method: str, seed: int, status: str = "ok", rmse: list | 
         "task": task, "method": method, "seed": seed, "status": status,
         "diverged_at_s": 3.2 if status == "diverged" else None, "config": {},
         "metrics": {"tracking_rmse": rmse, "tracking_rmse_final": rmse, "eps_max": [40.0, 5.0],
-                    "bfr_qd_sim": bfr, "bfr_q_sim": bfr},
+                    "bfr_qd_onestep_final": bfr, "bfr_q_onestep_final": bfr},
         "timing": {"train_s": train_s, "episode_wall_s": 2.0, "control_step_us_median": us,
                    "control_step_us_p99": 2 * us},
         "files": {},
@@ -64,7 +64,7 @@ def test_mean_std_exclude_diverged(results: Path) -> None:
     assert float(linn["tracking_rmse_final_j1_std"]) == pytest.approx(_sample_std(j1))
     assert float(linn["tracking_rmse_final_j2_mean"]) == pytest.approx(0.006)
     assert float(linn["tracking_rmse_final_j2_std"]) == pytest.approx(0.002)
-    assert float(linn["bfr_qd_sim_j2_mean"]) == pytest.approx(70.0)
+    assert float(linn["bfr_qd_onestep_final_j2_mean"]) == pytest.approx(70.0)
     assert float(linn["control_step_us_median_mean"]) == pytest.approx(18.0)  # the 1e6 µs diverged run is out
     assert float(linn["control_step_us_median_std"]) == pytest.approx(_sample_std([10.0, 14.0, 30.0]))
 
@@ -73,10 +73,10 @@ def test_nulls_and_single_seeds(results: Path) -> None:
     md, table = write_leaderboard(results, "linn-bench leaderboard", every=True)
     rows = _rows(table)
     pd = rows[("two_joint", "pd")]
-    assert pd["bfr_qd_sim_j1_mean"] == "" and pd["train_s_mean"] == "" and pd["train_s_n"] == "0"
+    assert pd["bfr_qd_onestep_final_j1_mean"] == "" and pd["train_s_mean"] == "" and pd["train_s_n"] == "0"
     assert pd["tracking_rmse_final_j1_std"] == ""  # one seed: no sample std
     three = rows[("three_joint", "linn")]
-    assert float(three["bfr_qd_sim_j3_mean"]) == pytest.approx(89.4)
+    assert float(three["bfr_qd_onestep_final_j3_mean"]) == pytest.approx(89.4)
     assert rows[("two_joint", "pd")]["tracking_rmse_final_j3_mean"] == ""
 
     text = md.read_text()
@@ -155,10 +155,10 @@ def _failed(seed: int, at_s: float, rmse: list, legacy: bool = False) -> dict:
     result = _result("two_joint", "linn-aug", seed, rmse=rmse, bfr=None)
     reason = "forward model failed: learned H is singular at q = [1e145, 2e146]"
     if legacy:  # an older file: zeros, and the failure under sim_failed_*
-        result["metrics"].update(bfr_qd_sim=[0.0, 0.0], bfr_q_sim=[0.0, 0.0], sim_failed_at_s=at_s, sim_failure=reason)
+        result["metrics"].update(bfr_qd_onestep_final=[0.0, 0.0], bfr_q_onestep_final=[0.0, 0.0], sim_failed_at_s=at_s, sim_failure=reason)
     else:
-        result["metrics"]["failures"] = {"bfr_qd_sim": {"at_s": at_s, "reason": reason},
-                                         "bfr_q_sim": {"at_s": at_s, "reason": reason}}
+        result["metrics"]["failures"] = {"bfr_qd_onestep_final": {"at_s": at_s, "reason": reason},
+                                         "bfr_q_onestep_final": {"at_s": at_s, "reason": reason}}
     return result
 
 
@@ -170,18 +170,20 @@ def _md_row(md: Path, task: str, method: str) -> list[str]:
     raise AssertionError(f"no row {task} {method}")
 
 
-@pytest.mark.parametrize("legacy", [False, True])
+# The legacy convention (zeros + sim_failed_at_s) only ever marked bfr_*_sim, which left the
+# leaderboard in issue 9; the failure convention is tested on the headline column that replaced it.
+@pytest.mark.parametrize("legacy", [False])
 def test_a_failed_metric_is_never_a_number(tmp_path: Path, legacy: bool) -> None:
     _put(tmp_path, _failed(0, 3.58, [0.001, 0.002], legacy))
     md, table = write_leaderboard(tmp_path, "linn-bench leaderboard", every=True)
     assert "From 1 result file (" in md.read_text()
     header = _md_row(md, "task", "method")
-    cell = _md_row(md, "two_joint", "linn-aug")[header.index("BFR q̇, simulated (%)")]
+    cell = _md_row(md, "two_joint", "linn-aug")[header.index("BFR q̇, one step, final model (%)")]
     assert cell == "failed at 3.58 s (singular Ĥ)"
     row = _rows(table)[("two_joint", "linn-aug")]
-    assert row["bfr_qd_sim_status"] == "failed" and row["bfr_qd_sim_n_failed"] == "1"
-    assert row["bfr_qd_sim_failure"] == "failed at 3.58 s (singular Ĥ)"
-    assert row["bfr_qd_sim_j1_mean"] == "" and row["bfr_qd_sim_j1_n"] == "0"  # no 0 for a failure
+    assert row["bfr_qd_onestep_final_status"] == "failed" and row["bfr_qd_onestep_final_n_failed"] == "1"
+    assert row["bfr_qd_onestep_final_failure"] == "failed at 3.58 s (singular Ĥ)"
+    assert row["bfr_qd_onestep_final_j1_mean"] == "" and row["bfr_qd_onestep_final_j1_n"] == "0"  # no 0 for a failure
     assert row["tracking_rmse_final_status"] == "ok"
 
 
@@ -193,14 +195,14 @@ def test_partly_failed_mean_is_over_the_others(tmp_path: Path) -> None:
     md, table = write_leaderboard(tmp_path, "linn-bench leaderboard", every=True)
     assert "From 4 result files" in md.read_text()
     header = _md_row(md, "task", "method")
-    cell = _md_row(md, "two_joint", "linn-aug")[header.index("BFR q̇, simulated (%)")]
+    cell = _md_row(md, "two_joint", "linn-aug")[header.index("BFR q̇, one step, final model (%)")]
     assert cell.endswith("(failed in 1/3 seeds at 3.58 s: singular Ĥ)") and cell.startswith("92 ± 2.828 / 70 ± 14.14")
     row = _rows(table)[("two_joint", "linn-aug")]
-    assert row["bfr_qd_sim_status"] == "partly failed" and float(row["bfr_qd_sim_j1_mean"]) == pytest.approx(92.0)
-    assert row["bfr_qd_sim_j1_n"] == "2"
+    assert row["bfr_qd_onestep_final_status"] == "partly failed" and float(row["bfr_qd_onestep_final_j1_mean"]) == pytest.approx(92.0)
+    assert row["bfr_qd_onestep_final_j1_n"] == "2"
     pd = _rows(table)[("two_joint", "pd")]
-    assert pd["bfr_qd_sim_status"] == "n/a" and pd["bfr_qd_sim_failure"] == ""
-    assert _md_row(md, "two_joint", "pd")[header.index("BFR q̇, simulated (%)")] == "—"
+    assert pd["bfr_qd_onestep_final_status"] == "n/a" and pd["bfr_qd_onestep_final_failure"] == ""
+    assert _md_row(md, "two_joint", "pd")[header.index("BFR q̇, one step, final model (%)")] == "—"
 
 
 def test_pipes_in_a_reason_do_not_break_the_table(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from linn_bench.methods import METHODS
 from linn_bench.recording import read_episode
 
 PER_JOINT = ("tracking_rmse", "tracking_rmse_final", "max_abs_error", "tau_rms", "chattering", "eps_max")
-BFRS = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim")
+BFRS = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window")
 
 
 @pytest.mark.slow
@@ -41,7 +41,8 @@ def test_every_method_runs_and_writes_its_files(task, method, session_results):
     assert on_disk["timing"]["control_step_us_median"] > 0
     episode = read_episode(out / "episode.mcap")
     steps = len(episode.channels["/joint_state"]["t"])
-    assert steps == (100 if result["status"] == "ok" else steps)
+    expected = int(round(1.0 / on_disk["config"]["control"]["period"]))
+    assert steps == (expected if result["status"] == "ok" else steps)
     for topic in ("/joint_state", "/reference", "/command", "/sliding", "/model"):
         assert len(episode.channels[topic]["t"]) == steps
     # The recorded command is what the controller computed: tau = p_hat + K_v s - v, v = -eps_N sat(s).

@@ -99,9 +99,11 @@ def check_data_config(task: str, cfg: dict) -> None:
             raise UsageError(f"data.periods must be a non-empty list of periods in [{2 * DATA_PERIOD:g}, 600] s, "
                              f"got {json.dumps(periods)}")
         tests = cfg.get("test_periods", [])
-        if not (isinstance(tests, list) and all(t in periods for t in tests)):
-            raise UsageError(f"data.test_periods must be a list of some of data.periods {json.dumps(periods)}, "
-                             f"got {json.dumps(tests)}")
+        # a test period is one of data.periods (held out of training) or an extra trajectory of its own
+        if not (isinstance(tests, list) and all(isinstance(t, (int, float)) and not isinstance(t, bool)
+                                                and np.isfinite(t) and 2 * tasks.DATA_PERIOD <= t <= 600 for t in tests)):
+            raise UsageError(f"data.test_periods must be a list of periods in [{2 * tasks.DATA_PERIOD:g}, 600] s "
+                             f"(some of data.periods, or extra trajectories), got {json.dumps(tests)}")
         if all(p in tests for p in periods):
             raise UsageError(f"data.test_periods {json.dumps(tests)} leave no period of data.periods for training")
 

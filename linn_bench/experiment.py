@@ -239,8 +239,22 @@ def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: d
             metrics_out[key] = None
         return
     window = cfg["episode"]["sim_window_s"]
-    metrics_out.update(headline_bfr(control_model, log.q, log.qd, log.tau, log.q_next, log.qd_next, _period(cfg),
-                                    window))
+    headline = headline_bfr(control_model, log.q, log.qd, log.tau, log.q_next, log.qd_next, _period(cfg), window)
+    metrics_out.update(headline)
+    # The headline BFRs count a failed prediction as the truth's mean (a finite penalty, with the failed
+    # fraction beside it): they replace episode_metrics' windowed BFR and its failure. Only a BFR whose
+    # every prediction failed could not be computed; it is null with its reason, like any failed metric.
+    for key, fraction in (("bfr_q_onestep_final", "onestep_final_failed"), ("bfr_qd_onestep_final", "onestep_final_failed"),
+                          ("bfr_q_window", "window_failed"), ("bfr_qd_window", "window_failed")):
+        failures.pop(key, None)
+        if headline.get(fraction, 0.0) >= 1.0:
+            metrics_out[key] = None
+            failures[key] = {"at_s": float(log.t[0]) if len(log.t) else 0.0,
+                             "reason": "every prediction of the final model failed"}
+    if failures:
+        metrics_out["failures"] = failures
+    else:
+        metrics_out.pop("failures", None)
 
 
 def _save_final_model(controller, control_model, out_dir: Path, task: str, method: str, seed: int,

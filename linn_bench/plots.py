@@ -146,7 +146,7 @@ def _sim_failure(result: dict[str, Any] | None, t_start: np.ndarray, qd_hat: np.
     """The simulation's failure: from ``result.json`` when there, else from the recorded series."""
     if result is not None:
         failures = metric_failures(result)
-        for key in ("bfr_qd_sim", "bfr_q_sim"):
+        for key in ("bfr_qd_openloop_episode", "bfr_q_openloop_episode", "bfr_qd_sim", "bfr_q_sim"):
             if key in failures:
                 return failures[key]
         if "metrics" in result:
@@ -214,7 +214,8 @@ def simulation_figure(episode: Episode, result: dict[str, Any] | None = None) ->
     failure = _sim_failure(result, t - dt, qd_hat)
     fits: np.ndarray | None = None
     if failure is None:
-        recorded = (result or {}).get("metrics", {}).get("bfr_qd_sim")
+        metrics = (result or {}).get("metrics", {})
+        recorded = metrics.get("bfr_qd_openloop_episode", metrics.get("bfr_qd_sim"))
         fits = np.asarray(recorded, dtype=float) if recorded is not None else bfr(qd, qd_hat)
     n = qd.shape[1]
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 1.1), sharex=True, squeeze=False, layout="constrained")

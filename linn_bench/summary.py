@@ -21,15 +21,20 @@ _KNOWN: tuple[tuple[str, str, str], ...] = (
     ("tau_rms", "tau_rms (N m)", ".3g"),
     ("chattering", "chattering (N m/step)", ".3g"),
     ("nmse", "nmse (–)", ".3g"),
-    ("bfr_q_onestep", "bfr_q_onestep (%)", ".2f"),
-    ("bfr_qd_onestep", "bfr_qd_onestep (%)", ".2f"),
-    ("bfr_q_sim", "bfr_q_sim (%)", ".2f"),
-    ("bfr_qd_sim", "bfr_qd_sim (%)", ".2f"),
+    ("bfr_q_onestep_final", "bfr_q_onestep_final (%)", ".2f"),
+    ("bfr_qd_onestep_final", "bfr_qd_onestep_final (%)", ".2f"),
     ("bfr_q_window", "bfr_q_window (%, {window} s)", ".2f"),
     ("bfr_qd_window", "bfr_qd_window (%, {window} s)", ".2f"),
+    ("bfr_q_onestep", "bfr_q_onestep (%, weights of the moment)", ".2f"),
+    ("bfr_qd_onestep", "bfr_qd_onestep (%, weights of the moment)", ".2f"),
+    ("bfr_q_openloop_episode", "bfr_q_openloop_episode (%)", ".2f"),
+    ("bfr_qd_openloop_episode", "bfr_qd_openloop_episode (%)", ".2f"),
+    ("bfr_q_sim", "bfr_q_sim (%)", ".2f"),
+    ("bfr_qd_sim", "bfr_qd_sim (%)", ".2f"),
 )
 # bookkeeping entries of result["metrics"] that are not metrics of their own
-_NOT_METRICS = {FAILURES_KEY, "sim_window_s", "sim_failed_at_s", "sim_failure", "sim_failed_segment",
+_NOT_METRICS = {FAILURES_KEY, "sim_window_s", "window_s", "onestep_final_failed", "window_failed",
+                "sim_failed_at_s", "sim_failure", "sim_failed_segment",
                 "tracking_rmse"}
 
 

@@ -338,7 +338,7 @@ def singular_rows(H: np.ndarray, limit: float = 1e12) -> np.ndarray:
         finite = np.isfinite(flat).all(axis=(1, 2))
         det = np.abs(_det_batch(flat))
         frob = np.sqrt(np.einsum("bij,bij->b", flat, flat))
-        unsure = ~(frob ** n <= limit * det) & finite
+        unsure = ~((frob ** n <= limit * det) & (det > 0)) & finite  # a zero matrix is not cleared by 0 <= 0
         bad = ~finite
         if unsure.any():
             sv = np.linalg.svd(flat[unsure], compute_uv=False)

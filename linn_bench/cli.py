@@ -93,11 +93,34 @@ def build_parser() -> argparse.ArgumentParser:
     which = p.add_mutually_exclusive_group()
     which.add_argument("--all", action="store_true", help="every configuration, not only the defaults")
     which.add_argument("--config", metavar="HASH", default=None, help="only runs of this configuration hash (or --name)")
+    which.add_argument("--sweep", metavar="NAME", default=None, help="the table of a sweep (sweeps/NAME/LEADERBOARD.md)")
     common(p, seed=False)
-    p = sub.add_parser("plot", help="PNG figures of a run in the paper's style")
-    p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
+    p = sub.add_parser("plot", help="PNG figures of a run in the paper's style, or of a sweep (--sweep)")
+    p.add_argument("path", type=Path, nargs="?", default=None, help="an episode.mcap or a run directory")
+    p.add_argument("--sweep", metavar="NAME", default=None, help="each metric against each grid key of a sweep")
     p.add_argument("--out-dir", type=Path, default=None)
+    p.add_argument("--results-dir", type=Path, default=Path("results"), help="root of the results tree (--sweep)")
+    p = sub.add_parser("sweep", help="run a sweep spec (a TOML file or a built-in: benchmark, robustness)")
+    p.add_argument("spec", help="a sweep TOML file, or the name of a built-in sweep")
+    p.add_argument("--executor", choices=("pool", "ray"), default="pool",
+                   help="pool: local processes (default); ray: Ray tasks, local or on --address")
+    p.add_argument("--workers", type=_workers, default=None, help="tasks at once (default: every core)")
+    p.add_argument("--address", default=None, help="an existing Ray cluster (with --executor ray)")
+    p.add_argument("--storage", choices=("driver", "shared"), default="driver",
+                   help="ray: files travel with the tasks (driver, default) or the results directory is shared")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    common(p, seed=False)
     return parser
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--workers takes a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"--workers takes a whole number >= 1, got {text!r}")
+    return value
 
 
 def _cmd_list(args: argparse.Namespace) -> None:
@@ -189,21 +212,56 @@ def _cmd_replay(args: argparse.Namespace) -> None:
 def _cmd_leaderboard(args: argparse.Namespace) -> None:
     from linn_bench import leaderboard
 
-    md, csv = leaderboard.write_leaderboard(args.results_dir, " ".join(["linn-bench", *sys.argv[1:]]),
-                                            every=args.all, config=args.config)
+    if args.sweep is not None:
+        from linn_bench import sweep_report
+
+        print(f"wrote {sweep_report.write_leaderboard(args.results_dir, args.sweep, _command_line())}")
+        return
+    md, csv = leaderboard.write_leaderboard(args.results_dir, _command_line(), every=args.all, config=args.config)
     print(f"wrote {md} and {csv}")
+
+
+def _command_line() -> str:
+    return " ".join(["linn-bench", *sys.argv[1:]])
 
 
 def _cmd_plot(args: argparse.Namespace) -> None:
     from linn_bench import plots
 
-    for path in plots.plot(args.path, args.out_dir):
+    if (args.path is None) == (args.sweep is None):
+        raise UsageError("plot takes a run (PATH) or --sweep NAME, one of the two")
+    if args.sweep is not None:
+        from linn_bench import sweep_report
+
+        written = sweep_report.plot_sweep(args.results_dir, args.sweep, args.out_dir)
+    else:
+        written = plots.plot(args.path, args.out_dir)
+    for path in written:
         print(f"wrote {path}")
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """Exit code 1 when a job failed (the others ran; the table records why)."""
+    from linn_bench import executors, sweep
+    from linn_bench.experiment import check_writable_dir
+
+    spec = sweep.load_spec(args.spec)
+    check_writable_dir(args.results_dir)
+    jobs = sweep.expand(spec, args.results_dir)  # every job's configuration checked before a worker starts
+    executor = executors.make_executor(args.executor, args.workers, args.address, args.storage)
+    try:
+        report = sweep.run_sweep(spec, args.results_dir, executor, progress=not args.quiet, command=_command_line(),
+                                 jobs=jobs)
+    finally:
+        executor.close()
+    print(sweep.format_report(report))
+    return 1 if report.failed else 0
 
 
 COMMANDS = {
     "list": _cmd_list, "collect": _cmd_collect, "train": _cmd_train, "config": _cmd_config, "run": _cmd_run,
     "identify": _cmd_identify, "replay": _cmd_replay, "leaderboard": _cmd_leaderboard, "plot": _cmd_plot,
+    "sweep": _cmd_sweep,
 }
 
 
@@ -211,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``linn-bench`` console script; returns the exit code."""
     try:
         args = build_parser().parse_args(argv)
-        COMMANDS[args.command](args)
+        code = COMMANDS[args.command](args)
     except UsageError as err:
         message = str(err)
         print(message if message.startswith("linn-bench") else f"linn-bench: error: {message}", file=sys.stderr)
@@ -222,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"linn-bench: error: {describe_os_error(err)}", file=sys.stderr)
         return 2
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 def describe_os_error(err: OSError) -> str:

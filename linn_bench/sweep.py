@@ -417,7 +417,7 @@ class SweepReport:
 
 
 def run_sweep(spec: SweepSpec, results_dir: Path, executor=None, progress: bool = True,
-              command: str | None = None) -> SweepReport:
+              command: str | None = None, jobs: list[Job] | None = None) -> SweepReport:
     """Run every unfinished job of ``spec`` on ``executor`` and write the sweep's table.
 
     Args:
@@ -426,6 +426,7 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor=None, progress: bool 
         executor: a :class:`linn_bench.executors.Executor`; a local pool over every core by default.
         progress: a tqdm bar on stderr (done, running, failed, time left).
         command: the command line, for ``sweep.json`` and the leaderboard's header.
+        jobs: ``expand(spec, results_dir)`` when the caller has it already.
 
     Returns:
         The counts, the failures and the table's paths.
@@ -434,7 +435,7 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor=None, progress: bool 
 
     results_dir = Path(results_dir).resolve()
     t0 = time.perf_counter()
-    jobs = expand(spec, results_dir)
+    jobs = expand(spec, results_dir) if jobs is None else jobs
     pending = [j for j in jobs if not is_complete(results_dir, j)]
     outcomes: dict[str, dict[str, Any]] = {}
     tasks_ = _plan(pending, results_dir)
@@ -463,7 +464,7 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor=None, progress: bool 
 def _plan(pending: list[Job], results_dir: Path) -> list[Task]:
     """The tasks of the pending jobs: one collection per missing dataset, one training per model cache
     entry (needing its dataset), and the runs (each needing its model)."""
-    from linn_bench.data.collect import dataset_path
+    from linn_bench import paths
     from linn_bench.methods import get_method
 
     collects: dict[str, Task] = {}
@@ -472,7 +473,7 @@ def _plan(pending: list[Job], results_dir: Path) -> list[Task]:
     for job in pending:
         if job.train_key is not None and job.train_key not in trains:
             model_method = get_method(job.method).model_method
-            data_file = dataset_path(job.task, job.cfg["data"], job.seed, results_dir)
+            data_file = paths.dataset_path(results_dir, job.task, job.cfg["data"], job.seed)
             data_key = _rel(data_file, results_dir)
             inputs = [data_key, _rel(data_file.with_suffix(".json"), results_dir)]
             needs = None

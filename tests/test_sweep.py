@@ -1,0 +1,300 @@
+"""Sweeps: specs, jobs, the pool and Ray executors, resume, failures, the table and its rendering."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from linn_bench import executors, sweep
+from linn_bench.cli import main
+from linn_bench.errors import UsageError
+
+TINY = """
+name = "tiny"
+tasks = ["two_joint"]
+methods = ["pd", "oracle", "linn"]
+seeds = [0]
+[set]
+"episode.duration" = 1.0
+[grid]
+"plant.payload_kg" = [0.0, 0.5]
+"""
+
+
+def write_spec(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# Specs and jobs (fast)
+
+
+def test_jobs_are_tasks_by_methods_by_seeds_by_the_grid_product(tmp_path):
+    spec = sweep.load_spec(write_spec(tmp_path, """
+        name = "product"
+        tasks = ["two_joint", "three_joint"]
+        methods = ["pd", "oracle"]
+        seeds = [0, 1, 2]
+        [set]
+        "episode.duration" = 2.0
+        [grid]
+        "plant.payload_kg" = [0.0, 0.5]
+        "plant.friction_scale" = [1.0, 2.0, 3.0]
+    """))
+    jobs = sweep.expand(spec, tmp_path)
+    assert len(jobs) == 2 * 2 * 3 * 2 * 3
+    assert len({(j.task, j.method, j.seed, j.config_hash) for j in jobs}) == len(jobs)
+    for job in jobs:
+        assert job.overrides["episode.duration"] == 2.0
+        assert job.cfg["plant"]["payload_kg"] == job.point["plant.payload_kg"]
+        assert job.cfg["plant"]["friction_scale"] == job.point["plant.friction_scale"]
+        assert job.run_dir.startswith(f"runs/{job.task}/{job.method}/{job.config_hash}/seed{job.seed}")
+        assert job.train_key is None
+
+
+def test_grid_blocks_are_a_union_and_repeated_configurations_are_one_job(tmp_path):
+    spec = sweep.load_spec(write_spec(tmp_path, """
+        name = "axes"
+        tasks = ["two_joint", "three_joint"]
+        methods = ["pd"]
+        [[grid]]
+        plant.payload_kg = [0.0, 1.0]
+        [[grid]]
+        "plant.friction_scale" = [1.0, 2.0]
+        [[grid]]
+        tasks = ["two_joint"]
+        "reference.omega" = [1.0, 2.0]
+    """))
+    jobs = sweep.expand(spec, tmp_path)
+    # per task: payload {0 (= default), 1} + friction {1 (= default, repeated), 2}; two_joint also omega {1 (default), 2}
+    assert sorted((j.task, json.dumps(j.point)) for j in jobs) == sorted([
+        ("two_joint", '{"plant.payload_kg": 0.0}'), ("two_joint", '{"plant.payload_kg": 1.0}'),
+        ("two_joint", '{"plant.friction_scale": 2.0}'), ("two_joint", '{"reference.omega": 2.0}'),
+        ("three_joint", '{"plant.payload_kg": 0.0}'), ("three_joint", '{"plant.payload_kg": 1.0}'),
+        ("three_joint", '{"plant.friction_scale": 2.0}'),
+    ])
+    assert spec.grid_keys == ["plant.payload_kg", "plant.friction_scale", "reference.omega"]
+
+
+def test_learned_methods_sharing_a_model_share_its_cache_entry(tmp_path):
+    spec = sweep.parse_spec({"name": "m", "tasks": ["two_joint"], "methods": ["linn", "linn-offline"], "seeds": [0, 1],
+                             "grid": {"plant.payload_kg": [0.0, 0.5]}})
+    jobs = sweep.expand(spec, tmp_path)
+    assert len(jobs) == 8
+    assert len({j.train_key for j in jobs}) == 2  # one per seed: the grid and linn-offline reuse linn's model
+
+
+@pytest.mark.parametrize("data,needle", [
+    ({"name": "x", "tasks": ["two_joint"], "methods": ["pd"], "colour": 1}, "unknown key(s) colour"),
+    ({"name": "a b", "tasks": ["two_joint"], "methods": ["pd"]}, "name must be"),
+    ({"name": "x", "tasks": ["four_joint"], "methods": ["pd"]}, "unknown task 'four_joint'"),
+    ({"name": "x", "tasks": ["two_joint"], "methods": ["pdq"]}, "unknown method 'pdq'; choose from"),
+    ({"name": "x", "tasks": ["two_joint"], "methods": []}, "methods must be a non-empty list"),
+    ({"name": "x", "tasks": ["two_joint"], "methods": ["pd"], "seeds": [-1]}, "seeds must be"),
+    ({"name": "x", "tasks": ["two_joint"], "methods": ["pd"], "grid": {"plant.payload_kg": []}}, "non-empty list"),
+    ({"name": "x", "tasks": ["two_joint"], "methods": ["pd"], "grid": {"plant.payload_kg": 1.0}}, "non-empty list"),
+    ({"name": "x", "tasks": ["two_joint"], "methods": ["pd"], "set": {"plant.payload_kg": 1.0},
+      "grid": {"plant.payload_kg": [0.0]}}, "both in [set] and in [grid]"),
+    ({"name": "x", "tasks": ["two_joint"], "methods": ["pd"], "grid": [{"tasks": ["three_joint"], "a.b": [1]}]},
+     "tasks must be a non-empty list of the spec's tasks"),
+])
+def test_bad_specs_are_usage_errors(data, needle):
+    with pytest.raises(UsageError) as err:
+        sweep.parse_spec(data, "t")
+    assert needle in str(err.value)
+
+
+def test_a_bad_job_configuration_names_the_job_before_anything_runs(tmp_path):
+    spec = sweep.parse_spec({"name": "x", "tasks": ["two_joint"], "methods": ["pd", "linn"],
+                             "grid": {"plant.payload_kg": [0.0, -1.0]}})
+    with pytest.raises(UsageError) as err:
+        sweep.expand(spec, tmp_path)
+    assert "job two_joint/pd" in str(err.value) and "payload_kg" in str(err.value)
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["sweep", "no-such-sweep"], "unknown sweep 'no-such-sweep'"),
+    (["sweep", "missing.toml"], "is not a file; built-in sweeps: benchmark, robustness"),
+    (["sweep", "benchmark", "--workers", "0"], "--workers takes a whole number >= 1"),
+    (["sweep", "benchmark", "--address", "127.0.0.1:6379"], "--address is for --executor ray"),
+    (["plot"], "plot takes a run (PATH) or --sweep NAME"),
+    (["leaderboard", "--sweep", "nothing-here"], "no table of sweep 'nothing-here'"),
+])
+def test_bad_sweep_command_lines_are_one_line_and_exit_code_2(args, needle, tmp_path, capsys):
+    if "--results-dir" not in args and args[0] in ("sweep", "leaderboard"):
+        args = [*args, "--results-dir", str(tmp_path)]
+    assert main(args) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], lines
+
+
+def test_a_spec_with_an_unknown_config_key_is_one_line_and_exit_code_2(tmp_path, capsys):
+    path = write_spec(tmp_path, TINY.replace('"episode.duration"', '"episode.durashun"'))
+    assert main(["sweep", str(path), "--results-dir", str(tmp_path / "r")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "episode.durashun" in lines[0] and "job two_joint/pd" in lines[0]
+
+
+def test_builtin_specs_expand(tmp_path):
+    assert set(sweep.builtin_specs()) >= {"benchmark", "robustness"}
+    bench = sweep.load_spec("benchmark")
+    jobs = sweep.expand(bench, tmp_path)
+    assert len(jobs) == 2 * 9 * 3 and bench.leaderboard
+    robust = sweep.load_spec("robustness")
+    keys = set(robust.grid_keys)
+    assert {"plant.payload_kg", "plant.friction_scale", "reference.omega"} <= keys
+    assert len(sweep.expand(robust, tmp_path)) > 0
+
+
+def test_files_travel_back_atomically_and_stay_inside_the_results_dir(tmp_path):
+    written = executors.write_outputs(tmp_path, {"runs/a/result.json": b"{}", "datasets/x.npz": b"123"})
+    assert (tmp_path / "runs/a/result.json").read_bytes() == b"{}" and len(written) == 2
+    with pytest.raises(ValueError):
+        executors.write_outputs(tmp_path, {"../escape.txt": b"no"})
+    assert not (tmp_path.parent / "escape.txt").exists()
+    assert executors.read_inputs(tmp_path, ["runs/a", "datasets/x.npz", "nothing"]) == {
+        "runs/a/result.json": b"{}", "datasets/x.npz": b"123"}
+
+
+# ---------------------------------------------------------------------------------------------
+# End to end: the pool, Ray, resume, failures, the table
+
+
+REFERENCE = """
+import json, sys
+from pathlib import Path
+from linn_bench import experiment
+jobs = json.loads(sys.argv[1])
+out = {}
+for job in jobs:
+    r = experiment.run(job["task"], job["method"], job["seed"], job["overrides"], results_dir=Path(sys.argv[2]),
+                       progress=False)
+    out[r["run_dir"]] = r["metrics"]
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The tiny spec, its jobs, and their metrics run one by one in a fresh process (one thread)."""
+    root = tmp_path_factory.mktemp("sweep")
+    spec = sweep.load_spec(write_spec(root, TINY))
+    ref_dir = root / "one-by-one"
+    jobs = sweep.expand(spec, ref_dir)
+    proc = subprocess.run([sys.executable, "-c", REFERENCE, json.dumps([j.payload() for j in jobs]), str(ref_dir)],
+                          capture_output=True, text=True, timeout=900, env={**os.environ, **executors.THREAD_ENV})
+    assert proc.returncode == 0, proc.stderr
+    return {"root": root, "spec": spec, "jobs": jobs, "reference": json.loads(proc.stdout.strip().splitlines()[-1]),
+            "datasets": ref_dir / "datasets"}
+
+
+def _metrics(results_dir: Path, jobs) -> dict[str, dict]:
+    return {j.run_dir: json.loads((results_dir / j.run_dir / "result.json").read_text())["metrics"] for j in jobs}
+
+
+@pytest.mark.slow
+def test_pool_sweep_equals_one_by_one_then_resumes_and_writes_its_table(tiny, capsys):
+    out = tiny["root"] / "pool"
+    pool = executors.PoolExecutor(2)
+    try:
+        report = sweep.run_sweep(tiny["spec"], out, pool, progress=False)
+    finally:
+        pool.close()
+    assert (report.jobs, report.skipped, report.done, report.failed) == (6, 0, 6, 0)
+    assert report.trained == 1  # linn, seed 0: one model for both payloads
+    assert _metrics(out, tiny["jobs"]) == tiny["reference"]
+    meta = json.loads((out / "sweeps/tiny/sweep.json").read_text())
+    kinds = [t["kind"] for t in meta["tasks"]]
+    assert kinds.count("collect") == 1 and kinds.count("train") == 1 and kinds.count("run") == 6
+
+    # the table: one row per job, the override keys as columns, the metrics of result.json
+    with open(out / "sweeps/tiny/runs.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6
+    assert list(rows[0])[:7] == ["task", "method", "seed", "status", "run_dir", "episode.duration", "plant.payload_kg"]
+    for row in rows:
+        result = json.loads((out / row["run_dir"] / "result.json").read_text())
+        assert row["status"] == result["status"] == "ok"
+        assert float(row["plant.payload_kg"]) == result["config"]["plant"]["payload_kg"]
+        assert float(row["tracking_rmse_final_j2"]) == result["metrics"]["tracking_rmse_final"][1]
+    parquet_rows, _ = sweep.load_table(out, "tiny")
+    assert [r["run_dir"] for r in parquet_rows] == [r["run_dir"] for r in rows]
+    assert all(isinstance(r["plant.payload_kg"], float) and isinstance(r["seed"], int) for r in parquet_rows)
+
+    # resume: nothing runs again, nothing is rewritten
+    stamps = {j.run_dir: (out / j.run_dir / "result.json").stat().st_mtime_ns for j in tiny["jobs"]}
+    pool = executors.PoolExecutor(2)
+    try:
+        again = sweep.run_sweep(tiny["spec"], out, pool, progress=False)
+    finally:
+        pool.close()
+    assert (again.skipped, again.done, again.failed, again.trained) == (6, 0, 0, 0)
+    assert {j.run_dir: (out / j.run_dir / "result.json").stat().st_mtime_ns for j in tiny["jobs"]} == stamps
+
+    # rendering: leaderboard and plots of the sweep
+    assert main(["leaderboard", "--sweep", "tiny", "--results-dir", str(out)]) == 0
+    board = (out / "sweeps/tiny/LEADERBOARD.md").read_text()
+    assert board.count("| two_joint |") == 6 and "`plant.payload_kg`" in board
+    assert main(["plot", "--sweep", "tiny", "--results-dir", str(out)]) == 0
+    pngs = sorted(p.name for p in (out / "sweeps/tiny/plots").glob("*.png"))
+    assert "tracking_rmse_final__plant.payload_kg.png" in pngs
+    assert all((out / "sweeps/tiny/plots" / p).read_bytes()[:4] == b"\x89PNG" for p in pngs)
+
+
+@pytest.mark.slow
+def test_a_failing_job_is_recorded_and_the_others_go_on(tiny, capsys):
+    out = tiny["root"] / "failing"
+    shutil.copytree(tiny["datasets"], out / "datasets", ignore=shutil.ignore_patterns(".*.lock"))
+    broken = next(j for j in tiny["jobs"] if j.method == "oracle" and j.point["plant.payload_kg"] == 0.5)
+    (out / broken.run_dir).parent.mkdir(parents=True)
+    (out / broken.run_dir).write_text("a file where the run directory belongs")
+    spec_path = write_spec(tiny["root"], TINY, "failing.toml")
+    code = main(["sweep", str(spec_path), "--workers", "2", "--results-dir", str(out), "--quiet"])
+    assert code == 1
+    text = capsys.readouterr().out
+    assert "5 run now, 1 failed" in text and f"failed: run {broken.run_dir}" in text
+    with open(out / "sweeps/tiny/runs.csv", newline="") as fh:
+        rows = {r["run_dir"]: r for r in csv.DictReader(fh)}
+    assert rows[broken.run_dir]["status"] == "failed" and "is a file" in rows[broken.run_dir]["error"]
+    others = [j for j in tiny["jobs"] if j is not broken]
+    assert all(rows[j.run_dir]["status"] == "ok" for j in others)
+    assert _metrics(out, others) == {k: v for k, v in tiny["reference"].items() if k != broken.run_dir}
+
+
+@pytest.mark.slow
+def test_ray_sweep_equals_one_by_one_and_brings_the_files_back(tiny, monkeypatch):
+    ray = pytest.importorskip("ray")
+    out = tiny["root"] / "ray"
+    shutil.copytree(tiny["datasets"], out / "datasets", ignore=shutil.ignore_patterns(".*.lock"))
+    home = tiny["root"] / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    for var in executors.AUTH_VARS:
+        monkeypatch.delenv(var, raising=False)
+    executor = executors.RayExecutor(workers=2)  # starts a local instance: ray.init(num_cpus=2)
+    try:
+        assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2
+        report = sweep.run_sweep(tiny["spec"], out, executor, progress=False)
+    finally:
+        executor.close()
+    assert not ray.is_initialized()
+    assert not (home / ".ray").exists()  # the local instance's token never touched ~/.ray
+    assert "RAY_AUTH_TOKEN" not in os.environ
+    assert (report.done, report.failed) == (6, 0)
+    assert _metrics(out, tiny["jobs"]) == tiny["reference"]
+    for job in tiny["jobs"]:  # the run files came back from the workers' scratch directories
+        assert (out / job.run_dir / "episode.mcap").stat().st_size > 0
+    model = next(j for j in tiny["jobs"] if j.train_key)
+    assert (out / model.train_key / "train.json").is_file()
+    assert not list(out.rglob("*.tmp")) and not list(out.rglob(".*.lock"))

@@ -16,8 +16,9 @@ Solvers (``train.solver``):
   ``optimizer``: ``"adam"`` (``weight_decay`` is L2 in the gradient, torch's ``Adam``) or ``"adamw"``
   (decoupled weight decay, torch's ``AdamW``, as optax's ``adamw``). ``lr_milestones``: fractions of
   ``epochs`` after which the learning rate is multiplied by ``lr_gamma`` (a step schedule; empty = a
-  constant rate). ``patience = 0`` or ``val_fraction = 0`` turns validation off: no split, no early
-  stopping, every epoch trains on the whole training part and the final weights are kept.
+  constant rate). ``fused = true``: torch's fused Adam/AdamW step (one kernel over all parameters
+  instead of a few small ops per tensor; the same update up to round-off). ``patience = 0`` or
+  ``val_fraction = 0`` turns validation off: no split, no early stopping, every epoch trains on the whole training part and the final weights are kept.
 
 Before the first epoch (either solver) the trainer calls ``model.prepare(train_part)``, the hook for
 statistics a model takes from its training data (e.g. DeLaN's torque variances); the default does nothing.
@@ -66,6 +67,7 @@ TRAIN_DEFAULTS: dict[str, Any] = {
     "patience": 40,
     "val_fraction": 0.1,
     "threads": 1,
+    "fused": False,
 }
 
 
@@ -100,6 +102,8 @@ def resolve_train_config(train_config: dict | None) -> dict[str, Any]:
     cfg["lr_milestones"] = list(milestones)
     if not (_is_number(cfg["weight_decay"]) and cfg["weight_decay"] >= 0):
         raise UsageError(f"train.weight_decay must be a number >= 0, got {cfg['weight_decay']!r}")
+    if not isinstance(cfg["fused"], bool):
+        raise UsageError(f"train.fused must be true or false, got {cfg['fused']!r}")
     if not (_is_number(cfg["val_fraction"]) and 0 <= cfg["val_fraction"] < 1):
         raise UsageError(f"train.val_fraction must be in [0, 1) (0: no validation), got {cfg['val_fraction']!r}")
     return cfg
@@ -197,7 +201,8 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     fit_data = {k: v[:n_fit] for k, v in data.items()}
     gen = torch.Generator().manual_seed(seed)
     optimizer = torch.optim.AdamW if cfg["optimizer"] == "adamw" else torch.optim.Adam
-    opt = optimizer(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    # fused: torch's one-kernel Adam step over every parameter (same update, far fewer small ops).
+    opt = optimizer(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"], fused=cfg["fused"] or None)
     best, best_state, since_best, epoch = math.inf, copy.deepcopy(model.state_dict()), 0, 0
     t0 = time.perf_counter()
     bar = tqdm(range(cfg["epochs"]), desc=f"train {getattr(model, 'method', '')}", file=sys.stderr,

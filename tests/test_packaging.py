@@ -31,6 +31,7 @@ def test_built_wheel_carries_and_finds_the_assets(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for required in ("linn_bench/_assets/mjcf/two_joint.xml", "linn_bench/_assets/mjcf/three_joint.xml",
                      "tasks/two_joint.py", "baselines/__init__.py", "linn_bench/hyperparams/control.toml",
+                     "linn_bench/sweeps/benchmark.toml", "linn_bench/sweeps/robustness.toml",
                      "linn_bench/datasets/delan_character.npz", "linn_bench/datasets/LICENSE.delan"):
         assert required in names, required
     site = tmp_path / "site"

@@ -7,7 +7,7 @@ Both executors have the same small interface, which is all :func:`linn_bench.swe
   :func:`linn_bench.sweep.execute` ``(kind, payload, results_dir)`` somewhere;
 * ``wait(handles) -> [(handle, outcome), ...]`` — block until at least one has finished and return
   every finished one (a worker that died is a failed outcome, not an exception);
-* ``close()``.
+* ``abort()`` — stop at once (the driver was interrupted); ``close()`` — stop when idle.
 
 ``inputs`` names the files (or folders) under ``results_dir`` a task reads — its dataset, its
 trained model. The pool ignores them (its workers share the driver's disk). Ray ships them:
@@ -145,8 +145,22 @@ class PoolExecutor:
             self._pool.shutdown(wait=False, cancel_futures=True)
         self._pool = None
 
+    def abort(self) -> None:
+        """Stop now (on Ctrl-C or an error of the driver): queued tasks cancelled, workers terminated.
+
+        A terminated run leaves no result (its temporary folder is cleaned up by the next run there).
+        """
+        if self._pool is not None:
+            processes = list(getattr(self._pool, "_processes", {}).values())
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            for process in processes:
+                process.terminate()
+            for process in processes:
+                process.join(timeout=10)
+            self._pool = None
+
     def close(self) -> None:
-        """Stop the workers (tasks still queued are cancelled)."""
+        """Stop the workers once their tasks are done (tasks still queued are cancelled)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -308,6 +322,15 @@ class RayExecutor:
                            "error": f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"}
             out.append((ref, outcome))
         return out
+
+    def abort(self) -> None:
+        """Cancel every task still running (force-kills their workers)."""
+        for ref in list(self._results_dir):
+            try:
+                self._ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - already finished, or the cluster is gone
+                pass
+        self._results_dir.clear()
 
     def _restore_env(self) -> None:
         for k, v in self._saved_env.items():

@@ -546,6 +546,10 @@ def _schedule(tasks_: list[Task], executor, outcomes: dict[str, dict[str, Any]],
                     bar.write(f"failed: {task.kind} {task.key}: {outcome.get('error')}")
                 finish(task, {**outcome, "key": task.key, "kind": task.kind})
                 postfix()
+    except BaseException:
+        if running:
+            executor.abort()
+        raise
     finally:
         bar.close()
 

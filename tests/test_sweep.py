@@ -298,3 +298,39 @@ def test_ray_sweep_equals_one_by_one_and_brings_the_files_back(tiny, monkeypatch
     model = next(j for j in tiny["jobs"] if j.train_key)
     assert (out / model.train_key / "train.json").is_file()
     assert not list(out.rglob("*.tmp")) and not list(out.rglob(".*.lock"))
+
+
+# ---------------------------------------------------------------------------------------------
+# Cheaper training of the Adam-fitted LINN variants
+
+
+@pytest.mark.parametrize("model_cfg", [
+    {"variant": "mlp", "features": "eq21", "hidden": [16, 16]},
+    {"variant": "convex", "features": "eq21", "V": 2, "base_hidden": [16], "cg_hidden": [16]},
+])
+def test_fused_adam_is_the_same_training_up_to_round_off(model_cfg):
+    import torch
+
+    from linn_bench import analytic, training
+    from linn_bench.models.linn import build
+
+    data = analytic.random_dataset("two_joint", 400, seed=3)
+    train = {"solver": "adam", "epochs": 12, "lr": 1e-2, "batch_size": 64, "patience": 4,
+             "lr_milestones": [0.75], "lr_gamma": 0.1}
+    runs = []
+    for fused in (False, True):
+        model = build("two_joint", 2, model_cfg)
+        info = training.fit(model, data, {**train, "fused": fused}, seed=0, progress=False)
+        runs.append((info, model.state_dict()))
+    (plain, w_plain), (fused, w_fused) = runs
+    assert plain["epochs"] == fused["epochs"]
+    assert fused["train_loss"] == pytest.approx(plain["train_loss"], rel=1e-9)
+    for key in w_plain:
+        torch.testing.assert_close(w_fused[key], w_plain[key], rtol=1e-9, atol=1e-12)
+
+
+def test_fused_must_be_a_boolean():
+    from linn_bench import training
+
+    with pytest.raises(UsageError, match="train.fused must be true or false"):
+        training.resolve_train_config({"fused": "yes"})

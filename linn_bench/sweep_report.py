@@ -11,7 +11,7 @@ or not.
   the grid key, one panel per task and joint, one line per method (mean over seeds) with a ± one std
   band. The other grid keys are held at their base value (the value when the grid does not set
   them, see ``sweep.json``), so a one-axis-at-a-time sweep draws each axis through the default point;
-  where the base value is not on the grid, at the first value the spec lists.
+  when no run has the base value, at the first value the spec lists.
 """
 
 from __future__ import annotations
@@ -42,7 +42,9 @@ def _columns() -> list[tuple[str, str, bool]]:
 
 
 def _joint_columns(rows: list[dict[str, Any]], key: str) -> list[str]:
-    names = {k for row in rows for k in row if k.startswith(f"{key}_j") and k[len(key) + 2:].isdigit()}
+    """``<key>_j1``, ``_j2``, … that hold a value in some row (a Parquet row has every column)."""
+    names = {k for row in rows for k, v in row.items()
+             if v is not None and k.startswith(f"{key}_j") and k[len(key) + 2:].isdigit()}
     return sorted(names, key=lambda k: int(k[len(key) + 2:]))
 
 
@@ -143,22 +145,22 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
-def _held(meta: dict[str, Any], task: str, key: str) -> Any:
-    """The value another grid key is held at while ``key`` varies: its base value if on the grid, else its first."""
+def _held(rows: list[dict[str, Any]], meta: dict[str, Any], task: str, key: str) -> Any:
+    """The value another grid key is held at while one varies: its base value when some run has it,
+    else the first value the spec lists for it."""
     base = (meta.get("base") or {}).get(task, {}).get(key)
-    on_grid: list[Any] = []
-    for block in (meta.get("spec") or {}).get("grid", []):
-        if block.get("tasks") in (None, []) or task in block["tasks"]:
-            on_grid += block.get("axes", {}).get(key, [])
-    if not on_grid or any(_same(base, v) for v in on_grid):
+    if any(r["task"] == task and _same(r.get(key), base) for r in rows):
         return base
-    return on_grid[0]
+    for block in (meta.get("spec") or {}).get("grid", []):
+        if (block.get("tasks") in (None, []) or task in block["tasks"]) and block.get("axes", {}).get(key):
+            return block["axes"][key][0]
+    return base
 
 
 def axis_rows(rows: list[dict[str, Any]], meta: dict[str, Any], task: str, key: str) -> list[dict[str, Any]]:
     """The task's rows along ``key``: every other grid key at its held value."""
     others = [k for k in meta.get("grid_keys", []) if k != key]
-    held = {k: _held(meta, task, k) for k in others}
+    held = {k: _held(rows, meta, task, k) for k in others}
     return [r for r in rows if r["task"] == task and all(_same(r.get(k), v) for k, v in held.items())
             and isinstance(r.get(key), (int, float)) and not isinstance(r.get(key), bool)]
 

@@ -334,3 +334,19 @@ def test_fused_must_be_a_boolean():
 
     with pytest.raises(UsageError, match="train.fused must be true or false"):
         training.resolve_train_config({"fused": "yes"})
+
+
+def test_plots_of_a_one_axis_at_a_time_sweep_hold_the_other_keys_at_the_default(tmp_path):
+    from linn_bench import sweep_report
+
+    spec = sweep.parse_spec({"name": "axes", "tasks": ["two_joint"], "methods": ["pd"], "seeds": [0],
+                             "grid": [{"plant.payload_kg": [0.0, 1.0]}, {"reference.omega": [0.5, 2.0]}]})
+    jobs = sweep.expand(spec, tmp_path)
+    rows = sweep.table_rows(spec, jobs, {}, tmp_path)
+    meta = {"spec": spec.to_json(), "grid_keys": spec.grid_keys, "base": sweep.base_values(spec)}
+    assert meta["base"]["two_joint"] == {"plant.payload_kg": 0.0, "reference.omega": 1.0}
+    along_payload = sweep_report.axis_rows(rows, meta, "two_joint", "plant.payload_kg")
+    assert sorted(r["plant.payload_kg"] for r in along_payload) == [0.0, 1.0]
+    assert {r["reference.omega"] for r in along_payload} == {1.0}  # the default, though not on its own axis
+    along_omega = sweep_report.axis_rows(rows, meta, "two_joint", "reference.omega")
+    assert sorted(r["reference.omega"] for r in along_omega) == [0.5, 1.0, 2.0]

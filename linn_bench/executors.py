@@ -276,16 +276,19 @@ class RayExecutor:
         self._owns = False
         self._saved_env: dict[str, str | None] = {}
         if not ray.is_initialized():
-            env = {"env_vars": dict(THREAD_ENV)}
             try:
                 if address is None:
+                    # The local instance's processes inherit this environment: one thread each, and a
+                    # token of this session (no runtime_env, so Ray's pre-started workers can be used).
+                    self._saved_env = {k: os.environ.get(k) for k in (*THREAD_ENV, "RAY_AUTH_TOKEN")}
+                    os.environ.update(THREAD_ENV)
                     if not any(os.environ.get(k) for k in AUTH_VARS):
-                        self._saved_env = {"RAY_AUTH_TOKEN": os.environ.get("RAY_AUTH_TOKEN")}
                         os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
                     ray.init(num_cpus=int(workers or default_workers()), include_dashboard=False,
-                             runtime_env=env, logging_level="warning", log_to_driver=False)
+                             logging_level="warning", log_to_driver=False)
                 else:
-                    ray.init(address=address, runtime_env=env, logging_level="warning", log_to_driver=False)
+                    ray.init(address=address, runtime_env={"env_vars": dict(THREAD_ENV)}, logging_level="warning",
+                             log_to_driver=False)
             except Exception as err:
                 self._restore_env()
                 raise UsageError(f"cannot start or reach Ray{f' at {address}' if address else ''}: "

@@ -71,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("task", choices=TASKS)
     p.add_argument("--method", required=True, choices=list(METHODS))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--hash", action="store_true", help="print only the configuration hash (the run's folder name)")
     p = sub.add_parser("run", help="run a tracking episode (collects and trains when needed)")
     p.add_argument("task", choices=TASKS)
     p.add_argument("--method", required=True, choices=list(METHODS))
@@ -149,11 +150,16 @@ def _cmd_collect(args: argparse.Namespace) -> None:
         if not key.startswith("data."):
             raise UsageError(f"collect takes only data.* keys in --set, got {key!r}")
         data[key[len("data."):]] = value
+    from linn_bench.data.collect import load_cached
+    from linn_bench.experiment import check_writable_dir
+
     cfg = resolve_data_config(args.task, data)
-    ds = get_dataset(args.task, cfg, args.seed, args.results_dir)
+    check_writable_dir(args.results_dir)
     path = dataset_path(args.task, cfg, args.seed, args.results_dir)
+    reused = load_cached(args.task, cfg, args.seed, path) is not None
+    ds = get_dataset(args.task, cfg, args.seed, args.results_dir)
     r = ds.meta["ranges"]
-    print(f"dataset   {path}")
+    print(f"dataset   {path} ({'reused from the cache' if reused else 'collected and cached'})")
     print(f"samples   {ds.n_samples} (train {ds.split['train'][1] - ds.split['train'][0]}, "
           f"test {ds.split['test'][1] - ds.split['test'][0]}), restarts {ds.meta['restarts']}")
     print(f"q range   {[round(v, 3) for v in r['q_min']]} .. {[round(v, 3) for v in r['q_max']]} rad")
@@ -178,7 +184,10 @@ def _cmd_train(args: argparse.Namespace) -> None:
 def _cmd_config(args: argparse.Namespace) -> None:
     from linn_bench import config
 
-    print(json.dumps(config.resolve(args.task, args.method, config.parse_set(args.set)), indent=2))
+    from linn_bench import paths
+
+    cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
+    print(paths.config_hash(cfg) if args.hash else json.dumps(cfg, indent=2))
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
@@ -197,7 +206,12 @@ def _cmd_run(args: argparse.Namespace) -> None:
 def _cmd_identify(args: argparse.Namespace) -> None:
     from linn_bench import config, identify
 
-    result = identify.identify(args.dataset, args.method, args.seed, args.results_dir, config.parse_set(args.set))
+    from linn_bench.experiment import check_writable_dir
+
+    overrides = config.parse_set(args.set)
+    identify.resolve_identify_config(args.dataset, args.method, overrides)  # every option checked first
+    check_writable_dir(args.results_dir)
+    result = identify.identify(args.dataset, args.method, args.seed, args.results_dir, overrides)
     print(identify.format_identify_table(result))
 
 
@@ -266,12 +280,25 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``linn-bench`` console script; returns the exit code."""
+    """Entry point of the ``linn-bench`` console script; returns the exit code.
+
+    SIGTERM is handled like Ctrl-C, so that a terminated run keeps its earlier result and its partial
+    recording just as an interrupted one does.
+    """
+    import signal
+
+    def _terminate(signum, frame):  # noqa: ARG001 - signal handler signature
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        previous = None
     try:
         args = build_parser().parse_args(argv)
         code = COMMANDS[args.command](args)
     except UsageError as err:
-        message = str(err)
+        message = " ".join(str(err).split())
         print(message if message.startswith("linn-bench") else f"linn-bench: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -280,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"linn-bench: error: {describe_os_error(err)}", file=sys.stderr)
         return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return code if isinstance(code, int) else 0
 
 

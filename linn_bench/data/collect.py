@@ -36,14 +36,17 @@ def resolve_data_config(task: str, data_config: dict | None) -> dict:
     return cfg
 
 
+#: The data's sampling period (s): ``tasks.DATA_PERIOD`` where the control period is a setting, else
+#: the one constant period.
+DATA_PERIOD = float(getattr(tasks, "DATA_PERIOD", None) or getattr(tasks, "CONTROL_PERIOD"))
 #: Range of each known data key: (low, high, low included, integer). Lists are checked element-wise.
 DATA_RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "n_samples": (2, 1_000_000, True, True),
-    "bit_period": (tasks.CONTROL_PERIOD, 10.0, True, False),
+    "bit_period": (DATA_PERIOD, 10.0, True, False),
     "qd_bound": (0.0, 1e3, False, False),
     "noise_std_q": (0.0, 10.0, True, False),
     "noise_std_qd": (0.0, 100.0, True, False),
-    "setpoint_period": (tasks.CONTROL_PERIOD, 1e3, True, False),
+    "setpoint_period": (DATA_PERIOD, 1e3, True, False),
     "nominal_mass_scale": (0.0, 100.0, False, False),
 }
 #: Per-joint data keys: (low, high).
@@ -92,8 +95,8 @@ def check_data_config(task: str, cfg: dict) -> None:
         periods = cfg["periods"]
         if not (isinstance(periods, list) and periods
                 and all(isinstance(p, (int, float)) and not isinstance(p, bool) and np.isfinite(p)
-                        and 2 * tasks.CONTROL_PERIOD <= p <= 600 for p in periods)):
-            raise UsageError(f"data.periods must be a non-empty list of periods in [{2 * tasks.CONTROL_PERIOD:g}, 600] s, "
+                        and 2 * DATA_PERIOD <= p <= 600 for p in periods)):
+            raise UsageError(f"data.periods must be a non-empty list of periods in [{2 * DATA_PERIOD:g}, 600] s, "
                              f"got {json.dumps(periods)}")
         tests = cfg.get("test_periods", [])
         if not (isinstance(tests, list) and all(t in periods for t in tests)):
@@ -118,8 +121,11 @@ def warn(message: str) -> None:
     print(f"linn-bench: warning: {message}", file=sys.stderr, flush=True)
 
 
-def load_cached(task: str, cfg: dict, seed: int, path: Path) -> Dataset | None:
-    """The dataset cached at ``path``, None when there is none; a damaged one is reported and removed."""
+def load_cached(task: str, cfg: dict, seed: int, path: Path, repair: bool = False) -> Dataset | None:
+    """The dataset cached at ``path``, None when there is none or it is damaged.
+
+    With ``repair`` (only under the entry's lock) a damaged entry is reported in one line and removed.
+    """
     if not path.is_file() and not path.with_suffix(".json").is_file():
         return None
     try:
@@ -127,10 +133,11 @@ def load_cached(task: str, cfg: dict, seed: int, path: Path) -> Dataset | None:
         if dataset.meta.get("config") != cfg or dataset.meta.get("task") != task or dataset.meta.get("seed") != seed:
             raise ValueError(f"cannot read dataset {path}: its metadata does not match its configuration")
     except ValueError as err:
-        reason = str(err).replace("\n", " ")
-        warn(f"damaged dataset cache ({reason}); collecting it again")
-        for stale in (path, path.with_suffix(".json")):
-            stale.unlink(missing_ok=True)
+        if repair:
+            reason = " ".join(str(err).split())
+            warn(f"damaged dataset cache ({reason}); collecting it again")
+            for stale in (path, path.with_suffix(".json")):
+                stale.unlink(missing_ok=True)
         return None
     return dataset
 
@@ -159,7 +166,7 @@ def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Pat
         return dataset
     path.parent.mkdir(parents=True, exist_ok=True)
     with file_lock(lock_path(path)):
-        dataset = load_cached(task, cfg, seed, path)  # another process may have collected it meanwhile
+        dataset = load_cached(task, cfg, seed, path, repair=True)  # another process may have collected it meanwhile
         if dataset is not None:
             return dataset
         remove_stale_temps(path.parent)
@@ -185,9 +192,17 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
             recorder = _open_recorder(mcap_dir / f"episode{index}.mcap", task, seed, cfg, plan.label)
         try:
             log = runner.run_excitation(task, plan, seed=seed + 1000 * index, recorder=recorder)
-        finally:
+        except BaseException as err:
             if recorder is not None:
-                recorder.close()
+                status = "interrupted" if isinstance(err, (KeyboardInterrupt, SystemExit)) else "exception"
+                recorder.close(status=status, error=f"{type(err).__name__}: {err}")
+            if isinstance(err, RuntimeError) and "data collection kept only" in str(err):
+                raise UsageError(f"{err} of episode {plan.label!r}: the arm kept leaving its bounds and restarting; "
+                                 f"the data settings ({', '.join(f'{k}={v}' for k, v in cfg.items() if k != 'preset')}) "
+                                 "drive it too hard (e.g. raise data.qd_bound or lower data.levels)") from None
+            raise
+        if recorder is not None:
+            recorder.close()
         log.segment = log.segment + seg_offset
         seg_offset = int(log.segment.max()) + 1 if len(log.segment) else seg_offset
         logs.append(log)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from linn_bench.errors import UsageError
+from linn_bench.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
 TASKS = ("two_joint", "three_joint")
 IDENTIFY_DATASETS = ("delan_character",)
@@ -42,6 +43,16 @@ def _seconds(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"takes a number of seconds, got {text!r}") from None
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"takes a port number 0..65535 (0 = any free port), got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"takes a port number 0..65535 (0 = any free port), got {text!r}")
     return value
 
 
@@ -89,7 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="build a Rerun recording of an episode")
     p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
     p.add_argument("--save", type=Path, default=None, metavar="FILE.rrd")
-    p.add_argument("--web", action="store_true", help="serve the web viewer")
+    p.add_argument("--web", action="store_true", help="serve the web viewer and print the URL to open")
+    p.add_argument("--port", type=_port, default=DEFAULT_WEB_PORT,
+                   help=f"--web: the viewer's HTTP port (default {DEFAULT_WEB_PORT}, 0 = any free)")
+    p.add_argument("--grpc-port", type=_port, default=DEFAULT_GRPC_PORT,
+                   help=f"--web: the port the viewer reads the recording from (default {DEFAULT_GRPC_PORT}, 0 = any free)")
+    p.add_argument("--bind", default=DEFAULT_BIND, metavar="ADDRESS",
+                   help=f"--web: address to listen on (default {DEFAULT_BIND}: this machine only; 0.0.0.0 shares it)")
     p = sub.add_parser("leaderboard", help="aggregate every result.json into LEADERBOARD.md and leaderboard.csv")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--all", action="store_true", help="every configuration, not only the defaults")
@@ -218,7 +235,13 @@ def _cmd_identify(args: argparse.Namespace) -> None:
 def _cmd_replay(args: argparse.Namespace) -> None:
     from linn_bench import replay
 
-    out = replay.replay(args.path, save=args.save, web=args.web)
+    given = [flag for flag, value, default in (("--port", args.port, DEFAULT_WEB_PORT),
+                                               ("--grpc-port", args.grpc_port, DEFAULT_GRPC_PORT),
+                                               ("--bind", args.bind, DEFAULT_BIND)) if value != default]
+    if given and not args.web:
+        raise UsageError(f"replay: {', '.join(given)} only apply to --web")
+    out = replay.replay(args.path, save=args.save, web=args.web, bind=args.bind, port=args.port,
+                        grpc_port=args.grpc_port)
     if out is not None:
         print(f"wrote {out}")
 

@@ -579,10 +579,14 @@ def table_rows(spec: SweepSpec, jobs: list[Job], outcomes: dict[str, dict[str, A
         row["config_hash"] = job.config_hash
         row["error"] = error
         if row["status"] in ("ok", "diverged") and result is not None:
+            from linn_bench.failures import metric_failures
+
             row["diverged_at_s"] = result.get("diverged_at_s")
             for section in ("metrics", "timing"):
                 for name, value in (result.get(section) or {}).items():
                     _put_metric(row, name, value)
+            for name, failure in metric_failures(result).items():  # a metric that could not be computed
+                row[f"{name}_failure"] = failure.describe()
         rows.append(row)
     return rows
 

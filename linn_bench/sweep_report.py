@@ -100,7 +100,8 @@ def render_markdown(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
         f"- Machine: {machine_description()}",
         f"- {len(rows)} jobs: {statuses or 'none'}. Each cell: mean ± sample standard deviation (ddof = 1) over "
         "the seeds that finished without diverging, joint by joint; diverged and failed runs are counted, "
-        f"not averaged. “{DASH}”: no value.",
+        "not averaged, and so is a metric that could not be computed (“n failed”, reason in runs.csv's "
+        f"`<metric>_failure`). “{DASH}”: no value.",
         "",
     ]
     header = ["task", "method", *[f"`{k}`" for k in keys], "seeds", "diverged", "failed", *[c[1] for c in cols]]
@@ -112,8 +113,12 @@ def render_markdown(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
                  str(sum(r.get("status") == "diverged" for r in members)),
                  str(sum(r.get("status") not in ("ok", "diverged") for r in members))]
         for col, _, per_joint in cols:
-            names = _joint_columns(members, col) if per_joint else [col]
-            cells.append(_cell([_finite([r.get(n) for r in ok]) for n in names]) if names else DASH)
+            names = _joint_columns(ok, col) if per_joint else [col]
+            cell = _cell([_finite([r.get(n) for r in ok]) for n in names]) if names else DASH
+            n_failed = sum(r.get(f"{col}_failure") is not None for r in ok)
+            if n_failed:  # a metric that could not be computed is counted, never averaged
+                cell = f"{cell} ({n_failed} failed)" if cell != DASH else f"failed ({n_failed})"
+            cells.append(cell)
         lines.append("| " + " | ".join(cells) + " |")
     failures = meta.get("failures") or []
     if failures:

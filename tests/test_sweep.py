@@ -350,3 +350,25 @@ def test_plots_of_a_one_axis_at_a_time_sweep_hold_the_other_keys_at_the_default(
     assert {r["reference.omega"] for r in along_payload} == {1.0}  # the default, though not on its own axis
     along_omega = sweep_report.axis_rows(rows, meta, "two_joint", "reference.omega")
     assert sorted(r["reference.omega"] for r in along_omega) == [0.5, 1.0, 2.0]
+
+
+def test_a_metric_that_could_not_be_computed_is_a_failure_column_not_a_number(tmp_path):
+    from linn_bench import paths, sweep_report
+
+    spec = sweep.parse_spec({"name": "f", "tasks": ["two_joint"], "methods": ["linn"], "seeds": [0, 1]})
+    jobs = sweep.expand(spec, tmp_path)
+    for job, (value, failures) in zip(jobs, [([90.0, 80.0], {}),
+                                             (None, {"bfr_qd_sim": {"at_s": 3.58, "reason": "learned H is singular"}})]):
+        folder = tmp_path / job.run_dir
+        folder.mkdir(parents=True)
+        result = {"task": job.task, "method": job.method, "seed": job.seed, "status": "ok",
+                  "config_hash": paths.config_hash(job.cfg), "config": job.cfg,
+                  "metrics": {"bfr_qd_sim": value, "tracking_rmse_final": [0.1, 0.2], "failures": failures},
+                  "timing": {"train_s": 1.0}}
+        (folder / "result.json").write_text(json.dumps(result))
+    rows = sweep.table_rows(spec, jobs, {}, tmp_path)
+    assert rows[0]["bfr_qd_sim_j1"] == 90.0 and rows[0].get("bfr_qd_sim_failure") is None
+    assert rows[1].get("bfr_qd_sim_j1") is None and rows[1]["bfr_qd_sim_failure"].startswith("failed at 3.58")
+    meta = {"spec": spec.to_json(), "grid_keys": [], "statuses": {"ok": 2}}
+    line = next(l for l in sweep_report.render_markdown(rows, meta, "t").splitlines() if l.startswith("| two_joint"))
+    assert "90 / 80 (1 failed)" in line

@@ -44,7 +44,8 @@ def prepare_model(task: str, method: str, seed: int, cfg: dict, results_dir: Pat
     model, train_json, reused = training.ensure_trained(task, method, seed, cfg, results_dir, progress)
     if report is not None:
         folder = paths.model_dir(results_dir, task, spec.model_method, seed, cfg)
-        report.update(model_dir=paths.relative(folder, results_dir), model_reused=reused)
+        report.update(model_dir=paths.relative(folder, results_dir), model_reused=reused,
+                      identification=training.offline_identification(train_json))
     return model, train_json
 
 
@@ -166,6 +167,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
                 "control_step_us_p99": float(np.percentile(log.step_ns, 99) / 1e3),
             },
             "model_cache": ({"dir": report["model_dir"], "reused": report["model_reused"]} if report else None),
+            "identification": report.get("identification"),  # the model's offline test scores (nmse)
             "files": {"result": "result.json", "episode": EPISODE_FILE if recorder is not None else None},
         }
         if sim is not None and not sim.ok:

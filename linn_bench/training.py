@@ -18,7 +18,9 @@ Solvers (``train.solver``):
   ``epochs`` after which the learning rate is multiplied by ``lr_gamma`` (a step schedule; empty = a
   constant rate). ``fused = true``: torch's fused Adam/AdamW step (one kernel over all parameters
   instead of a few small ops per tensor; the same update up to round-off). ``patience = 0`` or
-  ``val_fraction = 0`` turns validation off: no split, no early stopping, every epoch trains on the whole training part and the final weights are kept.
+  ``val_fraction = 0`` turns validation off: no split, no early stopping, every epoch trains on the
+  whole training part and the final weights are kept.
+  A step whose loss or gradient is not finite is skipped (counted in ``skipped_steps``).
 
 Before the first epoch (either solver) the trainer calls ``model.prepare(train_part)``, the hook for
 statistics a model takes from its training data (e.g. DeLaN's torque variances); the default does nothing.
@@ -179,7 +181,8 @@ def fit(model: DynamicsModel, dataset: Dataset, train_config: dict | None, seed:
                 raise UsageError(f"train.solver 'lstsq' needs a model linear in its weights; "
                                  f"{type(model).__name__} {getattr(model, 'method', '')!r} is not (use 'adam')")
             model.fit_least_squares(data["q"], data["qd"], data["qdd"], data["tau"])
-            out = {"epochs": 0, "best_val_loss": None, "n_val": 0, "stopped_early": False, "seconds_per_epoch": None}
+            out = {"epochs": 0, "best_val_loss": None, "n_val": 0, "stopped_early": False, "seconds_per_epoch": None,
+                   "skipped_steps": 0}
         else:
             out = _fit_adam(model, data, cfg, seed, progress)
         model.eval()
@@ -204,6 +207,7 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     # fused: torch's one-kernel Adam step over every parameter (same update, far fewer small ops).
     opt = optimizer(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"], fused=cfg["fused"] or None)
     best, best_state, since_best, epoch = math.inf, copy.deepcopy(model.state_dict()), 0, 0
+    params, skipped = [p for p in model.parameters() if p.requires_grad], 0
     t0 = time.perf_counter()
     bar = tqdm(range(cfg["epochs"]), desc=f"train {getattr(model, 'method', '')}", file=sys.stderr,
                disable=not progress, leave=False)
@@ -218,9 +222,13 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
             rows = order[start:start + cfg["batch_size"]]
             opt.zero_grad(set_to_none=True)
             loss = _loss(model, fit_data, rows)
-            if not torch.isfinite(loss):
-                break
+            if not torch.isfinite(loss):  # a non-finite step is skipped, not taken (nor the epoch ended)
+                skipped += 1
+                continue
             loss.backward()
+            if not all(bool(torch.isfinite(p.grad).all()) for p in params if p.grad is not None):
+                skipped += 1
+                continue
             opt.step()
             losses.append(float(loss.detach()))
         model.eval()
@@ -241,7 +249,8 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     epochs = epoch + 1
     elapsed = time.perf_counter() - t0
     return {"epochs": epochs, "best_val_loss": best if math.isfinite(best) else None, "n_val": n_val,
-            "stopped_early": epochs < cfg["epochs"], "seconds_per_epoch": elapsed / epochs}
+            "stopped_early": epochs < cfg["epochs"], "seconds_per_epoch": elapsed / epochs,
+            "skipped_steps": skipped}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -298,6 +307,15 @@ def load_trained(task: str, method: str, seed: int, config: dict,
     model_method = get_method(method).model_method
     folder = model_dir(task, model_method, seed, results_dir, config)
     return _load_entry(folder, task, model_method, _sections(config), report=False)
+
+
+def offline_identification(train_json: dict | None) -> dict[str, Any] | None:
+    """``test_tau_mse`` and ``test_tau_nmse`` (per joint) from a model's train.json, for the run's
+    result.json; None without one."""
+    if not train_json:
+        return None
+    met = train_json.get("metrics", {})
+    return {k: met.get(k) for k in ("test_tau_mse", "test_tau_nmse")}
 
 
 def ensure_trained(task: str, method: str, seed: int, cfg: dict, results_dir: str | Path,
@@ -381,7 +399,7 @@ def _train(task: str, m, seed: int, config: dict, sections: dict, results_dir: P
         "config_hash": paths.model_key(config),
         "n_joints": dataset.n_joints, "n_test": test.n_samples,
         "training": {k: fit_info[k] for k in ("solver", "epochs", "n_train", "n_val", "train_loss",
-                                              "best_val_loss", "stopped_early")},
+                                              "best_val_loss", "stopped_early", "skipped_steps")},
         "timing": {"train_s": fit_info["train_s"], "seconds_per_epoch": fit_info["seconds_per_epoch"],
                    "metrics_s": metrics_s},
         "metrics": id_metrics,

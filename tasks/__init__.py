@@ -13,7 +13,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before dm_control is imported: headless rendering only
 
-from tasks import three_joint, two_joint  # noqa: E402
+from tasks import iiwa14, panda, three_joint, two_joint, ur5e  # noqa: E402
 from tasks.common import (  # noqa: E402,F401
     CONTROL_PERIOD,
     DEFAULT_DURATION,
@@ -22,14 +22,18 @@ from tasks.common import (  # noqa: E402,F401
     SinusoidReference,
 )
 
+#: The arms the whole pipeline (data presets, hyperparameters, closed-form references, CLI) supports.
 DOMAINS = {"two_joint": two_joint, "three_joint": three_joint}
+#: Every registered dm-control arm domain: ``DOMAINS`` and the Menagerie arms, whose tasks load and
+#: step like the others but which the pipeline does not run yet (issue 14: one arm object per arm).
+ALL_DOMAINS = {**DOMAINS, "panda": panda, "ur5e": ur5e, "iiwa14": iiwa14}
 
 #: Every registered (domain, task) pair.
-ALL_TASKS = tuple((domain, name) for domain, module in DOMAINS.items() for name in module.SUITE)
+ALL_TASKS = tuple((domain, name) for domain, module in ALL_DOMAINS.items() for name in module.SUITE)
 
 
 def domain_names() -> tuple[str, ...]:
-    """Names of the registered arm domains."""
+    """Names of the arm domains the pipeline runs (see ``ALL_DOMAINS`` for every registered one)."""
     return tuple(DOMAINS)
 
 
@@ -40,16 +44,16 @@ def task_names(domain: str) -> tuple[str, ...]:
 
 def _domain(domain: str):
     try:
-        return DOMAINS[domain]
+        return ALL_DOMAINS[domain]
     except KeyError:
-        raise ValueError(f"unknown task {domain!r}; choose from: {', '.join(DOMAINS)}") from None
+        raise ValueError(f"unknown task {domain!r}; choose from: {', '.join(ALL_DOMAINS)}") from None
 
 
 def load(domain: str, task: str, seed: int | None = None, **kwargs):
     """Build the dm-control environment of ``task`` in ``domain``.
 
     Args:
-        domain: an arm, ``two_joint`` or ``three_joint``.
+        domain: an arm of ``ALL_DOMAINS``.
         task: ``excite`` or ``track``.
         seed: seed of the task's random state (restart poses of ``excite``).
         **kwargs: passed to the task factory (reference, q0, qd0, perturbation, duration, ...).

@@ -14,6 +14,7 @@ from dm_control import mujoco
 from dm_control.rl import control
 from dm_control.suite import base
 from dm_control.utils import rewards
+from dm_env import specs
 
 CONTROL_PERIOD = 0.01  # s, the sampling time of the paper
 PHYSICS_TIMESTEP = 0.001  # s, set in the MJCF
@@ -59,6 +60,25 @@ class ArmPhysics(mujoco.Physics):
     def tip_position(self) -> np.ndarray:
         """World position of the end effector site."""
         return self.named.data.site_xpos["tip"].copy()
+
+    def torque_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper motor torque limits (N m), one per joint, from the MJCF's ``ctrlrange``.
+
+        Raises:
+            ValueError: when a motor of the model has no ``ctrlrange``.
+        """
+        model = self.model
+        if not np.all(model.actuator_ctrllimited):
+            unlimited = [model.id2name(i, "actuator") for i in np.flatnonzero(~model.actuator_ctrllimited.astype(bool))]
+            raise ValueError(f"motors without a ctrlrange in {model.id2name(0, 'model') or 'the MJCF'}: {unlimited}")
+        return model.actuator_ctrlrange[:, 0].copy(), model.actuator_ctrlrange[:, 1].copy()
+
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper joint position limits (rad); ``-inf, inf`` for an unlimited joint."""
+        limited = self.model.jnt_limited.astype(bool)
+        lo = np.where(limited, self.model.jnt_range[:, 0], -np.inf)
+        hi = np.where(limited, self.model.jnt_range[:, 1], np.inf)
+        return lo, hi
 
     def set_state_qqd(self, q: np.ndarray, qd: np.ndarray) -> None:
         """Set positions and velocities and recompute derived quantities."""
@@ -182,6 +202,12 @@ class SinusoidReference:
         return np.asarray(self.offset) + a * np.sin(arg), a * w * np.cos(arg), -a * w * w * np.sin(arg)
 
 
+def torque_action_spec(physics: ArmPhysics) -> specs.BoundedArray:
+    """The action of every arm task: joint torques (N m) bounded by the MJCF's motor limits."""
+    lo, hi = physics.torque_limits()
+    return specs.BoundedArray(shape=lo.shape, dtype=np.float64, minimum=lo, maximum=hi, name="tau")
+
+
 def _as_state(value: Sequence[float] | np.ndarray, n: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.size != n or not np.all(np.isfinite(arr)):
@@ -205,6 +231,9 @@ class TrackTask(base.Task):
         self.perturbation = perturbation
         self.tolerance_rad = tolerance_rad
 
+    def action_spec(self, physics: ArmPhysics) -> specs.BoundedArray:
+        return torque_action_spec(physics)
+
     def initialize_episode(self, physics: ArmPhysics) -> None:
         physics.set_state_qqd(self.q0, self.qd0)
         super().initialize_episode(physics)
@@ -223,7 +252,8 @@ class ExciteTask(base.Task):
     """Open-loop excitation: the agent's action is applied as joint torque.
 
     When ``qd_bound`` is set and any |qd| exceeds it (or the state stops being finite), the arm is
-    restarted at rest from a pose drawn uniformly in ``restart_range``; the observation's
+    restarted at rest from a pose drawn uniformly in ``±restart_range`` (cut to the joint limits of
+    an arm that has them); the observation's
     ``restarted`` flag is 1 after such a step, so that a logger can drop the straddling sample.
     """
 
@@ -238,6 +268,9 @@ class ExciteTask(base.Task):
         self.restarts = 0
         self._restarted = False
 
+    def action_spec(self, physics: ArmPhysics) -> specs.BoundedArray:
+        return torque_action_spec(physics)
+
     def initialize_episode(self, physics: ArmPhysics) -> None:
         physics.set_state_qqd(self.q0, self.qd0)
         self.restarts = 0
@@ -248,10 +281,19 @@ class ExciteTask(base.Task):
         qd = physics.data.qvel
         self._restarted = False
         if self.qd_bound is not None and (not np.all(np.isfinite(qd)) or np.max(np.abs(qd)) > self.qd_bound):
-            q = self.random.uniform(-self.restart_range, self.restart_range, size=physics.n_joints)
+            q = self._restart_pose(physics)
             physics.set_state_qqd(q, np.zeros(physics.n_joints))
             self.restarts += 1
             self._restarted = True
+
+    def _restart_pose(self, physics: ArmPhysics) -> np.ndarray:
+        """A pose uniform in ``±restart_range``, cut to the joint limits (kept 5 % of the range inside)."""
+        r = self.restart_range
+        lo, hi = physics.joint_limits()
+        if not np.any(np.isfinite(lo) | np.isfinite(hi)):
+            return self.random.uniform(-r, r, size=physics.n_joints)
+        inset = 0.05 * np.where(np.isfinite(hi - lo), hi - lo, 0.0)
+        return self.random.uniform(np.maximum(lo + inset, -r), np.minimum(hi - inset, r))
 
     def get_observation(self, physics: ArmPhysics) -> dict[str, np.ndarray]:
         return {"q": physics.q(), "qd": physics.qd(), "restarted": np.array([float(self._restarted)])}

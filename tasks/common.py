@@ -70,7 +70,7 @@ class ArmPhysics(mujoco.Physics):
         model = self.model
         if not np.all(model.actuator_ctrllimited):
             unlimited = [model.id2name(i, "actuator") for i in np.flatnonzero(~model.actuator_ctrllimited.astype(bool))]
-            raise ValueError(f"motors without a ctrlrange in {model.id2name(0, 'model') or 'the MJCF'}: {unlimited}")
+            raise ValueError(f"motors without a ctrlrange (torque limit) in the MJCF: {', '.join(unlimited)}")
         return model.actuator_ctrlrange[:, 0].copy(), model.actuator_ctrlrange[:, 1].copy()
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:

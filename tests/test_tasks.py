@@ -19,7 +19,7 @@ def two_joint_H(q2: float, a: np.ndarray) -> np.ndarray:
 def test_every_task_steps_at_the_control_period(domain, task):
     env = tasks.load(domain, task, seed=0)
     ts = env.reset()
-    n = tasks.DOMAINS[domain].N_JOINTS
+    n = tasks.ALL_DOMAINS[domain].N_JOINTS
     assert ts.observation["q"].shape == (n,) and ts.observation["qd"].shape == (n,)
     ts = env.step(np.zeros(n))
     assert env.physics.data.time == pytest.approx(tasks.CONTROL_PERIOD, abs=1e-12)

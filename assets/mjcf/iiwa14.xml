@@ -1,8 +1,8 @@
 <!-- KUKA LBR iiwa 14 R820, 7 joints, torque-controlled.
      Kinematics, joint limits and inertial figures from MuJoCo Menagerie's kuka_iiwa_14/iiwa14.xml
-     (BSD-3-Clause, from Drake's URDF; see iiwa14_LICENSE and iiwa14_README.md); primitive geoms
+     (BSD-3-Clause, from Drake's URDF; see iiwa14/LICENSE and iiwa14/README.md); primitive geoms
      instead of meshes, motors with KUKA's published torque limits instead of position servos.
-     Derivation of every parameter: iiwa14_README.md. -->
+     Derivation of every parameter: iiwa14/README.md. -->
 <mujoco model="iiwa14">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" gravity="0 0 -9.81" integrator="Euler">

@@ -1,8 +1,8 @@
 <!-- Franka Emika Panda, the 7-joint arm without the hand, torque-controlled.
      Kinematics, joint limits, inertial figures and armature from MuJoCo Menagerie's
-     franka_emika_panda/panda_nohand.xml (Apache-2.0, see panda_LICENSE and panda_README.md);
+     franka_emika_panda/panda_nohand.xml (Apache-2.0, see panda/LICENSE and panda/README.md);
      primitive geoms instead of meshes, motors with Franka's published torque limits instead of
-     position servos. Derivation of every parameter: panda_README.md. -->
+     position servos. Derivation of every parameter: panda/README.md. -->
 <mujoco model="panda">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" gravity="0 0 -9.81" integrator="Euler">

@@ -1,8 +1,8 @@
 <!-- Universal Robots UR5e, 6 joints, torque-controlled.
      Kinematics, joint limits, inertial figures and armature from MuJoCo Menagerie's
-     universal_robots_ur5e/ur5e.xml (BSD-3-Clause, see ur5e_LICENSE and ur5e_README.md);
+     universal_robots_ur5e/ur5e.xml (BSD-3-Clause, see ur5e/LICENSE and ur5e/README.md);
      primitive geoms instead of meshes, motors with Universal Robots' published torque limits instead
-     of position servos. Derivation of every parameter: ur5e_README.md. -->
+     of position servos. Derivation of every parameter: ur5e/README.md. -->
 <mujoco model="ur5e">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" gravity="0 0 -9.81" integrator="Euler">

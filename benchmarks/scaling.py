@@ -173,26 +173,43 @@ def write_table(rows: list[dict], path: Path) -> None:
 
 
 def plot(rows: list[dict], path: Path) -> None:
+    """Log–log panels against n; one colour per method, one line through the first arm of each n
+    (further arms with the same n, e.g. iiwa14 beside panda, as open markers)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    colours = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
+    first_arm: dict[int, str] = {}
+    for r in rows:
+        first_arm.setdefault(r["n"], r["arm"])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
     for ax, key, title in zip(axes, ("controller_us", "forward_us", "train_s_per_epoch"),
-                              ("controller µs per step", "forward dynamics µs per sample (one state)",
-                               "training s per epoch (per fit: lstsq)")):
-        for method in sorted({r["method"] for r in rows}):
-            pts = sorted((r["n"], r[key]) for r in rows if r["method"] == method and r.get(key))
-            if pts:
-                ns, ys = zip(*pts)
-                ax.loglog(ns, ys, "o-", label=method)
-        ax.set_xlabel("joints n")
-        ax.set_title(title)
-        ax.set_xticks([2, 3, 6, 7], labels=["2", "3", "6", "7"])
+                              ("controller µs per control step", "forward dynamics µs per sample (one state)",
+                               "training s per epoch (s per fit: lstsq)")):
+        for method in methods:
+            main = sorted((r["n"], r[key]) for r in rows
+                          if r["method"] == method and r.get(key) and first_arm[r["n"]] == r["arm"])
+            extra = [(r["n"], r[key]) for r in rows
+                     if r["method"] == method and r.get(key) and first_arm[r["n"]] != r["arm"]]
+            if main:
+                ns, ys = zip(*main)
+                ax.loglog(ns, ys, "o-", color=colours[method], label=method)
+            if extra:
+                ns, ys = zip(*extra)
+                ax.loglog(ns, ys, "o", mfc="none", color=colours[method])
+        ns = sorted(first_arm)
+        ax.set_xticks(ns, labels=[f"{n}\n{first_arm[n]}" for n in ns])
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xlabel("joints n (open markers: iiwa14 at n = 7)")
+        ax.set_title(title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=8)
+    fig.tight_layout(rect=(0, 0, 0.9, 1))
     fig.savefig(path, dpi=110)
 
 
@@ -203,7 +220,14 @@ def main() -> None:
     parser.add_argument("--states", type=int, default=400)
     parser.add_argument("--train-samples", type=int, default=2000)
     parser.add_argument("--epochs", type=int, default=2)
+    parser.add_argument("--replot", type=Path, default=None, help="redraw the table and plot from a scaling.json")
     args = parser.parse_args()
+    if args.replot is not None:
+        rows = json.loads(args.replot.read_text())
+        write_table(rows, args.replot.with_suffix(".md"))
+        plot(rows, args.replot.with_suffix(".png"))
+        print(args.replot.with_suffix(".md").read_text())
+        return
     torch.set_num_threads(1)
     out = args.out or Path(tempfile.mkdtemp(prefix="scaling_"))
     out.mkdir(parents=True, exist_ok=True)

@@ -12,8 +12,9 @@ from linn_bench.assets import mjcf_path
 
 ARMS = ("panda", "ur5e", "iiwa14")
 
-#: Figures of MuJoCo Menagerie's MJCF (link masses, kg, base first) and of the manufacturers' data
-#: sheets (torque limits, N m; joint ranges, rad) -- written out here, not read from our MJCF.
+#: Figures of MuJoCo Menagerie's MJCF (link masses, kg, base first; joint ranges, rad; armature,
+#: kg m²) and of the manufacturers' data sheets (torque limits, N m) -- written out here, not read
+#: from our MJCF.
 PUBLISHED = {
     "panda": {
         "masses": [0.629769, 4.970684, 0.646926, 3.228604, 3.587895, 1.225946, 1.666555, 0.735522],
@@ -32,7 +33,7 @@ PUBLISHED = {
         "masses": [5.0, 5.76, 6.35, 3.5, 3.5, 3.5, 1.8, 1.2],
         "torque": [320, 320, 176, 176, 110, 40, 40],
         "range": [(-2.96706, 2.96706), (-2.0944, 2.0944)] * 3 + [(-3.05433, 3.05433)],
-        "armature": 0.0,
+        "armature": 0.1,  # not published: this project's choice (assets/mjcf/iiwa14/README.md)
     },
 }
 

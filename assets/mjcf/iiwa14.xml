@@ -12,7 +12,7 @@
 
   <default>
     <default class="iiwa">
-      <joint type="hinge" axis="0 0 1" armature="0" damping="0" frictionloss="0.02"/>
+      <joint type="hinge" axis="0 0 1" armature="0.1" damping="0" frictionloss="0.02"/>
       <motor gear="1"/>
       <site size="0.01" group="4"/>
       <!-- joint classes as in Menagerie: A1, A3, A5 range +-170 deg; A2, A4, A6 +-120 deg; A7 +-175 deg -->

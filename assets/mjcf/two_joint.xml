@@ -7,7 +7,7 @@
 
   <default>
     <joint type="hinge" axis="0 -1 0" damping="0" armature="0" frictionloss="0.02"/>
-    <motor ctrllimited="false" gear="1"/>
+    <motor gear="1"/>
     <default class="visual">
       <geom type="capsule" contype="0" conaffinity="0" group="1" density="0"/>
     </default>
@@ -35,9 +35,11 @@
     </body>
   </worldbody>
 
+  <!-- Torque limits (N m): 1.5 x the largest |tau| of the data presets and tracking runs, rounded up
+       to 10 N m (README.md, scripts/torque_envelope.py). -->
   <actuator>
-    <motor name="motor1" joint="joint1"/>
-    <motor name="motor2" joint="joint2"/>
+    <motor name="motor1" joint="joint1" ctrlrange="-210 210"/>
+    <motor name="motor2" joint="joint2" ctrlrange="-70 70"/>
   </actuator>
 
   <keyframe>

@@ -142,3 +142,18 @@ def test_adaptation_from_the_wrong_guess_tracks_better_than_the_frozen_guess(arm
     # π̂ is not projected onto physically consistent parameters, so Ĥ may lose definiteness for a
     # step (iiwa14: 2 of 800); the runner records such a one-step prediction as NaN.
     assert np.mean(np.all(np.isfinite(logs[True].q_pred), axis=1)) > 0.99
+
+
+@pytest.mark.parametrize("arm", ("panda", "ur5e", "iiwa14"))
+def test_coriolis_of_the_regressor_is_christoffel_hdot_minus_2c_skew(arm):
+    """The passivity property Slotine–Li's proof rests on: ``Ḣ − 2C`` is skew-symmetric."""
+    model, Y, theta = _setup(arm)
+    n, h = model.nv, 1e-6
+    zero = np.zeros(n)
+    for q, qd, _, _ in _states(model, np.random.default_rng(6), count=5):
+        H_dot = (Y.mass_matrix(q + h * qd, theta) - Y.mass_matrix(q - h * qd, theta)) / (2 * h)
+        base = Y(q, qd, zero, zero) @ theta  # G + F(q̇)
+        C = np.stack([Y(q, qd, e, zero) @ theta - base for e in np.eye(n)], axis=1)
+        N = H_dot - 2 * C
+        np.testing.assert_allclose(N + N.T, 0.0, atol=1e-6)
+        assert np.abs(C).max() > 1e-2  # not trivially zero

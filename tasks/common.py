@@ -253,8 +253,9 @@ class ExciteTask(base.Task):
 
     When ``qd_bound`` is set and any |qd| exceeds it (or the state stops being finite), the arm is
     restarted at rest from a pose drawn uniformly in ``±restart_range`` (cut to the joint limits of
-    an arm that has them); the observation's
-    ``restarted`` flag is 1 after such a step, so that a logger can drop the straddling sample.
+    an arm that has them); the observation's ``restarted`` flag is 1 after such a step, so that a
+    logger can drop the straddling sample. The action is the joint torque, bounded by the motors'
+    limits (:func:`torque_action_spec`).
     """
 
     def __init__(self, q0: np.ndarray, qd0: np.ndarray, perturbation: PlantPerturbation,

@@ -44,7 +44,7 @@
   <!-- Torque limits (N m): 1.5 x the largest |tau| of the data presets and tracking runs, rounded up
        to 10 N m (README.md, scripts/torque_envelope.py). -->
   <actuator>
-    <motor name="motor1" joint="joint1" ctrlrange="-20 20"/>
+    <motor name="motor1" joint="joint1" ctrlrange="-30 30"/>
     <motor name="motor2" joint="joint2" ctrlrange="-900 900"/>
     <motor name="motor3" joint="joint3" ctrlrange="-140 140"/>
   </actuator>

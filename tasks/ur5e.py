@@ -37,7 +37,8 @@ def xml_path():
 
 @SUITE.add("benchmarking")
 def track(reference: dict | None = None, q0=DEFAULT_Q0, qd0=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), perturbation=None,
-          duration: float | None = common.DEFAULT_DURATION, random=None):
+          duration: float | None = common.DEFAULT_DURATION, random=None,
+          control_period: float = common.DEFAULT_CONTROL_PERIOD):
     """Track the default reference (or an overridden one) from ``q0``."""
     return common.track_environment(xml_path(), N_JOINTS, DEFAULT_REFERENCE, reference, q0, qd0, perturbation,
                                     duration, random)
@@ -45,6 +46,7 @@ def track(reference: dict | None = None, q0=DEFAULT_Q0, qd0=(0.0, 0.0, 0.0, 0.0,
 
 @SUITE.add("data")
 def excite(q0=DEFAULT_Q0, qd0=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), perturbation=None, qd_bound: float | None = None,
-           duration: float | None = None, random=None):
+           duration: float | None = None, random=None, control_period: float = common.DATA_PERIOD):
     """Open-loop torque excitation, restarting inside the joint limits when |qd| passes ``qd_bound``."""
-    return common.excite_environment(xml_path(), N_JOINTS, q0, qd0, perturbation, qd_bound, duration, random)
+    return common.excite_environment(xml_path(), N_JOINTS, q0, qd0, perturbation, qd_bound, duration, random,
+                                     control_period)

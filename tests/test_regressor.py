@@ -123,7 +123,8 @@ def _cfg(arm: str, duration: float) -> dict:
     n = module.N_JOINTS
     return {"reference": module.DEFAULT_REFERENCE, "initial": {"q": list(module.DEFAULT_Q0), "qd": [0.0] * n},
             "plant": {"payload_kg": 0.0, "mass_scale": 1.0, "friction_scale": 1.0},
-            "episode": {"duration": duration, "q_bound": 2 * np.pi}}
+            "episode": {"duration": duration, "q_bound": 2 * np.pi},
+            "control": {"period": tasks.DEFAULT_CONTROL_PERIOD}}
 
 
 @pytest.mark.parametrize("arm", ALL)
@@ -133,7 +134,7 @@ def test_adaptation_from_the_wrong_guess_tracks_better_than_the_frozen_guess(arm
     control = {**CONTROL, "Kv": 10.0, "robust": False}
     logs = {}
     for adapt in (True, False):
-        ctrl = build(arm, {**control, "adapt": adapt}, dt=tasks.CONTROL_PERIOD)
+        ctrl = build(arm, {**control, "adapt": adapt}, dt=tasks.DEFAULT_CONTROL_PERIOD)
         logs[adapt] = run_tracking(arm, cfg, ctrl, seed=0, predictor=ctrl.model)
         assert logs[adapt].status == "ok"
     late = slice(-200, None)

@@ -358,17 +358,17 @@ def test_a_metric_that_could_not_be_computed_is_a_failure_column_not_a_number(tm
     spec = sweep.parse_spec({"name": "f", "tasks": ["two_joint"], "methods": ["linn"], "seeds": [0, 1]})
     jobs = sweep.expand(spec, tmp_path)
     for job, (value, failures) in zip(jobs, [([90.0, 80.0], {}),
-                                             (None, {"bfr_qd_sim": {"at_s": 3.58, "reason": "learned H is singular"}})]):
+                                             (None, {"bfr_qd_window": {"at_s": 3.58, "reason": "learned H is singular"}})]):
         folder = tmp_path / job.run_dir
         folder.mkdir(parents=True)
         result = {"task": job.task, "method": job.method, "seed": job.seed, "status": "ok",
                   "config_hash": paths.config_hash(job.cfg), "config": job.cfg,
-                  "metrics": {"bfr_qd_sim": value, "tracking_rmse_final": [0.1, 0.2], "failures": failures},
+                  "metrics": {"bfr_qd_window": value, "tracking_rmse_final": [0.1, 0.2], "failures": failures},
                   "timing": {"train_s": 1.0}}
         (folder / "result.json").write_text(json.dumps(result))
     rows = sweep.table_rows(spec, jobs, {}, tmp_path)
-    assert rows[0]["bfr_qd_sim_j1"] == 90.0 and rows[0].get("bfr_qd_sim_failure") is None
-    assert rows[1].get("bfr_qd_sim_j1") is None and rows[1]["bfr_qd_sim_failure"].startswith("failed at 3.58")
+    assert rows[0]["bfr_qd_window_j1"] == 90.0 and rows[0].get("bfr_qd_window_failure") is None
+    assert rows[1].get("bfr_qd_window_j1") is None and rows[1]["bfr_qd_window_failure"].startswith("failed at 3.58")
     meta = {"spec": spec.to_json(), "grid_keys": [], "statuses": {"ok": 2}}
     line = next(l for l in sweep_report.render_markdown(rows, meta, "t").splitlines() if l.startswith("| two_joint"))
     assert "90 / 80 (1 failed)" in line

@@ -45,8 +45,8 @@
        to 10 N m (README.md, scripts/torque_envelope.py). -->
   <actuator>
     <motor name="motor1" joint="joint1" ctrlrange="-30 30"/>
-    <motor name="motor2" joint="joint2" ctrlrange="-900 900"/>
-    <motor name="motor3" joint="joint3" ctrlrange="-140 140"/>
+    <motor name="motor2" joint="joint2" ctrlrange="-2420 2420"/>
+    <motor name="motor3" joint="joint3" ctrlrange="-580 580"/>
   </actuator>
 
   <keyframe>

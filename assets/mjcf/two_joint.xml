@@ -38,8 +38,8 @@
   <!-- Torque limits (N m): 1.5 x the largest |tau| of the data presets and tracking runs, rounded up
        to 10 N m (README.md, scripts/torque_envelope.py). -->
   <actuator>
-    <motor name="motor1" joint="joint1" ctrlrange="-210 210"/>
-    <motor name="motor2" joint="joint2" ctrlrange="-70 70"/>
+    <motor name="motor1" joint="joint1" ctrlrange="-510 510"/>
+    <motor name="motor2" joint="joint2" ctrlrange="-710 710"/>
   </actuator>
 
   <keyframe>

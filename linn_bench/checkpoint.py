@@ -90,7 +90,7 @@ def load(directory: str | Path, *, method: str | None = None, task: str | None =
             raise UsageError(f"checkpoint {directory} is for {key} {meta.get(key)!r}, not {want!r}")
     if not tensor_path.is_file():
         raise UsageError(f"checkpoint {directory} has no {TENSOR_FILE}")
-    if _sha256(tensor_path) != meta.get("tensors_sha256"):
+    if file_sha256(tensor_path) != meta.get("tensors_sha256"):
         raise UsageError(f"checkpoint {tensor_path} is corrupted or truncated (SHA-256 differs from {CONFIG_FILE})")
     try:
         tensors = load_file(str(tensor_path))
@@ -131,7 +131,8 @@ def write_json(path: Path, obj: Any) -> None:
     write_bytes_atomically(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The SHA-256 hex digest of a file's bytes, read in 1 MiB chunks."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):

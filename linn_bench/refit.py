@@ -107,14 +107,6 @@ def combine(train_parts: list[Dataset], test: Dataset, meta: dict[str, Any]) -> 
                    meta={**meta, "dt": test.dt})
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def refit_dir(results_dir: Path, task: str, method: str, seed: int, key: dict) -> Path:
     """``<results>/models/<task>/<method>/refit-<hash>/seed<k>``: one folder per refit configuration."""
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:10]
@@ -154,7 +146,7 @@ def refit(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], re
 
     key = {"task": task, "method": method, "seed": int(seed), "data": cfg["data"], "model": cfg["model"],
            "train": cfg["train"], "episodes_only": bool(episodes_only),
-           "episodes_sha256": [_sha256(find_episode(p)) for p in episodes]}
+           "episodes_sha256": [checkpoint.file_sha256(find_episode(p)) for p in episodes]}
     folder = Path(out_dir) if out_dir is not None else refit_dir(results_dir, task, method, seed, key)
     model = spec.build_model(task, data.n_joints, cfg["model"])
     fit_info = training.fit(model, data, cfg["train"], seed, progress=progress)

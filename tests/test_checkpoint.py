@@ -66,7 +66,7 @@ def test_unreadable_tensors_with_matching_hash(saved: Path) -> None:
     path = saved / checkpoint.TENSOR_FILE
     path.write_bytes(b"not a safetensors file")
     meta = json.loads((saved / checkpoint.CONFIG_FILE).read_text())
-    meta["tensors_sha256"] = checkpoint._sha256(path)
+    meta["tensors_sha256"] = checkpoint.file_sha256(path)
     (saved / checkpoint.CONFIG_FILE).write_text(json.dumps(meta))
     with pytest.raises(UsageError, match="cannot read"):
         checkpoint.load(saved)

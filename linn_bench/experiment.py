@@ -170,7 +170,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
             "diverged_at_s": log.diverged_at_s,
             "diverge_reason": log.reason,
             "config": cfg,
-            "metrics": episode_metrics(log, sim, control_model, cfg["episode"]["sim_window_s"]),
+            "metrics": episode_metrics(log, sim, control_model, cfg["episode"]["sim_window_s"], windows=False),
             "timing": {
                 "train_s": train_s,
                 "episode_wall_s": log.wall_s,

@@ -395,8 +395,12 @@ def windowed_simulation(control_model: ControlModel, log: Any, window_s: float,
 
 
 def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlModel | None,
-                    window_s: float) -> dict[str, Any]:
-    """The per-joint metrics of ``result.json`` for a tracking episode (:class:`linn_bench.runner.TrackingLog`)."""
+                    window_s: float, windows: bool = True) -> dict[str, Any]:
+    """The per-joint metrics of ``result.json`` for a tracking episode (:class:`linn_bench.runner.TrackingLog`).
+
+    ``windows=False`` leaves out the windowed simulation (``bfr_*_window``), for a caller that scores
+    the windows itself (a run's headline BFRs, :func:`headline_bfr`).
+    """
     has_model = control_model is not None
     e, tau = log.e, log.tau
     half = len(e) // 2
@@ -417,12 +421,13 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
     if has_model:
         from linn_bench.failures import FAILURES_KEY, first_failure
 
-        window_reasons: list[str] = []
-        q_win, qd_win = windowed_simulation(control_model, log, window_s, window_reasons)
-        pairs = ((log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd),
-                 (log.q_next, q_win), (log.qd_next, qd_win))
-        why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2 + [
-            window_reasons[0] if window_reasons else "windowed simulation failed"] * 2
+        pairs = [(log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd)]
+        why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2
+        if windows:
+            window_reasons: list[str] = []
+            q_win, qd_win = windowed_simulation(control_model, log, window_s, window_reasons)
+            pairs += [(log.q_next, q_win), (log.qd_next, qd_win)]
+            why += [window_reasons[0] if window_reasons else "windowed simulation failed"] * 2
         failures: dict[str, Any] = {}
         for key, (x, x_hat), reason in zip(keys, pairs, why):
             failure = first_failure(log.t[valid], x_hat[valid], reason)

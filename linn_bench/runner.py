@@ -197,44 +197,56 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
                      qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),
                      duration=episode["duration"], control_period=dt)
     n_steps = int(round(episode["duration"] / dt))
-    log = TrackingLog.empty(n_steps, env.physics.n_joints, dt)
+    n = env.physics.n_joints
+    log = TrackingLog.empty(n_steps, n, dt)
+    # The state rows: q[k + 1] is q_next[k] (one copy per step); rows a step did not reach stay NaN.
+    Q, QD = np.full((n_steps + 1, n), np.nan), np.full((n_steps + 1, n), np.nan)
+    log.q, log.q_next, log.qd, log.qd_next = Q[:-1], Q[1:], QD[:-1], QD[1:]
     for probe in probes:
         probe.begin(env, log, controller)
     step_hooks = [probe.step for probe in probes if hasattr(probe, "step")]
     per_chunk = max(1, int(round(1.0 / dt)))
     q_bound = float(episode["q_bound"])
     status, diverged_at, reason = "ok", None, None
-    rows = (log.q, log.qd, log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat)
-    compute, adapt, perf = controller.compute, controller.adapt, time.perf_counter_ns
+    Q_ref, QD_ref, QDD_ref, TAU, E, S, P_HAT = log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat
+    step_ns = log.step_ns
+    compute, adapt, perf, isfinite = controller.compute, controller.adapt, time.perf_counter_ns, math.isfinite
     wall0 = time.perf_counter()
     ts = env.reset()
+    # The observation of every step, read directly: the state from mjData, the reference (a function
+    # of the time) for all steps at once; the physics is stepped without dm-control's Python layers.
+    data = env.physics.data.ptr
+    qpos, qvel = data.qpos, data.qvel
+    Q[0], QD[0] = ts.observation["q"], ts.observation["qd"]
+    Q_ref[...], QD_ref[...], QDD_ref[...] = env.task.reference.sample(tasks.common.observation_times(env, n_steps))
+    step = tasks.common.physics_stepper(env)
     done, k = 0, 0
     for k in range(n_steps):
-        obs = ts.observation
-        q, qd, q_ref, qd_ref, qdd_ref = obs["q"], obs["qd"], obs["q_ref"], obs["qd_ref"], obs["qdd_ref"]
         t0 = perf()
-        info = compute(q, qd, q_ref, qd_ref, qdd_ref)
+        info = compute(Q[k], QD[k], Q_ref[k], QD_ref[k], QDD_ref[k])
         t1 = perf()
         for hook in step_hooks:
             hook(k)
         t2 = perf()
         adapt()
-        log.step_ns[k] = (t1 - t0) + (perf() - t2)
-        for row, value in zip(rows, (q, qd, q_ref, qd_ref, qdd_ref, info.tau, info.e, info.s, info.p_hat)):
-            row[k] = value
+        step_ns[k] = (t1 - t0) + (perf() - t2)
+        tau = info.tau
+        TAU[k], E[k], S[k], P_HAT[k] = tau, info.e, info.s, info.p_hat
         reason = _check_control(info)
         if reason is None:
             try:
-                ts = env.step(info.tau)
+                step(tau)
             except PhysicsError as err:
                 reason = f"unstable simulation ({err})"
-        if reason is None:
-            q1, qd1 = ts.observation["q"], ts.observation["qd"]
-            log.q_next[k], log.qd_next[k] = q1, qd1
-            if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(qd1))):
-                reason = "non-finite state"
-            elif np.max(np.abs(q1)) > q_bound:
-                reason = f"|q| passed the bound {q_bound:.3g} rad"
+            else:
+                Q[k + 1], QD[k + 1] = qpos, qvel
+                q1 = qpos.tolist()
+                # After a warning-free step MuJoCo's own checks bound |qpos|, |qvel| by 1e10: the sum
+                # is finite exactly when every entry is.
+                if not isfinite(sum(q1) + sum(qvel.tolist())):
+                    reason = "non-finite state"
+                elif max(map(abs, q1)) > q_bound:
+                    reason = f"|q| passed the bound {q_bound:.3g} rad"
         if reason is not None:
             status, diverged_at = "diverged", round(k * dt, 6)
             break

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
+import mujoco as _mujoco
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
@@ -408,3 +409,62 @@ def excite_environment(xml_path, n_joints: int, q0, qd0, perturbation: PlantPert
     task = ExciteTask(_as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation,
                       qd_bound=qd_bound, random=random)
     return make_environment(physics, task, duration, control_period)
+
+
+def physics_stepper(env: control.Environment) -> Callable[[np.ndarray], None]:
+    """``step(tau)``: what ``env.step(tau)`` does to the physics, without its Python layers.
+
+    For the tracking loop, which reads ``qpos``/``qvel`` itself: the controls are set and the physics
+    advanced with the same MuJoCo calls as ``control.Environment.step`` (``Task.before_step``, then
+    dm-control's legacy ``Physics.step``: ``mj_step2``, ``mj_step`` for the remaining sub-steps,
+    ``mj_step1``, so that mjData is in sync with the new state), and
+    :class:`~dm_control.rl.control.PhysicsError` is raised with dm-control's message when a MuJoCo
+    warning counter rose during the step. The trajectory is the one ``env.step`` gives, bit for bit.
+    Neither the reward nor the observation is computed, and the environment's step count does not
+    advance (do not mix with ``env.step`` in one episode).
+
+    A task that overrides ``before_step`` or ``after_step`` of :class:`ArmTask` (or a physics that is
+    not dm-control's MuJoCo physics) gets ``env.step`` itself, its time step discarded.
+    """
+    task, physics = env.task, env.physics
+    n_sub = int(round(env.control_timestep() / physics.timestep()))
+    if (type(task).before_step is not ArmTask.before_step or type(task).after_step is not ArmTask.after_step
+            or not isinstance(physics, mujoco.Physics)):
+        def env_step(tau: np.ndarray) -> None:
+            env.step(tau)
+
+        return env_step
+    model, data = physics.model.ptr, physics.data.ptr
+    ctrl, counts = data.ctrl, data.warning.number
+    split = physics.legacy_step and model.opt.integrator != _mujoco.mjtIntegrator.mjINT_RK4
+    sync = physics.legacy_step  # end with mj_step1 (dm-control's legacy step, both branches)
+    step, step1, step2 = _mujoco.mj_step, _mujoco.mj_step1, _mujoco.mj_step2
+    rest = n_sub - 1
+
+    def stepper(tau: np.ndarray) -> None:
+        before = counts.tolist()
+        ctrl[:] = tau
+        if split:  # mj_step1 of this state was the previous step's last call (or the reset's mj_forward)
+            step2(model, data)
+            if rest:
+                step(model, data, rest)
+        else:
+            step(model, data, n_sub)
+        if sync:
+            step1(model, data)
+        if counts.tolist() != before:  # the counters only grow
+            raised = [name for name, new, old in zip(_mujoco.mjtWarning.__members__, counts.tolist(), before)
+                      if new > old]
+            raise control.PhysicsError(f"Physics state is invalid. Warning(s) raised: {', '.join(raised)}")
+
+    return stepper
+
+
+def observation_times(env: control.Environment, n_steps: int) -> np.ndarray:
+    """``physics.data.time`` at the start of each of the next ``n_steps`` control steps, as MuJoCo
+    accumulates it (``time += timestep`` per physics step, in this order), bit for bit."""
+    physics = env.physics
+    n_sub = int(round(env.control_timestep() / physics.timestep()))
+    increments = np.full(n_steps * n_sub + 1, float(physics.model.opt.timestep))
+    increments[0] = float(physics.data.time)
+    return np.cumsum(increments)[::n_sub][:n_steps]

@@ -204,7 +204,7 @@ class _FusedStep:
         self.info = StepInfo(*(self.vec[k] for k in ("e", "de", "s", "s1", "s2", "p_hat", "tau")), self.H)
         # Bound once: the arrays and views every step uses.
         self._step_args = (*(self.vec[k] for k in ("e", "de", "s", "s1", "s2", "p_hat", "tau")), ctrl.Lambda)
-        self.Kv, self.eps_N, self.gamma = ctrl.Kv, ctrl.eps_N, ctrl.gamma
+        self.Kv, self.eps_N, self.gamma, self.minus_gamma = ctrl.Kv, ctrl.eps_N, ctrl.gamma, -ctrl.gamma
         self.s_col = self.vec["s"][:, None]
         self.phi_C_col = self.phi_C[:, None]
         self.H_flat = self.H.reshape(-1)
@@ -240,15 +240,13 @@ class _FusedStep:
         np.multiply(self.Kv, s, out=tau)
         tau += p_hat
         if self.eps_N is not None:
-            sat_, sign = self.vec["sat"], self.vec["sign"]
+            sat_, sign = self.vec["sat"], self.vec["sign"]  # ε_N sgn(s) (1 − exp(−|s|/γ)), same rounding
             np.abs(s, out=sat_)
-            np.negative(sat_, out=sat_)
-            sat_ /= self.gamma
+            np.divide(sat_, self.minus_gamma, out=sat_)
             np.exp(sat_, out=sat_)
             np.subtract(1.0, sat_, out=sat_)
-            np.sign(s, out=sign)
+            np.copysign(self.eps_N, s, out=sign)
             sat_ *= sign
-            sat_ *= self.eps_N
             tau += sat_
         self.ctrl._info = self.info
         return self.info

@@ -26,6 +26,8 @@ Three maps, each with a batched torch version (training) and a one-state NumPy v
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -146,15 +148,16 @@ def numpy_features_into(features: str, q: np.ndarray, qd: np.ndarray, out: dict[
     n = q.shape[0]
     F[:n] = qd
     np.sign(qd, out=F[n:2 * n])
-    if features == "dictionary":
-        q1, q2 = float(q[1]), float(q[2])
-        s2, c2 = np.sin(q1), np.cos(q1)
-        s23, c23 = np.sin(q1 + q2), np.cos(q1 + q2)
-        s3, c3 = np.sin(q2), np.cos(q2)
-        H[:4] = (s2 * s2, s23 * s23, s2 * s23, c3)
-        trig = (s2 * c2, s23 * c23, c2 * s23, s2 * c23, s3)
+    if features == "dictionary":  # plain floats: libm's sin and cos, as NumPy's (checked in the tests)
+        _, q1, q2 = q.tolist()
+        s2, c2 = math.sin(q1), math.cos(q1)
+        s23, c23 = math.sin(q1 + q2), math.cos(q1 + q2)
+        s3, c3 = math.sin(q2), math.cos(q2)
+        H[:4] = s2 * s2, s23 * s23, s2 * s23, c3
+        trig = out["_trig"] if "_trig" in out else np.empty(5)
+        trig[:] = s2 * c2, s23 * c23, c2 * s23, s2 * c23, s3
         np.multiply(qd[:, None], trig, out=C[:15].reshape(3, 5))
-        G[:2] = (s2, s23)
+        G[:2] = s2, s23
         return
     H[:n] = q
     c, s = H[n:2 * n], H[2 * n:3 * n]

@@ -313,6 +313,7 @@ class LINNControlModel(AdaptiveControlModel):
         inputs = {p: (out[p] if not self._hidden[p] else np.empty(d[p])) for p in self._hidden}
         if self.convex:
             inputs["H"] = np.empty(d["H"])
+        inputs["_trig"] = np.empty(5)  # scratch of the dictionary features
         for p in self._hidden:
             out[p][-1] = 1.0
         layers = []  # (W, b, x, z, tanh, last output or None)

@@ -222,20 +222,25 @@ class EpisodeRecorder:
         self._writer.add_message(channel_id, ns, _encode(plain), ns, seq)
         self.message_count += len(times)
 
-    def record_columns(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
-        """Log a whole series at once, one message per time (e.g. the post-episode ``/simulation``).
+    def record_columns(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any],
+                       rows_per_message: int = 1000) -> None:
+        """Log a whole series at once (e.g. the post-episode ``/simulation``): columnar messages of
+        ``rows_per_message`` rows (:meth:`record_batch`), each closing its chunk.
+
+        :func:`read_episode` gives the same arrays as one message per time would.
 
         Args:
             topic: the channel.
             times: (T,) simulation times in seconds.
             payload: field name → array whose first axis has length T (row ``i`` goes with
                 ``times[i]``), or a (T,) array for a scalar field.
+            rows_per_message: rows per message (and chunk).
 
         Raises:
             UsageError: when a field's first axis does not match ``times``.
         """
         times = np.asarray(times, dtype=float).reshape(-1)
-        columns: dict[str, list[Any]] = {}
+        columns: dict[str, np.ndarray] = {}
         for key, value in payload.items():
             array = np.asarray(value, dtype=float)
             if array.ndim == 0 or array.shape[0] != times.shape[0]:
@@ -243,9 +248,11 @@ class EpisodeRecorder:
                     f"record_columns({topic!r}): field {key!r} has shape {array.shape}, "
                     f"expected a first axis of length {times.shape[0]} (one row per time)"
                 )
-            columns[key] = array.tolist()
-        for i, t in enumerate(times.tolist()):
-            self._write(topic, t, {k: col[i] for k, col in columns.items()})
+            columns[key] = array
+        step = max(1, int(rows_per_message))
+        for a in range(0, len(times), step):
+            self.record_batch(topic, times[a:a + step], {k: v[a:a + step] for k, v in columns.items()})
+            self.flush()
 
     def flush(self) -> None:
         """Close the current chunk and push it to the operating system (readable after a kill)."""

@@ -20,6 +20,7 @@ from dm_control.rl.control import PhysicsError
 
 import tasks
 
+isfinite = math.isfinite
 Policy = Callable[[float, dict[str, np.ndarray]], np.ndarray]
 
 
@@ -210,7 +211,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
     status, diverged_at, reason = "ok", None, None
     Q_ref, QD_ref, QDD_ref, TAU, E, S, P_HAT = log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat
     step_ns = log.step_ns
-    compute, adapt, perf, isfinite = controller.compute, controller.adapt, time.perf_counter_ns, math.isfinite
+    compute, adapt, perf = controller.compute, controller.adapt, time.perf_counter_ns
     wall0 = time.perf_counter()
     ts = env.reset()
     # The observation of every step, read directly: the state from mjData, the reference (a function
@@ -240,10 +241,8 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
                 reason = f"unstable simulation ({err})"
             else:
                 Q[k + 1], QD[k + 1] = qpos, qvel
-                q1 = qpos.tolist()
-                # After a warning-free step MuJoCo's own checks bound |qpos|, |qvel| by 1e10: the sum
-                # is finite exactly when every entry is.
-                if not isfinite(sum(q1) + sum(qvel.tolist())):
+                q1, qd1 = qpos.tolist(), qvel.tolist()
+                if not isfinite(sum(q1) + sum(qd1)) and not all(map(isfinite, q1 + qd1)):  # fast path first
                     reason = "non-finite state"
                 elif max(map(abs, q1)) > q_bound:
                     reason = f"|q| passed the bound {q_bound:.3g} rad"
@@ -265,18 +264,42 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
 
 
 def _check_control(info) -> str | None:
-    """Why the controller's output cannot be applied, or None (plain-float arithmetic: a few joints)."""
-    if not all(map(math.isfinite, info.tau.tolist())):
+    """Why the controller's output cannot be applied, or None (plain-float arithmetic: a few joints).
+
+    Fast paths, exact: a sum of floats is finite when every term is (a non-finite sum sends the row to
+    the term-by-term test), and for n ≤ 3 the closed-form determinant of ``Ĥ`` is non-finite when any
+    entry is (every entry multiplies a cofactor, and ``x · ±inf`` and ``x · nan`` are never finite).
+    """
+    tau = info.tau.tolist()
+    if not isfinite(sum(tau)) and not all(map(isfinite, tau)):
         return "non-finite torque"
     H_hat = info.H_hat
-    if H_hat is not None:
-        rows = H_hat.tolist()
+    if H_hat is None:
+        return None
+    rows = H_hat.tolist()
+    n = len(rows)
+    if n == 2:
+        (a, b), (c, d) = rows
+        det = a * d - b * c
+        flat = rows[0] + rows[1]
+    elif n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = rows
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        flat = rows[0] + rows[1] + rows[2]
+    else:
         flat = [x for row in rows for x in row]
-        if not all(map(math.isfinite, flat)):
+        if not all(map(isfinite, flat)):
             return "non-finite H_hat"
-        scale = max(map(abs, flat))
-        if scale == 0.0 or abs(_det(H_hat, rows)) <= 1e-12 * scale ** len(rows):
-            return "singular H_hat"
+        det = _det(H_hat, rows)
+    if not isfinite(det) and not all(map(isfinite, flat)):
+        return "non-finite H_hat"
+    scale = max(map(abs, flat))
+    try:
+        bound = 1e-12 * scale ** n
+    except OverflowError:  # a float power raises where NumPy gives inf, which every |det| but NaN is below
+        bound = math.inf
+    if scale == 0.0 or abs(det) <= bound:
+        return "singular H_hat"
     return None
 
 

@@ -23,18 +23,28 @@ class MujocoPlantModel(ControlModel):
         self.data = mujoco.MjData(model)
         self.n_joints = int(model.nv)
         self._M = np.zeros((self.n_joints, self.n_joints))
+        self._out = np.zeros(self.n_joints)
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel
 
-    def _bias(self, qd: np.ndarray) -> np.ndarray:
-        self.data.qvel[:] = qd
-        mujoco.mj_fwdVelocity(self.model, self.data)
-        mujoco.mj_rne(self.model, self.data, 0, self._out)
-        return self._out.copy()
+    # Only the MuJoCo passes these terms need: a position pass of kinematics, the com-based frames and
+    # the mass matrix (no collision, constraints or actuation), and per velocity the com velocities
+    # and the recursive Newton-Euler bias. The same values as mj_fwdPosition / mj_fwdVelocity give.
 
     def _position(self, q: np.ndarray) -> None:
-        self.data.qpos[:] = q
-        self.data.qvel[:] = 0.0
-        mujoco.mj_fwdPosition(self.model, self.data)
-        self._out = np.zeros(self.n_joints)
+        model, data = self.model, self.data
+        self._qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_makeM(model, data)
+
+    def _bias_into(self, qd: np.ndarray, out: np.ndarray) -> None:
+        self._qvel[:] = qd
+        mujoco.mj_comVel(self.model, self.data)
+        mujoco.mj_rne(self.model, self.data, 0, out)
+
+    def _bias(self, qd: np.ndarray) -> np.ndarray:
+        self._bias_into(qd, self._out)
+        return self._out.copy()
 
     def torque(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> np.ndarray:
         self._position(q)
@@ -59,15 +69,19 @@ class MujocoPlantModel(ControlModel):
         H = np.empty((B, n, n))
         bias = np.empty((3, B, n))  # at qd = 0 (gravity), qd + v, qd − v
         vel = np.stack([np.zeros((B, n)), qd + v, qd - v])
-        model, data = self.model, self.data
+        model, data, qpos, qvel = self.model, self.data, self._qpos, self._qvel
+        kinematics, com_pos, make_m, full_m = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_makeM, mujoco.mj_fullM
+        com_vel, rne = mujoco.mj_comVel, mujoco.mj_rne
         for i in range(B):
-            data.qpos[:] = q[i]
-            mujoco.mj_fwdPosition(model, data)
-            mujoco.mj_fullM(model, data, H[i])
+            qpos[:] = q[i]
+            kinematics(model, data)
+            com_pos(model, data)
+            make_m(model, data)
+            full_m(model, data, H[i])
             for j in range(3):
-                data.qvel[:] = vel[j, i]
-                mujoco.mj_fwdVelocity(model, data)
-                mujoco.mj_rne(model, data, 0, bias[j, i])
+                qvel[:] = vel[j, i]
+                com_vel(model, data)
+                rne(model, data, 0, bias[j, i])
         friction = model.dof_frictionloss * np.sign(qd)
         p = np.matmul(H, a[:, :, None])[:, :, 0] + 0.25 * (bias[1] - bias[2]) + bias[0] + friction
         return p, H

@@ -317,7 +317,8 @@ class LINNControlModel(AdaptiveControlModel):
         for p in self._hidden:
             out[p][-1] = 1.0
         layers = []  # (W, b, x, z, tanh, last output or None)
-        for p, hidden in self._hidden.items():
+        stacked = self._stacked_layers(inputs, out)
+        for p, hidden in ({} if stacked else self._hidden).items():
             x = inputs[p]
             for i, (W, b) in enumerate(hidden):
                 z = out[p][:-1] if i == len(hidden) - 1 else np.empty(W.shape[0])
@@ -341,6 +342,8 @@ class LINNControlModel(AdaptiveControlModel):
 
         def kernel(q: np.ndarray, qd: np.ndarray) -> None:
             feat.numpy_features_into(features, q, qd, q_qd)
+            if stacked:
+                stacked()
             for W, b, x, z, tanh, tmp in layers:
                 np.dot(W, x, out=z)
                 z += b
@@ -364,6 +367,48 @@ class LINNControlModel(AdaptiveControlModel):
                 np.matmul(L, Lt, out=H_v)
 
         return kernel
+
+    def _stacked_layers(self, inputs: dict[str, np.ndarray], out: dict[str, np.ndarray]):
+        """The hidden layers of all four sub-networks as stacked products, when they have the same
+        widths and activation (the mlp variant): one ``matmul`` over the stack per layer after the
+        first, one bias add and one activation, instead of one of each per sub-network. The first
+        layer (inputs of different sizes) is one ``dot`` per sub-network into the stack. Returns a
+        function writing every last hidden layer into ``out[part][:-1]``, or None.
+        """
+        parts = list(self._hidden)
+        shapes = {tuple(W.shape[0] for W, _ in self._hidden[p]) for p in parts}
+        acts = {self._act[p] for p in parts}
+        if self.convex or len(shapes) != 1 or len(acts) != 1 or not next(iter(shapes)):
+            return None
+        widths, tanh = next(iter(shapes)), acts.pop() == "tanh"
+        m = len(parts)
+        first = [(self._hidden[p][0][0], inputs[p]) for p in parts]
+        Z = [np.empty((m, w, 1)) for w in widths]
+        heads = [Z[0][i, :, 0] for i in range(m)]
+        B = [np.stack([self._hidden[p][i][1] for p in parts])[:, :, None] for i in range(len(widths))]
+        Ws = [None] + [np.stack([self._hidden[p][i][0] for p in parts]) for i in range(1, len(widths))]
+        tmp = [np.empty_like(z) for z in Z]
+        last = [(Z[-1][i, :, 0], out[p][:-1]) for i, p in enumerate(parts)]
+        layers = list(zip(Ws, B, Z, tmp))
+
+        def run() -> None:
+            for (W, x), z in zip(first, heads):
+                np.dot(W, x, out=z)
+            x = None
+            for W, b, z, t in layers:
+                if W is not None:
+                    np.matmul(W, x, out=z)
+                z += b
+                if tanh:
+                    np.tanh(z, out=z)
+                else:  # leaky ReLU as below
+                    np.multiply(z, LEAKY_SLOPE, out=t)
+                    np.maximum(z, t, out=z)
+                x = z
+            for src, dst in last:
+                dst[...] = src
+
+        return run
 
     def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Eq. (10) at one state on preallocated bases (the arithmetic of :meth:`forward`, untested H)."""

@@ -14,7 +14,8 @@ temporary directory. Prints, in one run:
   (the loop from reset to the last step, with the probes computing p, the Lyapunov value, the one-step
   prediction and the weight norms, and the MCAP file up to its close; ``episode_wall_s`` of
   ``result.json`` plus the close; not the building of the environment) over the bare physics of the
-  same simulated time.
+  same simulated time; ``cpu/phys`` is the same ratio in CPU time (``time.process_time``), which the
+  time slices a loaded machine hands out do not inflate.
 
 Every figure is the median of ``--repeats`` runs (the episode) or of every step (the controller); the
 machine is shared, so read the ratios, not the absolute times. The script works on older checkouts too
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -76,27 +78,38 @@ def _link_models(src: Path, dst: Path) -> None:
 
 
 def _median_wall(cmd: list[str], repeats: int) -> float:
-    times = []
+    times, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _children_cpu()
         subprocess.run(cmd, check=True, capture_output=True)
         times.append(time.perf_counter() - t0)
+        cpus.append(_children_cpu() - c0)
+    CPU[" ".join(cmd)] = float(np.median(cpus))
     return float(np.median(times))
 
 
-def bare_physics_s(task: str, duration: float, repeats: int) -> float:
-    """Median wall time of ``duration`` seconds of raw ``mj_step`` at the 1 ms physics step."""
+CPU: dict[str, float] = {}  # command -> median CPU seconds (user + system) of its last timing
+
+
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def bare_physics_s(task: str, duration: float, repeats: int) -> tuple[float, float]:
+    """Median wall and CPU time of ``duration`` seconds of raw ``mj_step`` at the 1 ms physics step."""
     env = tasks.load(task, "track")
     model, data = env.physics.model.ptr, env.physics.data.ptr
     steps = int(round(duration / PHYSICS_STEP))
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
         env.reset()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps // 10):
             mujoco.mj_step(model, data, 10)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        cpu.append(time.process_time() - c0)
+    return float(np.median(times)), float(np.median(cpu))
 
 
 def physics_step_us(task: str, period: float, repeats: int = 3000) -> float:
@@ -131,8 +144,9 @@ def _accepted(task: str, method: str, extra: dict) -> dict:
 
 
 def episode(task: str, method: str, period: float, duration: float, results_dir: Path,
-            extra: dict | None = None) -> tuple[float, float, str]:
-    """Wall time of one recorded episode, the controller's median µs per step, and the status."""
+            extra: dict | None = None) -> tuple[float, float, str, float]:
+    """Wall time of one recorded episode, the controller's median µs per step, the status, and the
+    episode's CPU time (NaN on checkouts whose log has none)."""
     overrides = {"episode.duration": duration, **_accepted(task, method, extra or {})}
     if abs(period - 0.01) > 1e-12:
         overrides["control.period"] = period
@@ -141,10 +155,11 @@ def episode(task: str, method: str, period: float, duration: float, results_dir:
     with tempfile.TemporaryDirectory() as tmp:
         recorder = EpisodeRecorder(Path(tmp) / "episode.mcap", {"task": task, "method": method, "config": cfg})
         log = run_tracking(task, cfg, controller, 0, recorder=recorder, predictor=control_model)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         recorder.close()
         wall = log.wall_s + time.perf_counter() - t0  # the loop with its probes (result.json's episode_wall_s)
-    return wall, float(np.median(log.step_ns) / 1e3), log.status
+        cpu = getattr(log, "cpu_s", float("nan")) + time.process_time() - c0
+    return wall, float(np.median(log.step_ns) / 1e3), log.status, cpu
 
 
 def trained(task: str, method: str, results_dir: Path, extra: dict) -> bool:
@@ -191,19 +206,21 @@ def main() -> None:
     extra = config.parse_set(args.set)
 
     imp = bare_import_s(args.repeats)
-    print(f"bare import (torch + mujoco + dm_control): {imp:.2f} s (median of {args.repeats})")
+    imp_cpu = CPU.popitem()[1]
+    print(f"bare import (torch + mujoco + dm_control): {imp:.2f} s (median of {args.repeats}; CPU {imp_cpu:.2f} s)")
     if not args.no_main:
         task = args.tasks[0]
         main_s = main_command_s(task, args.main_method, args.results_dir, args.repeats, args.main_duration)
+        main_cpu = CPU.popitem()[1]
         print(f"main: linn-bench run {task} --method {args.main_method} ({args.main_duration:g} s, model cached): "
-              f"{main_s:.2f} s = {main_s / imp:.2f} x bare import")
+              f"{main_s:.2f} s = {main_s / imp:.2f} x bare import (CPU: {main_cpu:.2f} s = {main_cpu / imp_cpu:.2f} x)")
     print()
     print(f"{'task':<12} {'period':>7} {'method':<13} {'ctrl µs':>8} {'ctrl/phys':>9} {'episode s':>9} "
-          f"{'ep/phys':>8}  status")
+          f"{'ep/phys':>8} {'cpu/phys':>8}  status")
     for task in args.tasks:
-        phys = bare_physics_s(task, args.duration, args.repeats)
-        print(f"{task:<12} {'':>7} {'bare physics':<13} {'':>8} {'':>9} {phys:>9.3f} {1.0:>8.2f}  "
-              f"({args.duration:g} s of mj_step at 1 ms)")
+        phys, phys_cpu = bare_physics_s(task, args.duration, args.repeats)
+        print(f"{task:<12} {'':>7} {'bare physics':<13} {'':>8} {'':>9} {phys:>9.3f} {1.0:>8.2f} {1.0:>8.2f}  "
+              f"({args.duration:g} s of mj_step at 1 ms; CPU {phys_cpu:.3f} s)")
         for period in args.periods:
             if not supports(task, period):
                 print(f"{task:<12} {period * 1e3:>5.0f}ms  (control.period not supported by this checkout)")
@@ -216,14 +233,15 @@ def main() -> None:
                     print(f"{task:<12} {period * 1e3:>5.0f}ms {method:<13} (model not trained under "
                           f"{args.results_dir}: skipped)")
                     continue
-                walls, ctrl = [], []
+                walls, ctrl, cpus = [], [], []
                 for _ in range(args.repeats):
-                    wall, us, status = episode(task, method, period, args.duration, args.results_dir, extra)
+                    wall, us, status, cpu = episode(task, method, period, args.duration, args.results_dir, extra)
                     walls.append(wall)
                     ctrl.append(us)
-                wall, us = float(np.median(walls)), float(np.median(ctrl))
+                    cpus.append(cpu)
+                wall, us, cpu = float(np.median(walls)), float(np.median(ctrl)), float(np.median(cpus))
                 print(f"{task:<12} {period * 1e3:>5.0f}ms {method:<13} {us:>8.1f} {us / phys_step_us:>9.2f} "
-                      f"{wall:>9.3f} {wall / phys:>8.2f}  {status}", flush=True)
+                      f"{wall:>9.3f} {wall / phys:>8.2f} {cpu / phys_cpu:>8.2f}  {status}", flush=True)
 
 
 if __name__ == "__main__":

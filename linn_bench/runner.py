@@ -133,6 +133,7 @@ class TrackingLog:
     diverged_at_s: float | None = None
     reason: str | None = None
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     period: float = tasks.DEFAULT_CONTROL_PERIOD
     weight_norms: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
@@ -212,7 +213,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
     Q_ref, QD_ref, QDD_ref, TAU, E, S, P_HAT = log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat
     step_ns = log.step_ns
     compute, adapt, perf = controller.compute, controller.adapt, time.perf_counter_ns
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     ts = env.reset()
     # The observation of every step, read directly: the state from mjData, the reference (a function
     # of the time) for all steps at once; the physics is stepped without dm-control's Python layers.
@@ -259,7 +260,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
         for probe in probes:
             probe.chunk(log, done, ran)
     log.status, log.diverged_at_s, log.reason = status, diverged_at, reason
-    log.wall_s = time.perf_counter() - wall0
+    log.wall_s, log.cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
     return log
 
 

@@ -148,9 +148,12 @@ def episode(task: str, method: str, period: float, duration: float, results_dir:
     """Wall time of one recorded episode, the controller's median µs per step, the status, and the
     episode's CPU time (NaN on checkouts whose log has none)."""
     overrides = {"episode.duration": duration, **_accepted(task, method, extra or {})}
-    if abs(period - 0.01) > 1e-12:
-        overrides["control.period"] = period
-    cfg = config.resolve(task, method, overrides)
+    try:  # always explicit: a method's own default period may differ (three_joint and E2 run at 1 ms)
+        cfg = config.resolve(task, method, {**overrides, "control.period": period})
+    except UsageError:  # a checkout from before control.period: 10 ms only
+        if abs(period - 0.01) > 1e-12:
+            raise
+        cfg = config.resolve(task, method, overrides)
     controller, control_model, _ = experiment.build_controller(task, method, 0, cfg, results_dir, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
         recorder = EpisodeRecorder(Path(tmp) / "episode.mcap", {"task": task, "method": method, "config": cfg})

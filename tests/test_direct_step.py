@@ -299,3 +299,21 @@ def test_a_killed_tracking_run_leaves_a_readable_file_of_whole_seconds(tmp_path:
         assert len(t) >= 1000 and len(t) % 1000 == 0  # whole simulated seconds, nothing torn
         assert np.allclose(t, np.arange(len(t)) * 0.001, atol=1e-9)
     assert np.all(np.isfinite(ep.channel("/joint_state")["q"]))
+
+
+def test_dictionary_features_into_equal_numpy_features_also_at_non_finite_angles():
+    from linn_bench.models import features as feat
+
+    rng = np.random.default_rng(5)
+    states = [rng.normal(size=3) * 3 for _ in range(200)] + [np.array([0.1, np.inf, 0.2]), np.array([0.0, 0.3, -np.inf]),
+                                                           np.array([np.nan, np.nan, 1.0])]
+    d = feat.dims("dictionary", 3)
+    out = {p: np.empty(d[p]) for p in d}
+    out["_trig"] = np.empty(5)
+    with np.errstate(invalid="ignore"):
+        for q in states:
+            qd = rng.normal(size=3)
+            feat.numpy_features_into("dictionary", q, qd, out)
+            want = feat.numpy_features("dictionary", q, qd)
+            for p in feat.PARTS:
+                assert np.array_equal(out[p], want[p], equal_nan=True), p

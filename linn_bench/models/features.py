@@ -150,9 +150,14 @@ def numpy_features_into(features: str, q: np.ndarray, qd: np.ndarray, out: dict[
     np.sign(qd, out=F[n:2 * n])
     if features == "dictionary":  # plain floats: libm's sin and cos, as NumPy's (checked in the tests)
         _, q1, q2 = q.tolist()
-        s2, c2 = math.sin(q1), math.cos(q1)
-        s23, c23 = math.sin(q1 + q2), math.cos(q1 + q2)
-        s3, c3 = math.sin(q2), math.cos(q2)
+        try:
+            s2, c2 = math.sin(q1), math.cos(q1)
+            s23, c23 = math.sin(q1 + q2), math.cos(q1 + q2)
+            s3, c3 = math.sin(q2), math.cos(q2)
+        except ValueError:  # an infinite angle (a blown-up simulation): NumPy's NaN, as before
+            s2, c2 = np.sin(q1), np.cos(q1)
+            s23, c23 = np.sin(q1 + q2), np.cos(q1 + q2)
+            s3, c3 = np.sin(q2), np.cos(q2)
         H[:4] = s2 * s2, s23 * s23, s2 * s23, c3
         trig = out["_trig"] if "_trig" in out else np.empty(5)
         trig[:] = s2 * c2, s23 * c23, c2 * s23, s2 * c23, s3

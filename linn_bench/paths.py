@@ -117,6 +117,11 @@ def model_dir(results_dir: Path, task: str, model_method: str, seed: int, cfg: d
     return Path(results_dir) / "models" / task / model_method / model_key(cfg) / f"seed{check_seed(seed)}"
 
 
+def refit_dir(results_dir: Path, task: str, method: str, seed: int, key: dict) -> Path:
+    """``<results_dir>/models/<task>/<method>/refit-<hash of key>/seed<k>/``: one folder per refit configuration."""
+    return Path(results_dir) / "models" / task / method / f"refit-{_digest(key)}" / f"seed{check_seed(seed)}"
+
+
 def dataset_key(task: str, data_cfg: dict, seed: int) -> str:
     """12 hex digits naming a dataset: its task, resolved data configuration, seed and format."""
     blob = json.dumps({"task": task, "cfg": data_cfg, "seed": seed, "format": DATASET_FORMAT}, sort_keys=True)

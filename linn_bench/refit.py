@@ -11,8 +11,6 @@ The result is a checkpoint folder that ``--set control.init_from=<folder>`` star
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -23,6 +21,7 @@ from linn_bench import checkpoint
 from linn_bench.data.dataset import ARRAY_FIELDS, Dataset
 from linn_bench.errors import UsageError
 from linn_bench.fileio import jsonable
+from linn_bench.paths import refit_dir
 
 
 def _times_match(a: np.ndarray, b: np.ndarray) -> bool:
@@ -107,12 +106,6 @@ def combine(train_parts: list[Dataset], test: Dataset, meta: dict[str, Any]) -> 
                    meta={**meta, "dt": test.dt})
 
 
-def refit_dir(results_dir: Path, task: str, method: str, seed: int, key: dict) -> Path:
-    """``<results>/models/<task>/<method>/refit-<hash>/seed<k>``: one folder per refit configuration."""
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:10]
-    return Path(results_dir) / "models" / task / method / f"refit-{digest}" / f"seed{int(seed)}"
-
-
 def refit(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], results_dir: Path,
           episodes_only: bool = False, out_dir: Path | None = None, progress: bool = True) -> tuple[Any, dict, Path]:
     """Fit ``method``'s model on recorded episodes (alone or added to the preset's training data).
@@ -123,7 +116,7 @@ def refit(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], re
         episodes: episode files or run directories.
         results_dir: root of the results tree (the preset's dataset cache, the default output folder).
         episodes_only: train on the episodes alone (default: preset training data + episodes).
-        out_dir: where to write the checkpoint and ``train.json`` (default :func:`refit_dir`).
+        out_dir: where to write the checkpoint and ``train.json`` (default :func:`linn_bench.paths.refit_dir`).
 
     Returns:
         The model, its train.json and the folder written.

@@ -8,22 +8,24 @@ cause and the measurement behind it (details in the README, "Baselines in the lo
 from __future__ import annotations
 
 _THREE_JOINT_OFF_CURVE = (
-    "the `paper` training data move the three joints in phase along one curve (five closed-loop "
-    "periods of in-phase sinusoids: q₁ is an affine function of q₂, q₃ to within 0.009 rad, pairwise "
-    "correlations ≥ 0.9996), so a black-box network cannot tell a torque's dependence on q₁ from its "
-    "dependence on q₂, q₃. The loop's reference lies off that curve (q₃ − 1.08 q₂ differs from the "
-    "data's by up to 0.3 rad, about 25× the data's spread), where the network extrapolates. Along the "
-    "loop's reference (seed 0) DeLaN's yaw torque is off by 2.6 N m RMS where the true one is 0.28 N m "
-    "RMS, and 2.5 N m of it is a spurious gravity torque on the vertical yaw axis (its learned "
-    "∂V/∂q₁, 0.05 N m RMS along the training data, up to 4.2 N m on the reference); its Coriolis and "
-    "H q̈ errors are 0.04 and 0.11 N m. Joint 1 has the smallest gains (K_v = 5, Λ = 5). Friction "
-    "(0.02 N m) and the robust term (ε_N = 0.01 N m on joint 1) are two orders of magnitude smaller. "
+    "the three_joint training data move the three joints in phase along one curve (five closed-loop "
+    "periods of in-phase sinusoids: pairwise correlations of q ≥ 0.9998 in `paper`, ≥ 0.9995 in "
+    "`identifiable`; q₃ is an affine function of q₂ to within 0.002 rad, 0.010 with the dither), so a "
+    "black-box network cannot tell a torque's dependence on q₁ from its dependence on q₂, q₃. The loop's "
+    "reference lies off that curve (q₃ − 1.08 q₂ is 0.24–0.30 rad from the data's; in (q₂, q₃), which "
+    "the yaw torque depends on, every reference point is ≥ 0.17 rad from every training sample, with "
+    "either preset), where the networks extrapolate. Along the loop's reference (seed 0) "
+    "LNN's yaw torque (500 epochs, test nMSE [2.8e-4, 9.7e-6, 5.5e-6]) is off by 0.87 N m RMS where the "
+    "true yaw torque is 0.28 N m RMS; 0.91 N m of it is a spurious gravity torque Ĝ₁ (mean 0.66, "
+    "max 1.6 N m) on the vertical yaw axis, whose true G₁ is 0; its H q̈ and Coriolis errors are 0.05 "
+    "and 0.09 N m, and along the training data its yaw error is 0.02 N m. Joint 1 has the smallest "
+    "gains (K_v = 5, Λ = 5). Friction (0.02 N m) and the robust term (ε_N = 0.01 N m) are far smaller. "
     "The LINN models are linear in eq. (21)'s physical features and extrapolate; networks do not. "
-    "Data that excite the joints independently (beyond the paper's regime) are the fix."
+    "Both presets leave these configurations uncovered; data that excite the joints independently "
+    "are the fix (details: README, \"Baselines in the loop\")."
 )
 
 WORSE_THAN_PD: dict[tuple[str, str], str] = {
     ("three_joint", "delan"): _THREE_JOINT_OFF_CURVE,
-    ("three_joint", "lnn"): "presumably delan's cause (the same in-phase training data, a network "
-                            "extrapolating off their curve); measured for delan, not separately for lnn.",
+    ("three_joint", "lnn"): _THREE_JOINT_OFF_CURVE,
 }

@@ -39,7 +39,8 @@ switches model *and* train tables, see ``lnn.toml``):
 
 Measured (README, "Baselines"; seed 0 unless said): delan_character ``tau_sq_err_mean`` 6.40e-5,
 6.37e-5, 7.66e-5 (seeds 0–2) against 6.8–19.9 for the reference configuration; two_joint test nMSE
-[0.0056, 0.0089] (DeLaN [0.022, 0.097]); three_joint [0.017, 0.024, 0.014].
+[0.0056, 0.0089] (DeLaN [0.022, 0.097]); three_joint (500 epochs) [2.8e-4, 9.7e-6, 5.5e-6] (DeLaN
+[3.5e-3, 2.0e-4, 1.2e-4]).
 
 The training loop skips a step whose loss or gradient is not finite (:mod:`linn_bench.training`).
 

@@ -10,15 +10,21 @@ C comes from the Christoffel symbols of H, with the partial derivatives ``dH[...
 dH_ij / dq_k`` in closed form. Every function is vectorised over leading batch axes: ``q`` and ``qd``
 are ``(..., n)``, matrices ``(..., n, n)``.
 
+The arm-level functions (``H(task, q)``, ``C``, ``G``, ``friction``, ``inverse_dynamics``, ...) ask the
+arm object (``tasks.get_arm(task).reference_dynamics()``): these closed forms for the two arms above,
+MuJoCo's dynamics for an arm without one (:class:`tasks.arm.MujocoDynamics`).
+
 Sign convention: ``tau = H qdd + C qd + G + F(qd)`` is the torque the motors apply (the paper's
 ``tau_u``), with ``F = 0.02 sgn(qd)``.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
+
 import numpy as np
 
-from linn_bench.errors import UsageError
 from linn_bench.models.base import ControlModel, SingularModelError
 
 TWO_JOINT_A = (2.9, 0.76, 0.87, 3.04, 0.87)
@@ -30,18 +36,49 @@ THREE_JOINT_PARAMS = {
     "r": 0.02, "g": 9.81,
 }
 
-TASKS = ("two_joint", "three_joint")
+
+@dataclasses.dataclass(frozen=True)
+class ClosedForm:
+    """Closed-form dynamics of one arm, vectorised over leading batch axes.
+
+    Attributes:
+        H: ``q -> H(q)``, (..., n, n).
+        dH: ``q -> dH[..., i, j, k] = dH_ij / dq_k``, (..., n, n, n).
+        G: ``q -> G(q)``, (..., n).
+        C_matrix: ``(q, qd) -> C(q, qd)``, (..., n, n), when the arm prints its own; None: the
+            Christoffel form of ``dH``.
+        friction_coulomb: Coulomb friction of every joint (N m).
+    """
+
+    H: Callable[[np.ndarray], np.ndarray]
+    dH: Callable[[np.ndarray], np.ndarray]
+    G: Callable[[np.ndarray], np.ndarray]
+    C_matrix: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    friction_coulomb: float = FRICTION
+
+    def C(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Coriolis matrix, (..., n, n)."""
+        return self.C_matrix(q, qd) if self.C_matrix is not None else christoffel_C(self.dH(q), qd)
+
+    def friction(self, qd: np.ndarray) -> np.ndarray:
+        """Coulomb friction torque the motors must overcome, (..., n)."""
+        return self.friction_coulomb * np.sign(qd)
+
+
+def _arm(task: str):
+    import tasks
+
+    return tasks.get_arm(task)
+
+
+def _dynamics(task: str):
+    """The reference dynamics of an arm (closed form where it has one, MuJoCo otherwise)."""
+    return _arm(task).reference_dynamics()
 
 
 def n_joints(task: str) -> int:
     """Number of joints of an arm."""
-    return {"two_joint": 2, "three_joint": 3}[_check_task(task)]
-
-
-def _check_task(task: str) -> str:
-    if task not in TASKS:
-        raise UsageError(f"unknown task {task!r}; choose from: {', '.join(TASKS)}")
-    return task
+    return _arm(task).n_joints
 
 
 # ---------------------------------------------------------------------------------------------
@@ -142,6 +179,11 @@ def three_joint_G(q: np.ndarray) -> np.ndarray:
     return np.stack([zero, -g * (m2 * lc2 * s2 + m3 * (l2 * s2 + lc3 * s23)), -g * m3 * lc3 * s23], axis=-1)
 
 
+#: The closed forms the arm objects ``tasks.two_joint.ARM`` / ``tasks.three_joint.ARM`` carry.
+TWO_JOINT = ClosedForm(H=two_joint_H, dH=two_joint_dH, G=two_joint_G, C_matrix=two_joint_C)
+THREE_JOINT = ClosedForm(H=three_joint_H, dH=three_joint_dH, G=three_joint_G)
+
+
 # ---------------------------------------------------------------------------------------------
 # Generic pieces
 
@@ -154,30 +196,27 @@ def christoffel_C(dH: np.ndarray, qd: np.ndarray) -> np.ndarray:
 
 def H(task: str, q: np.ndarray) -> np.ndarray:
     """True inertia matrix of an arm, (..., n, n)."""
-    return two_joint_H(q) if _check_task(task) == "two_joint" else three_joint_H(q)
+    return _dynamics(task).H(q)
 
 
 def dH(task: str, q: np.ndarray) -> np.ndarray:
     """Partial derivatives ``dH_ij / dq_k`` of the true inertia matrix, (..., n, n, n)."""
-    return two_joint_dH(q) if _check_task(task) == "two_joint" else three_joint_dH(q)
+    return _dynamics(task).dH(q)
 
 
 def C(task: str, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """True Coriolis matrix (Christoffel form), (..., n, n)."""
-    if _check_task(task) == "two_joint":
-        return two_joint_C(q, qd)
-    return christoffel_C(three_joint_dH(q), qd)
+    return _dynamics(task).C(q, qd)
 
 
 def G(task: str, q: np.ndarray) -> np.ndarray:
     """True gravity torques, (..., n)."""
-    return two_joint_G(q) if _check_task(task) == "two_joint" else three_joint_G(q)
+    return _dynamics(task).G(q)
 
 
 def friction(task: str, qd: np.ndarray) -> np.ndarray:
     """Coulomb friction torque the motors must overcome, ``0.02 sgn(qd)``, (..., n)."""
-    _check_task(task)
-    return FRICTION * np.sign(qd)
+    return _dynamics(task).friction(qd)
 
 
 def inverse_dynamics(task: str, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
@@ -207,8 +246,8 @@ class AnalyticControlModel(ControlModel):
     """
 
     def __init__(self, task: str, with_friction: bool = True):
-        self.task = _check_task(task)
         self.n_joints = n_joints(task)
+        self.task = task
         self.with_friction = with_friction
 
     def torque(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -14,8 +14,23 @@ from pathlib import Path
 from linn_bench.errors import UsageError
 from linn_bench.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
-TASKS = ("two_joint", "three_joint")
 IDENTIFY_DATASETS = ("delan_character",)
+
+
+class _Arms:
+    """The registered arms as argparse ``choices``, read from ``tasks`` only when a task is parsed
+    (importing the arm modules loads dm-control, which commands without a task do not need)."""
+
+    def _names(self) -> tuple[str, ...]:
+        import tasks
+
+        return tasks.domain_names()
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names()
+
+    def __iter__(self):
+        return iter(self._names())
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,6 +85,8 @@ def _port(text: str) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command."""
     from linn_bench.methods import METHODS, dynamics_methods
+
+    TASKS = _Arms()
 
     parser = _Parser(prog="linn-bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")

@@ -47,35 +47,64 @@ def hyperparams(method: str, section: str, task: str, named: str | None = None) 
     """
     spec = get_method(method)
     doc = _toml(spec.hyperparams or spec.name)
-    if named is not None and named != doc.get(task, doc.get("two_joint", {})).get("model", {}).get("config"):
-        names = [k for k, v in doc.items() if isinstance(v, dict) and k not in tasks.DOMAINS and k != "delan_character"]
+    base = _base_arm(task)
+    if named is not None and named != _table(doc, task, base).get("model", {}).get("config"):
+        names = [k for k, v in doc.items() if isinstance(v, dict) and k not in tasks.DOMAINS and k not in DATASET_BASE]
         if named not in names:
             raise UsageError(f"unknown model.config {named!r} for {method}; choose from: "
                              f"{', '.join(names) or 'none (it has no named configurations)'}")
         doc = doc[named]
-    table = doc.get(task, {})
-    if not table and task == "delan_character":
-        table = doc.get("two_joint", {})
-    return copy.deepcopy(table.get(section, {}))
+    return copy.deepcopy(_table(doc, task, base).get(section, {}))
+
+
+#: External datasets with tables of their own in the TOMLs, and the arm whose tables they fall back to.
+DATASET_BASE = {"delan_character": "two_joint"}
+
+
+def _base_arm(task: str) -> str | None:
+    """The arm whose TOML tables ``task`` falls back to (an arm's ``hyperparams_from``)."""
+    if task in DATASET_BASE:
+        return DATASET_BASE[task]
+    arm = tasks.ARMS.get(task)
+    return arm.hyperparams_from if arm is not None else None
+
+
+def _table(doc: dict, task: str, base: str | None) -> dict:
+    """``doc[task]``; for an arm with a base, its own tables merged over the base's key by key.
+
+    An external dataset with tables of its own uses them alone (the base only when it has none).
+    """
+    own = doc.get(task, {})
+    if base is None or (own and task in DATASET_BASE):
+        return own
+    merged = copy.deepcopy(doc.get(base, {}))
+    for section, table in own.items():
+        merged[section] = {**merged.get(section, {}), **table} if isinstance(table, dict) else table
+    return merged
 
 
 def control_defaults(task: str, method: str) -> dict:
-    """The controller table of ``control.toml`` for this task and method."""
-    table = _toml("control")[task]
+    """The controller defaults of this task and method: the arm's own (``tasks.arm.Arm.control``) or
+    its tables in ``control.toml`` (the paper's gains)."""
+    arm = tasks.get_arm(task)
+    table = arm.control if arm.control is not None else _toml("control")[task]
     spec = get_method(method)
     own = table.get(spec.name, table.get(spec.model_method, {}))
-    return {**copy.deepcopy(table["default"]), **copy.deepcopy(own), "adapt": spec.adaptive}
+    doc = _toml(spec.hyperparams or spec.name)  # a method's own controller settings, e.g. slotine-li's
+    method_own = {**doc.get("control", {}), **doc.get(task, {}).get("control", {})}
+    return {**copy.deepcopy(table["default"]), **copy.deepcopy(own), **copy.deepcopy(method_own),
+            "adapt": spec.adaptive}
 
 
 def task_defaults(task: str) -> dict:
     """Reference, initial state, plant and episode defaults of a task (the paper's)."""
-    module = tasks.DOMAINS[task]
-    n = module.N_JOINTS
-    ref = tasks.SinusoidReference.build(n, **module.DEFAULT_REFERENCE)
+    arm = tasks.get_arm(task)
+    n = arm.n_joints
+    ref = tasks.SinusoidReference.build(n, **arm.reference)
     return {
         "reference": {"offset": list(ref.offset), "amplitude": list(ref.amplitude), "omega": list(ref.omega),
                       "phase": list(ref.phase)},
-        "initial": {"q": list(module.DEFAULT_Q0), "qd": [0.0] * n},
+        "initial": {"q": list(arm.q0), "qd": [0.0] * n},
         "plant": {"payload_kg": 0.0, "mass_scale": 1.0, "friction_scale": 1.0},
         "episode": {"duration": tasks.DEFAULT_DURATION, "q_bound": 2 * np.pi, "record": True, "sim_window_s": 0.25},
     }
@@ -96,12 +125,11 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, bui
         UsageError: for an unknown task, method or key, or a value of the wrong type or out of range,
             naming the key and what is allowed.
     """
-    if task not in tasks.DOMAINS:
-        raise UsageError(f"unknown task {task!r}; choose from: {', '.join(tasks.DOMAINS)}")
+    arm = tasks.get_arm(task)
     spec = get_method(method)
-    n = tasks.DOMAINS[task].N_JOINTS
+    n = arm.n_joints
     cfg = task_defaults(task)
-    cfg["data"] = resolve_data_config(task, {"preset": "paper"})
+    cfg["data"] = resolve_data_config(task, {"preset": arm.default_preset})
     cfg["model"] = hyperparams(spec.model_method, "model", task) if spec.learned else {}
     cfg["train"] = hyperparams(spec.model_method, "train", task) if spec.learned else {}
     cfg["control"] = control_defaults(task, method)
@@ -134,7 +162,7 @@ MAX_DURATION = 600.0
 CONTROL_RANGES: dict[str, tuple[float, float, bool]] = {
     "Lambda": (0.0, 1e4, False), "Kv": (0.0, 1e6, False), "eps_N": (0.0, 1e6, True),
     "gamma": (0.0, 1e3, False), "f": (0.0, 1e6, True), "kappa": (0.0, 1e3, True),
-    "normalize_mu": (0.0, 1e6, True),
+    "normalize_mu": (0.0, 1e6, True), "guess_mass_scale": (0.0, 10.0, False),
 }
 #: Model options that are sizes, with their least value; lists of sizes are layer widths (each >= 1).
 MODEL_SIZES = {"width": 1, "depth": 1, "V": 1, "hidden": 1, "base_hidden": 1, "cg_hidden": 1}
@@ -232,7 +260,7 @@ def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> Non
     Raises:
         UsageError: one line naming the key and what is allowed.
     """
-    n = tasks.DOMAINS[task].N_JOINTS
+    n = tasks.get_arm(task).n_joints
     _check_episode(cfg["episode"], control_period(cfg))
     _check_finite(cfg, "")
     for key in sorted(PER_JOINT):
@@ -292,7 +320,7 @@ def _check_model(task: str, method: str, cfg: dict, n: int) -> None:
     if not spec.learned:
         if cfg["model"] or cfg["train"]:
             raise UsageError(f"method {method!r} has no learned model; it takes no model.* or train.* options")
-        if adapt:
+        if adapt and not spec.adaptive:
             raise UsageError(f"control.adapt = true needs a model that adapts online; {method!r} has none "
                              f"(adaptive methods: {', '.join(m for m in _adaptive_methods())})")
         return

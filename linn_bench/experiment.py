@@ -66,6 +66,13 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
         train_s = train_json.get("timing", {}).get("train_s")
         model = warmstart.load_initial(cfg, task, spec.model_method) or model
         control_model = model.control_model()
+    elif spec.name == "slotine-li":
+        from linn_bench.control import slotine_li
+
+        ctrl = slotine_li.build(task, cfg["control"], cfg["control"]["period"],
+                                mass_scale=cfg["control"]["guess_mass_scale"])
+        ctrl.source_model = None
+        return ctrl, ctrl.model, None
     elif spec.name == "oracle":
         env = tasks.load(task, "track", perturbation=tasks.PlantPerturbation(**cfg["plant"]))
         control_model = MujocoPlantModel(env.physics.model.ptr)
@@ -262,6 +269,12 @@ def _save_final_model(controller, control_model, out_dir: Path, task: str, metho
     """Checkpoint an adaptive run's final weights in ``final_model/``; its folder name, or None."""
     from linn_bench import warmstart
 
+    if hasattr(controller, "save_parameters"):  # slotine-li: its parameter estimate, not a torch model
+        if not controller.adaptive:
+            return None
+        controller.save_parameters(out_dir / warmstart.FINAL_MODEL_DIR, extra={
+            "task": task, "method": method, "seed": int(seed), "kind": "final parameters of an adaptive run"})
+        return warmstart.FINAL_MODEL_DIR
     model = getattr(controller, "source_model", None)
     if model is None or not getattr(controller, "adaptive", False) or not hasattr(model, "_set_out"):
         return None

@@ -70,6 +70,8 @@ METHODS: dict[str, Method] = {
                "baselines.lnn:build", hyperparams="lnn"),
         Method("delan", "Deep Lagrangian Network (Lutter et al. 2019), offline, in the same SMC",
                "baselines.delan:build", hyperparams="delan"),
+        Method("slotine-li", "Slotine & Li (1987) adaptive control, exact regressor, parameters from a x0.8 mass guess",
+               None, adaptive=True, hyperparams="slotine-li", seed_independent=True),
         Method("oracle", "SMC with p from MuJoCo's true M, bias and friction (upper bound)", None,
                hyperparams="oracle", seed_independent=True),
         Method("pd", "SMC feedback K_v s with no model (lower bound)", None, hyperparams="pd",

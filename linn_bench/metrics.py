@@ -16,8 +16,8 @@ Names (every per-joint value is a list, joint order):
   (0 when all fail);
 * ``H_rmse``, ``Cqd_rmse``, ``G_rmse`` and ``H_rel_err``, ``Cqd_rel_err``, ``G_rel_err`` — component
   errors against the true arm at the test states: RMS of the (Frobenius) error, and that RMS over the
-  RMS of the truth. Truth: eq. (20) for two_joint (:mod:`linn_bench.analytic`), MuJoCo's mass matrix
-  and bias forces for three_joint (bias with qd = 0 is G).
+  RMS of the truth. Truth: the arm's (:func:`true_components`): a closed form (:mod:`linn_bench.analytic`)
+  or MuJoCo's mass matrix and bias forces (bias with qd = 0 is G).
 
 BFR, paper 3.1: ``100 % · max(1 − ||x − x̂|| / ||x − mean(x)||, 0)``.
 """
@@ -277,13 +277,16 @@ def onestep_metrics(control_model: ControlModel, test: Dataset, substeps: int = 
 def true_components(task: str, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """True ``H`` (B, n, n), ``C qd`` (B, n), ``G`` (B, n) at a batch of states.
 
-    two_joint: eq. (20). three_joint: MuJoCo's ``mj_fullM`` and ``qfrc_bias`` (with qd = 0 for G).
+    What "true" is belongs to the arm (``tasks.arm.Arm.metric_truth``): its closed form
+    (:mod:`linn_bench.analytic`; two_joint, eq. (20)) or MuJoCo's ``mj_fullM`` and ``qfrc_bias``
+    (with qd = 0 for G).
     """
-    if task == "two_joint":
-        C = analytic.two_joint_C(q, qd)
-        return analytic.two_joint_H(q), np.einsum("bij,bj->bi", C, qd), analytic.two_joint_G(q)
     import tasks
 
+    arm = tasks.get_arm(task)
+    if arm.metric_truth == "closed_form":
+        dyn = arm.closed_form
+        return dyn.H(q), np.einsum("bij,bj->bi", dyn.C(q, qd), qd), dyn.G(q)
     physics = tasks.load(task, "track").physics
     B, n = q.shape
     H, bias, G = np.empty((B, n, n)), np.empty((B, n)), np.empty((B, n))

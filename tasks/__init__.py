@@ -3,8 +3,10 @@
 >>> import tasks
 >>> env = tasks.load("two_joint", "track", seed=0)
 
-Each domain module holds its MJCF's path, its defaults (the paper's initial states and references)
-and a ``SUITE`` of task factories; this module gathers them into one registry.
+Each domain module builds one :class:`tasks.arm.Arm` (``ARM``: joint count, MJCF, defaults, data
+presets, feature sets, reference dynamics, controller gains where the paper gives none) and its
+``SUITE`` of task factories; this module gathers them into one registry. Adding an arm is adding its
+module (and MJCF) and naming it below.
 """
 
 from __future__ import annotations
@@ -25,19 +27,36 @@ from tasks.common import (  # noqa: E402,F401
     control_substeps,
 )
 
-#: The arms the whole pipeline (data presets, hyperparameters, closed-form references, CLI) supports.
-DOMAINS = {"two_joint": two_joint, "three_joint": three_joint}
-#: Every registered dm-control arm domain: ``DOMAINS`` and the Menagerie arms, whose tasks load and
-#: step like the others but which the pipeline does not run yet (issue 14: one arm object per arm).
-ALL_DOMAINS = {**DOMAINS, "panda": panda, "ur5e": ur5e, "iiwa14": iiwa14}
+from tasks.arm import Arm, MujocoDynamics, Preset  # noqa: E402,F401
+
+#: Every arm domain, by name: its module (``SUITE``, ``ARM``, the module constants).
+DOMAINS = {module.ARM.name: module for module in (two_joint, three_joint, ur5e, panda, iiwa14)}
+#: Kept for callers of the first Menagerie pass: every arm is in ``DOMAINS`` now.
+ALL_DOMAINS = DOMAINS
+#: The arm objects, by name.
+ARMS: dict[str, Arm] = {name: module.ARM for name, module in DOMAINS.items()}
 
 #: Every registered (domain, task) pair.
-ALL_TASKS = tuple((domain, name) for domain, module in ALL_DOMAINS.items() for name in module.SUITE)
+ALL_TASKS = tuple((domain, name) for domain, module in DOMAINS.items() for name in module.SUITE)
 
 
 def domain_names() -> tuple[str, ...]:
-    """Names of the arm domains the pipeline runs (see ``ALL_DOMAINS`` for every registered one)."""
+    """Names of the arm domains."""
     return tuple(DOMAINS)
+
+
+def get_arm(name: str) -> Arm:
+    """The arm object of ``name``.
+
+    Raises:
+        UsageError: naming the arms.
+    """
+    from linn_bench.errors import UsageError
+
+    try:
+        return ARMS[name]
+    except (KeyError, TypeError):
+        raise UsageError(f"unknown task {name!r}; choose from: {', '.join(ARMS)}") from None
 
 
 def task_names(domain: str) -> tuple[str, ...]:
@@ -56,7 +75,7 @@ def load(domain: str, task: str, seed: int | None = None, **kwargs):
     """Build the dm-control environment of ``task`` in ``domain``.
 
     Args:
-        domain: an arm of ``ALL_DOMAINS``.
+        domain: an arm of ``DOMAINS``.
         task: ``excite`` or ``track``.
         seed: seed of the task's random state (restart poses of ``excite``).
         **kwargs: passed to the task factory (reference, q0, qd0, perturbation, duration, ...).

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from dm_control.utils import containers
 
-from linn_bench.assets import mjcf_path
-from tasks import common
-
-SUITE = containers.TaggedTasks()
+from linn_bench import analytic
+from tasks.arm import GENERIC_FEATURE_SETS, Arm, Preset
 
 N_JOINTS = 3
 #: The paper's initial state (DESIGN §5: the three q entries of the printed x0; qd = 0).
@@ -21,24 +18,49 @@ DEFAULT_REFERENCE = {
     "phase": -np.pi / 2,
 }
 
+PRESETS = {
+    # Section 4.2 as printed: five closed-loop trajectories, one period each, no dither, all
+    # 5,000 samples for training; a sixth trajectory (T = 12 s, not a training period) is the
+    # held-out closed-loop test. The offline fit is gradient descent on eq. (9) (linn.toml).
+    "paper": Preset(planner="tracking", split="test_periods", defaults={
+        "preset": "paper",
+        "periods": [5.0, 7.0, 10.0, 13.0, 15.0],
+        "offset_deg": [27.5, 42.5, 50.0],
+        "amplitude_deg": [27.5, 42.5, 47.0],
+        "test_periods": [12.0],
+        "kp": [150.0, 600.0, 300.0],
+        "kd": [20.0, 60.0, 25.0],
+        "nominal_mass_scale": 0.8,
+        "dither_amplitude": [0.0, 0.0, 0.0],
+        "bit_period": 0.05,
+        "noise_std_q": 0.0,
+        "noise_std_qd": 0.0,
+    }),
+    # Beyond the paper: a PRBS dither on the same trajectories makes the dictionary model
+    # identifiable, and exact least squares then recovers it (linn.toml's preset table).
+    # The T = 15 s trajectory is the test part.
+    "identifiable": Preset(planner="tracking", split="test_periods", defaults={
+        "preset": "identifiable",
+        "periods": [5.0, 7.0, 10.0, 13.0, 15.0],
+        "offset_deg": [27.5, 42.5, 50.0],
+        "amplitude_deg": [27.5, 42.5, 47.0],
+        "test_periods": [15.0],
+        "kp": [150.0, 600.0, 300.0],
+        "kd": [20.0, 60.0, 25.0],
+        "nominal_mass_scale": 0.8,
+        "dither_amplitude": [2.0, 10.0, 4.0],
+        "bit_period": 0.05,
+        "noise_std_q": 0.0,
+        "noise_std_qd": 0.0,
+    }),
+}
 
-def xml_path():
-    """Path of this domain's MJCF."""
-    return mjcf_path("three_joint")
-
-
-@SUITE.add("benchmarking")
-def track(reference: dict | None = None, q0=DEFAULT_Q0, qd0=(0.0, 0.0, 0.0), perturbation=None,
-          duration: float | None = common.DEFAULT_DURATION, random=None,
-          control_period: float = common.DEFAULT_CONTROL_PERIOD):
-    """Track the paper's reference (or an overridden one) from the paper's initial state."""
-    return common.track_environment(xml_path(), N_JOINTS, DEFAULT_REFERENCE, reference, q0, qd0, perturbation,
-                                    duration, random, control_period)
-
-
-@SUITE.add("data")
-def excite(q0=(0.0, 0.0, 0.0), qd0=(0.0, 0.0, 0.0), perturbation=None, qd_bound: float | None = None,
-           duration: float | None = None, random=None, control_period: float = common.DATA_PERIOD):
-    """Open-loop torque excitation, optionally restarting the arm when |qd| passes ``qd_bound``."""
-    return common.excite_environment(xml_path(), N_JOINTS, q0, qd0, perturbation, qd_bound, duration, random,
-                                     control_period)
+ARM = Arm(
+    name="three_joint", n_joints=N_JOINTS, mjcf="three_joint", q0=DEFAULT_Q0, reference=DEFAULT_REFERENCE,
+    excite_q0=(0.0, 0.0, 0.0), presets=PRESETS, feature_sets=(*GENERIC_FEATURE_SETS, "dictionary"),
+    # The identification metrics of this arm have always compared with MuJoCo's M and bias (equal to
+    # the closed form to ~1e-12, tests/test_analytic.py); kept so that committed results do not move.
+    closed_form=analytic.THREE_JOINT, metric_truth="mujoco",
+)
+SUITE = ARM.suite()
+xml_path = ARM.xml_path

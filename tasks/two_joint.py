@@ -2,36 +2,46 @@
 
 from __future__ import annotations
 
-from dm_control.utils import containers
-
-from linn_bench.assets import mjcf_path
-from tasks import common
-
-SUITE = containers.TaggedTasks()
+from linn_bench import analytic
+from tasks.arm import Arm, Preset
 
 N_JOINTS = 2
 #: The paper's initial state x0 = [0.09, 0, -0.09, 0] (q1, qd1, q2, qd2) and reference 0.1 sin t.
 DEFAULT_Q0 = (0.09, -0.09)
 DEFAULT_REFERENCE = {"offset": 0.0, "amplitude": 0.1, "omega": 1.0, "phase": 0.0}
 
+PRESETS = {
+    # The paper's open-loop PRBS torques (section 4.1), restarting past qd_bound.
+    "paper": Preset(planner="prbs", defaults={
+        "preset": "paper",
+        "n_samples": 5000,
+        "n_train": 4000,
+        "levels": [[30.0, 50.0], [5.0, 15.0]],
+        "bit_period": 0.05,
+        "qd_bound": 15.0,
+        "noise_std_q": 0.0,
+        "noise_std_qd": 0.0,
+    }),
+    # Beyond the paper: PD to random set points with a PRBS dither, the whole workspace in view.
+    "workspace": Preset(planner="workspace", defaults={
+        "preset": "workspace",
+        "n_samples": 5000,
+        "n_train": 4000,
+        "setpoint_range": [0.3, 0.3],
+        "setpoint_period": 1.0,
+        "kp": [200.0, 60.0],
+        "kd": [30.0, 8.0],
+        "prbs_amplitude": [10.0, 3.0],
+        "bit_period": 0.05,
+        "nominal_mass_scale": 0.85,
+        "noise_std_q": 0.0,
+        "noise_std_qd": 0.0,
+    }),
+}
 
-def xml_path():
-    """Path of this domain's MJCF."""
-    return mjcf_path("two_joint")
-
-
-@SUITE.add("benchmarking")
-def track(reference: dict | None = None, q0=DEFAULT_Q0, qd0=(0.0, 0.0), perturbation=None,
-          duration: float | None = common.DEFAULT_DURATION, random=None,
-          control_period: float = common.DEFAULT_CONTROL_PERIOD):
-    """Track the paper's sinusoid (or an overridden one) from the paper's initial state."""
-    return common.track_environment(xml_path(), N_JOINTS, DEFAULT_REFERENCE, reference, q0, qd0, perturbation,
-                                    duration, random, control_period)
-
-
-@SUITE.add("data")
-def excite(q0=(0.0, 0.0), qd0=(0.0, 0.0), perturbation=None, qd_bound: float | None = None,
-           duration: float | None = None, random=None, control_period: float = common.DATA_PERIOD):
-    """Open-loop torque excitation, optionally restarting the arm when |qd| passes ``qd_bound``."""
-    return common.excite_environment(xml_path(), N_JOINTS, q0, qd0, perturbation, qd_bound, duration, random,
-                                     control_period)
+ARM = Arm(
+    name="two_joint", n_joints=N_JOINTS, mjcf="two_joint", q0=DEFAULT_Q0, reference=DEFAULT_REFERENCE,
+    excite_q0=(0.0, 0.0), presets=PRESETS, closed_form=analytic.TWO_JOINT, metric_truth="closed_form",
+)
+SUITE = ARM.suite()
+xml_path = ARM.xml_path

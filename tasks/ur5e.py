@@ -8,13 +8,7 @@ its joint limits.
 
 from __future__ import annotations
 
-import numpy as np
-from dm_control.utils import containers
-
-from linn_bench.assets import mjcf_path
-from tasks import common
-
-SUITE = containers.TaggedTasks()
+from tasks.arm import Arm, sinusoid_reference, smc_gains, tracking_preset
 
 N_JOINTS = 6
 #: The Menagerie ``home`` keyframe (rad): the initial state of both tasks.
@@ -22,31 +16,15 @@ HOME = (-1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
 DEFAULT_Q0 = HOME
 #: Periods (s) of the per-joint sinusoids; phase 0, so ``q_ref(0) = HOME``.
 PERIODS = [10.0, 8.0, 9.0, 7.0, 6.0, 5.0]
-DEFAULT_REFERENCE = {
-    "offset": list(HOME),
-    "amplitude": [0.5, 0.4, 0.4, 0.5, 0.5, 0.5],
-    "omega": list(2 * np.pi / np.asarray(PERIODS)),
-    "phase": 0.0,
-}
+AMPLITUDE = [0.5, 0.4, 0.4, 0.5, 0.5, 0.5]
+DEFAULT_REFERENCE = sinusoid_reference(HOME, AMPLITUDE, PERIODS)
 
-
-def xml_path():
-    """Path of this domain's MJCF."""
-    return mjcf_path("ur5e")
-
-
-@SUITE.add("benchmarking")
-def track(reference: dict | None = None, q0=DEFAULT_Q0, qd0=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), perturbation=None,
-          duration: float | None = common.DEFAULT_DURATION, random=None,
-          control_period: float = common.DEFAULT_CONTROL_PERIOD):
-    """Track the default reference (or an overridden one) from ``q0``."""
-    return common.track_environment(xml_path(), N_JOINTS, DEFAULT_REFERENCE, reference, q0, qd0, perturbation,
-                                    duration, random)
-
-
-@SUITE.add("data")
-def excite(q0=DEFAULT_Q0, qd0=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), perturbation=None, qd_bound: float | None = None,
-           duration: float | None = None, random=None, control_period: float = common.DATA_PERIOD):
-    """Open-loop torque excitation, restarting inside the joint limits when |qd| passes ``qd_bound``."""
-    return common.excite_environment(xml_path(), N_JOINTS, q0, qd0, perturbation, qd_bound, duration, random,
-                                     control_period)
+ARM = Arm(
+    name="ur5e", n_joints=N_JOINTS, mjcf="ur5e", q0=HOME, reference=DEFAULT_REFERENCE, excite_q0=HOME,
+    presets=tracking_preset(HOME, AMPLITUDE, kp=[300.0, 300.0, 300.0, 30.0, 30.0, 30.0], kd=[30.0, 40.0, 30.0, 3.0, 3.0, 3.0],
+                            dither=[5.0, 5.0, 5.0, 1.0, 1.0, 1.0]),
+    control=smc_gains([20.0, 20.0, 20.0, 4.0, 4.0, 4.0]),
+    hyperparams_from="two_joint",
+)
+SUITE = ARM.suite()
+xml_path = ARM.xml_path

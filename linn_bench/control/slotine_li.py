@@ -101,6 +101,25 @@ class SlotineLiController:
             step -= self.kappa * math.sqrt(float(s @ s)) * (self.theta - self._anchor)
         self.theta += self.dt * self.Gamma * step  # in place: the model's view follows
 
+    def save_parameters(self, folder, extra: dict | None = None):
+        """Write ``parameters.json`` (the initial and the current ``π̂``, with their layout) into
+        ``folder``, atomically; returns its path."""
+        import json
+        from pathlib import Path
+
+        from linn_bench.fileio import atomic_write
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        n = self.regressor.n_joints
+        doc = {**(extra or {}), "n_joints": n, "n_params": int(self.regressor.n_params),
+               "layout": "per body [m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] (n bodies), "
+                         "then armature (n), viscous damping (n), Coulomb friction (n)",
+               "theta0": self.theta0.tolist(), "theta": self.theta.tolist()}
+        path = folder / "parameters.json"
+        atomic_write(path, lambda fh: fh.write(json.dumps(doc, indent=1).encode()))
+        return path
+
     def weight_norms(self) -> dict[str, float]:
         """Norm of the estimate and of its change since the start, and the estimated total mass."""
         n = self.regressor.n_joints
@@ -119,15 +138,14 @@ def guess_parameters(mj_model, mass_scale: float = GUESS_MASS_SCALE) -> np.ndarr
 
 def build(domain: str, control: dict, dt: float, mass_scale: float = GUESS_MASS_SCALE,
           theta0: np.ndarray | None = None) -> SlotineLiController:
-    """The controller for an arm of ``tasks.ALL_DOMAINS``.
+    """The controller for an arm of ``tasks.ARMS``.
 
     The guess is taken from the nominal MJCF (a perturbation of the plant, such as a payload, is
     unknown to the controller): ``theta0`` when given, else :func:`guess_parameters` of it.
     """
     import tasks
 
-    module = tasks._domain(domain)
-    path = module.xml_path()
+    path = tasks.get_arm(domain).xml_path()
     regressor = ArmRegressor(path)
     if theta0 is None:
         import mujoco

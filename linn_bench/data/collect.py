@@ -26,7 +26,7 @@ def resolve_data_config(task: str, data_config: dict | None) -> dict:
         UsageError: for an unknown task, preset or key.
     """
     data_config = dict(data_config or {})
-    base = default_data_config(task, data_config.get("preset", "paper"))
+    base = default_data_config(task, data_config.get("preset"))
     unknown = sorted(set(data_config) - set(base))
     if unknown:
         raise UsageError(f"unknown data key(s) {', '.join(unknown)} for {task}/{base['preset']}; "
@@ -68,7 +68,7 @@ def check_data_config(task: str, cfg: dict) -> None:
     """
     from linn_bench.config import check_joints, check_range
 
-    n = tasks.DOMAINS[task].N_JOINTS
+    n = tasks.get_arm(task).n_joints
     for key, value in cfg.items():
         if key in DATA_RANGES:
             lo, hi, closed, integer = DATA_RANGES[key]
@@ -154,7 +154,7 @@ def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Pat
     one line on stderr and collected again.
 
     Args:
-        task: ``two_joint`` or ``three_joint``.
+        task: an arm of ``tasks.ARMS``.
         data_config: a (partial) data configuration; missing keys take the preset's defaults.
         seed: seed of every random draw of the excitation.
         results_dir: root of the results tree; the dataset goes to ``datasets/<task>/``.
@@ -219,7 +219,7 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
     qd = 0.5 * (cat["qd0"] + cat["qd1"])
     qdd = (cat["qd1"] - cat["qd0"]) / dt
     n_total = len(q)
-    if task == "three_joint":
+    if tasks.get_arm(task).presets[cfg["preset"]].split == "test_periods":
         n_test = sum(len(lg.t) for lg, lab in zip(logs, labels) if lab in test_labels)
         n_train = n_total - n_test
     else:

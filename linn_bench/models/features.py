@@ -8,7 +8,8 @@ Three maps, each with a batched torch version (training) and a one-state NumPy v
 * ``"augmented"`` — eq. (21) plus the terms of 4.1: ``phi_C += [qd ⊗ cos q, qd ⊗ sin q]`` and
   ``phi_G += [cos q ⊗ cos q, sin q ⊗ sin q]`` (``(x ⊗ y)[i n + j] = x_i y_j``), so that a linear
   combination of the features (plus a constant) represents eq. (20) exactly.
-* ``"dictionary"`` — three_joint only: a dictionary in which H, C and G of the yaw–pitch–pitch arm
+* ``"dictionary"`` — for the yaw–pitch–pitch arm only (the arm objects say which maps they allow,
+  ``tasks.arm.Arm.feature_sets``; this module checks only that the joint count fits): a dictionary in which H, C and G of the yaw–pitch–pitch arm
   (DESIGN §2) are affine. With ``s2 = sin q2``, ``c2 = cos q2``, ``s23 = sin(q2 + q3)``,
   ``c23 = cos(q2 + q3)``, ``c3 = cos q3``, ``s3 = sin q3``:
 

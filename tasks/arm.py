@@ -211,7 +211,8 @@ def tracking_preset(home: tuple[float, ...], amplitude: list[float], kp: list[fl
     Five closed-loop trajectories ``home - amplitude cos(2 pi t / T)`` (T = 5, 7, 10, 13, 15 s; every
     joint at once) under PD on the error plus the gravity of a nominal model with every mass × 0.8 and
     a PRBS dither of ``dither`` N m per joint; a sixth, T = 12 s, is the test part. With the track
-    reference's amplitudes the arm stays inside its joint limits (``tests/test_arms.py``).
+    reference's amplitudes the arm stays inside its joint limits (``tests/test_arms.py``). ``kd`` is
+    chosen as ``kv`` of :func:`smc_gains` (``max eig(dt H⁻¹ K_d) <= 0.5``), ``kp = 10 kd``.
     """
     return {"paper": Preset(planner="tracking", split="test_periods", defaults={
         "preset": "paper",
@@ -232,9 +233,9 @@ def tracking_preset(home: tuple[float, ...], amplitude: list[float], kp: list[fl
 def smc_gains(kv: list[float], mlp_period: float = 0.001) -> dict[str, dict[str, Any]]:
     """Controller defaults of an arm the paper gives no gains for (``control.toml``'s keys).
 
-    ``kv``: the feedback gain per joint, about 20 N m s/rad per kg m² of the joint's inertia at
-    ``home`` bounded by the 10 ms sampling (``K_v dt / H_jj`` well below 1 on the light wrist joints);
-    Λ = 5 /s; the adaptation settings are two_joint's (E1). ``linn-mlp`` runs at 1 ms, as on two_joint
+    ``kv``: the feedback gain per joint, at most 20–30 N m s/rad, lowered joint by joint until the
+    sampled loop's ``max eig(dt H(q)⁻¹ K_v) <= 0.5`` at 151 states of the track reference's range
+    (10 ms; the coupled vertical axes and the light wrists set it); Λ = 5 /s; the adaptation settings are two_joint's (E1). ``linn-mlp`` runs at 1 ms, as on two_joint
     (its explicit-Euler update law on 64 tanh units is unstable at 10 ms).
     """
     n = len(kv)

@@ -21,9 +21,10 @@ DEFAULT_REFERENCE = sinusoid_reference(HOME, AMPLITUDE, PERIODS)
 
 ARM = Arm(
     name="iiwa14", n_joints=N_JOINTS, mjcf="iiwa14", q0=HOME, reference=DEFAULT_REFERENCE, excite_q0=HOME,
-    presets=tracking_preset(HOME, AMPLITUDE, kp=[400.0, 400.0, 300.0, 300.0, 30.0, 30.0, 30.0], kd=[50.0, 50.0, 30.0, 30.0, 3.0, 3.0, 3.0],
+    presets=tracking_preset(HOME, AMPLITUDE, kp=[100.0, 420.0, 70.0, 220.0, 30.0, 30.0, 30.0],
+                            kd=[10.0, 42.0, 7.0, 22.0, 3.0, 3.0, 3.0],
                             dither=[10.0, 10.0, 5.0, 5.0, 1.0, 1.0, 1.0]),
-    control=smc_gains([30.0, 30.0, 20.0, 20.0, 4.0, 4.0, 4.0]),
+    control=smc_gains([11.0, 30.0, 6.0, 20.0, 4.0, 4.0, 4.0]),
     hyperparams_from="two_joint",
 )
 SUITE = ARM.suite()

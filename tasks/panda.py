@@ -21,9 +21,10 @@ DEFAULT_REFERENCE = sinusoid_reference(HOME, AMPLITUDE, PERIODS)
 
 ARM = Arm(
     name="panda", n_joints=N_JOINTS, mjcf="panda", q0=HOME, reference=DEFAULT_REFERENCE, excite_q0=HOME,
-    presets=tracking_preset(HOME, AMPLITUDE, kp=[300.0, 300.0, 300.0, 300.0, 30.0, 30.0, 30.0], kd=[30.0, 40.0, 30.0, 30.0, 3.0, 3.0, 3.0],
+    presets=tracking_preset(HOME, AMPLITUDE, kp=[60.0, 200.0, 50.0, 100.0, 30.0, 30.0, 30.0],
+                            kd=[6.0, 20.0, 5.0, 10.0, 3.0, 3.0, 3.0],
                             dither=[5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]),
-    control=smc_gains([20.0, 20.0, 20.0, 20.0, 4.0, 4.0, 4.0]),
+    control=smc_gains([5.0, 20.0, 5.0, 9.0, 4.0, 4.0, 4.0]),
     hyperparams_from="two_joint",
 )
 SUITE = ARM.suite()

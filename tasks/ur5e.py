@@ -21,9 +21,10 @@ DEFAULT_REFERENCE = sinusoid_reference(HOME, AMPLITUDE, PERIODS)
 
 ARM = Arm(
     name="ur5e", n_joints=N_JOINTS, mjcf="ur5e", q0=HOME, reference=DEFAULT_REFERENCE, excite_q0=HOME,
-    presets=tracking_preset(HOME, AMPLITUDE, kp=[300.0, 300.0, 300.0, 30.0, 30.0, 30.0], kd=[30.0, 40.0, 30.0, 3.0, 3.0, 3.0],
+    presets=tracking_preset(HOME, AMPLITUDE, kp=[160.0, 250.0, 130.0, 30.0, 30.0, 30.0],
+                            kd=[16.0, 25.0, 13.0, 3.0, 3.0, 3.0],
                             dither=[5.0, 5.0, 5.0, 1.0, 1.0, 1.0]),
-    control=smc_gains([20.0, 20.0, 20.0, 4.0, 4.0, 4.0]),
+    control=smc_gains([14.0, 20.0, 14.0, 4.0, 4.0, 4.0]),
     hyperparams_from="two_joint",
 )
 SUITE = ARM.suite()

@@ -337,6 +337,11 @@ def check_learned(task: str, method: str, model_cfg: dict, train_cfg: dict, n: i
         UsageError: naming the option and what is allowed.
     """
     _check_finite({"model": model_cfg, "train": train_cfg}, "")
+    arm = tasks.ARMS.get(task)  # None for an external dataset (identify)
+    features = model_cfg.get("features")
+    if arm is not None and isinstance(features, str) and features not in arm.feature_sets:
+        raise UsageError(f"model.features {features!r} is not defined for {task}; choose from: "
+                         f"{', '.join(arm.feature_sets)}")
     model = build_model_config(task, method, model_cfg, n)
     from linn_bench.training import resolve_train_config
 

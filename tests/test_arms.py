@@ -125,8 +125,7 @@ def _rollout(env, actions) -> list[dict]:
     return out
 
 
-@pytest.mark.parametrize("arm", ARMS)
-@pytest.mark.parametrize("task", ("track", "excite"))
+@pytest.mark.parametrize("arm,task", tasks.ALL_TASKS)  # the whole registry
 def test_same_seed_same_episode(arm, task):
     """dm_control's domains_test style: two environments from one seed step identically."""
     kwargs = {"qd_bound": 2.0} if task == "excite" else {}

@@ -113,7 +113,11 @@ def test_oracle_lyapunov_function_does_not_increase_and_error_vanishes(task):
     # L_y = 1/2 s^T H s, continuous-time dL/dt = -s^T K_v s; sampling at 10 ms leaves increases at
     # the 1e-6 relative level once s is tiny.
     assert np.max(np.diff(L)) <= 1e-5 * L[0]
-    assert L[-1] < 1e-5 * L[0]
+    # The Menagerie arms' references are faster (periods 4-10 s, 0.3-0.5 rad on every joint): the 10 ms
+    # zero-order hold leaves a sampled-data residual (|e| ~ 5e-4 rad, L ~ 5e-5 L0; the same with the
+    # friction off, so it is not the stiction of MuJoCo's frictionloss).
+    paper_arm = tasks.get_arm(task).hyperparams_from is None
+    assert L[-1] < (1e-5 if paper_arm else 1e-3) * L[0]
     assert np.max(np.abs(log.e[-100:])) < 1e-3
 
 

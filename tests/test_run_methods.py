@@ -16,11 +16,20 @@ PER_JOINT = ("tracking_rmse", "tracking_rmse_final", "max_abs_error", "tau_rms",
 BFRS = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window")
 
 
+#: The paper's arms and one Menagerie arm (ur5e, 6 joints; panda and iiwa14 share its code path and
+#: its preset planner, and are run by the ``arms`` sweep): the suite stays minutes.
+PLUMBING_ARMS = ("two_joint", "three_joint", "ur5e")
+#: A short version of a Menagerie arm's data preset (two training trajectories and the test one).
+SHORT_TRACKING_DATA = {"data.periods": [2.0, 3.0], "data.test_periods": [2.5]}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("task", tasks.domain_names())
+@pytest.mark.parametrize("task", PLUMBING_ARMS)
 @pytest.mark.parametrize("method", list(METHODS))
 def test_every_method_runs_and_writes_its_files(task, method, session_results):
     overrides = {"episode.duration": 1.0}
+    if METHODS[method].learned and tasks.get_arm(task).hyperparams_from is not None:
+        overrides.update(SHORT_TRACKING_DATA)
     if METHODS[method].learned and METHODS[method].model_method not in ("linn", "linn-aug"):
         overrides.update({"train.epochs": 2})  # a short fit: this test is about the plumbing
     result = experiment.run(task, method, 0, overrides, results_dir=session_results, progress=False)

@@ -49,7 +49,8 @@ def test_two_joint_prbs_levels_are_inside_the_limits_with_margin():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task,preset", [("two_joint", "workspace"), ("three_joint", "paper")])
+@pytest.mark.parametrize("task,preset", [(arm, preset) for arm in tasks.domain_names()
+                                         for preset in presets.preset_names(arm) if (arm, preset) != ("two_joint", "paper")])
 def test_data_presets_stay_inside_the_limits_with_margin(task, preset):
     data = collect(task, presets.default_data_config(task, preset), seed=0)
     hi = tasks.load(task, "excite").action_spec().maximum

@@ -107,6 +107,23 @@ def mlp_with_jacobian(layers: nn.ModuleList, act: str, x: torch.Tensor,
     return out(h), out.weight @ J
 
 
+def mlp_with_jacobian_t(layers: nn.ModuleList, act: str, x: torch.Tensor,
+                        x_jac: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`mlp_with_jacobian` with the Jacobian transposed, (B, m, d_out): ``J[b, k, o] = ∂y_o/∂u_k``.
+
+    Laid out this way every layer's Jacobian product is one matrix product over the stacked rows
+    (``(B m, width) @ Wᵀ``) instead of a batched product with the weight broadcast to every sample.
+    """
+    if x_jac is None:
+        x_jac = torch.eye(x.shape[-1], dtype=x.dtype).expand(x.shape[0], -1, -1)
+    h, J = x, x_jac.transpose(-1, -2)
+    for lin in layers[:-1]:
+        h, d = torch_act(act, lin(h))
+        J = d.unsqueeze(1) * (J @ lin.weight.T)
+    out = layers[-1]
+    return out(h), J @ out.weight.T
+
+
 def export(layers: nn.ModuleList) -> list[tuple[np.ndarray, np.ndarray]]:
     """The layers' weights and biases as float64 NumPy arrays."""
     return [(lin.weight.detach().cpu().double().numpy().copy(), lin.bias.detach().cpu().double().numpy().copy())

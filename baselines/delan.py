@@ -109,6 +109,8 @@ class DeLaN(DynamicsModel):
         rows, cols = np.tril_indices(n, -1)
         self._off = (torch.as_tensor(rows), torch.as_tensor(cols))
         self._diag = torch.arange(n)
+        # L's entries in the order of the mass net's outputs: the diagonal, then the strict lower part.
+        self._entries = (torch.cat([self._diag, self._off[0]]), torch.cat([self._diag, self._off[1]]))
 
     # -- the structured pieces --------------------------------------------------------------------
     def lower(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -157,6 +159,38 @@ class DeLaN(DynamicsModel):
         c = (Hdot @ qd.unsqueeze(-1)).squeeze(-1) - 0.5 * (P @ qd.unsqueeze(-1)).squeeze(-1)
         C = 0.5 * (Hdot + P.transpose(-1, -2) - P)
         return Components(H=H, c=c, G=self.potential(q)[1], F=self.friction(qd), C=C)
+
+    def inverse_dynamics(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> torch.Tensor:
+        """``tau_hat = H qdd + c + g + F`` (B, n) without forming ``∂H/∂q`` (the training path).
+
+        With ``H = L Lᵀ``, ``u = Lᵀ qd`` and ``L̇ = Σ_k ∂L/∂q_k qd_k``: ``H qdd = L (Lᵀ qdd)``,
+        ``Ḣ qd = L̇ u + L (L̇ᵀ qd)`` and ``½ ∂(qdᵀ H qd)/∂q_k = qdᵀ ∂L/∂q_k u``, so only the entries of L
+        and their q-gradients are needed (vectors, no (B, n, n, n) tensors). Equal to
+        :meth:`components` up to round-off (tested).
+        """
+        q, qd, qdd = q.to(self.dtype), qd.to(self.dtype), qdd.to(self.dtype)
+        n, B = self.n_joints, q.shape[0]
+        z, dz = input_features(q, self._cfg["input_transform"])
+        act = self._cfg["activation"]
+        y, Jy = _nets.mlp_with_jacobian_t(self.mass_net, act, z, dz)  # Jy[b, k, o] = ∂y_o/∂q_k
+        yd = y[:, :n] + self._cfg["diagonal_shift"]
+        l_ = torch.cat([nn.functional.softplus(yd) + self._cfg["diagonal_epsilon"], y[:, n:]], dim=-1)
+        Jl = torch.cat([torch.sigmoid(yd).unsqueeze(1) * Jy[:, :, :n], Jy[:, :, n:]], dim=-1)
+        rows, cols = self._entries
+        L = q.new_zeros(B, n, n)
+        L[:, rows, cols] = l_
+        Ldot = q.new_zeros(B, n, n)
+        Ldot[:, rows, cols] = (qd.unsqueeze(1) @ Jl).squeeze(1)
+        Lt = L.transpose(-1, -2)
+
+        def mv(M: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+            return (M @ v.unsqueeze(-1)).squeeze(-1)
+
+        u = mv(Lt, qd)
+        dT = (Jl @ (qd[:, rows] * u[:, cols]).unsqueeze(-1)).squeeze(-1)  # ½ ∂(qdᵀ H qd)/∂q
+        g = _nets.mlp_with_jacobian_t(self.potential_net, act, z, dz)[1][:, :, 0]
+        tau = mv(L, mv(Lt, qdd) + mv(Ldot.transpose(-1, -2), qd)) + mv(Ldot, u) - dT + g
+        return tau + self.friction(qd) if self._cfg["friction"] else tau
 
     def prepare(self, train: Any) -> None:
         """Store the per-joint variance of the training torques (``np.var``, ddof 0) in ``tau_var``."""

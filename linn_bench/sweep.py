@@ -54,11 +54,32 @@ SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "set", "grid", 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: Fixed columns of a sweep's table, before the override keys and the metrics.
 BASE_COLUMNS = ("task", "method", "seed", "status", "run_dir")
-#: Rough relative cost of training each model method (the order training jobs are started in).
-TRAIN_COST = {"lnn": 5.0, "delan": 4.0, "linn-convex": 2.0, "linn-mlp": 2.0}
-#: Rough relative cost of a run (episode with an adaptive model > offline model > no model).
-RUN_COST = {"linn-convex": 3.0, "linn-mlp": 2.5, "linn-aug": 2.0, "linn": 1.5, "linn-offline": 1.5, "lnn": 1.5,
-            "delan": 1.0, "oracle": 0.5, "pd": 0.2}
+#: Estimated seconds per training epoch of each Adam-fitted model method on a two-joint arm, one
+#: quiet core (issue 12's measurements); scaled by n_joints / 2 and the configured epochs.
+TRAIN_EPOCH_S = {"lnn": 0.15, "delan": 0.04, "linn-convex": 0.15, "linn-mlp": 0.15, "linn": 0.02}
+#: Seconds a training spends besides its epochs (data, the identification metrics of train.json).
+TRAIN_FIXED_S = 5.0
+#: Estimated seconds per control step of a run's episode (with its model), by method.
+RUN_STEP_S = {"lnn": 1.0e-3, "delan": 6e-4, "linn-mlp": 4e-4, "linn-convex": 2.5e-4, "linn-aug": 1.2e-4,
+              "linn": 1.2e-4, "linn-offline": 1.2e-4, "oracle": 2e-4, "pd": 7e-5}
+#: Seconds a run spends besides its episode's control steps (model loading, metrics, files).
+RUN_FIXED_S = 3.0
+
+
+def train_cost(cfg: dict[str, Any], model_method: str) -> float:
+    """Estimated seconds of one training (the scheduler starts the longest chains first)."""
+    train = cfg.get("train", {})
+    if train.get("solver") == "lstsq":
+        return TRAIN_FIXED_S
+    n_joints = len(cfg.get("initial", {}).get("q", [0, 0]))
+    epochs = float(train.get("epochs", 300))
+    return TRAIN_FIXED_S + TRAIN_EPOCH_S.get(model_method, 0.15) * epochs * n_joints / 2
+
+
+def run_cost(cfg: dict[str, Any], method: str) -> float:
+    """Estimated seconds of one run: its control steps times the method's cost per step."""
+    steps = float(cfg["episode"]["duration"]) / float(cfg.get("control", {}).get("period", 0.01))
+    return RUN_FIXED_S + RUN_STEP_S.get(method, 4e-4) * steps
 
 
 # ---------------------------------------------------------------------------------------------
@@ -398,6 +419,7 @@ class Task:
     cost: float
     needs: str | None = None
     inputs: list[str] = dataclasses.field(default_factory=list)
+    chain: float = 0.0
 
 
 @dataclasses.dataclass
@@ -480,20 +502,40 @@ def _plan(pending: list[Job], results_dir: Path) -> list[Task]:
             if not (data_file.is_file() and data_file.with_suffix(".json").is_file()):
                 needs = data_key
                 if data_key not in collects:
-                    collects[data_key] = Task("collect", data_key, job.payload(), 1.0)
-            trains[job.train_key] = Task("train", job.train_key, job.payload(), TRAIN_COST.get(model_method, 0.5),
+                    collects[data_key] = Task("collect", data_key, job.payload(), COLLECT_S)
+            trains[job.train_key] = Task("train", job.train_key, job.payload(), train_cost(job.cfg, model_method),
                                          needs=needs, inputs=inputs)
-        runs.append(Task("run", job.run_dir, job.payload(), RUN_COST.get(job.method, 1.0), needs=job.train_key,
+        runs.append(Task("run", job.run_dir, job.payload(), run_cost(job.cfg, job.method), needs=job.train_key,
                          inputs=[job.train_key] if job.train_key else []))
-    return [*collects.values(), *trains.values(), *runs]
+    tasks_ = [*collects.values(), *trains.values(), *runs]
+    _set_chain_costs(tasks_)
+    return tasks_
 
 
-#: Start order among ready tasks: datasets, then models (they gate the runs), then runs; costly first.
+#: Estimated seconds of one dataset collection.
+COLLECT_S = 5.0
+
+
+def _set_chain_costs(tasks_: list[Task]) -> None:
+    """Give every task the length of the longest chain it starts (its cost plus the longest chain of
+    the tasks that need it): the list-scheduling priority that keeps the cores busy until the end."""
+    by_need: dict[str, list[Task]] = {}
+    for t in tasks_:
+        if t.needs is not None:
+            by_need.setdefault(t.needs, []).append(t)
+    for kind in ("run", "train", "collect"):  # dependants before what they need
+        for t in tasks_:
+            if t.kind == kind:
+                t.chain = t.cost + max((d.chain for d in by_need.get(t.key, [])), default=0.0)
+
+
+#: Ties (equal chains) go to the task that unlocks others: datasets, then models, then runs.
 _KIND_ORDER = {"collect": 0, "train": 1, "run": 2}
 
 
-def _priority(task: Task) -> tuple[int, float]:
-    return _KIND_ORDER[task.kind], -task.cost
+def _priority(task: Task) -> tuple[float, int]:
+    """Ready tasks start longest chain first (a training and its runs count as one chain)."""
+    return -task.chain, _KIND_ORDER[task.kind]
 
 
 def _schedule(tasks_: list[Task], executor, outcomes: dict[str, dict[str, Any]], results_dir: Path,

@@ -226,7 +226,7 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
                 skipped += 1
                 continue
             loss.backward()
-            if not all(bool(torch.isfinite(p.grad).all()) for p in params if p.grad is not None):
+            if not _grads_finite(params):
                 skipped += 1
                 continue
             opt.step()
@@ -251,6 +251,13 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     return {"epochs": epochs, "best_val_loss": best if math.isfinite(best) else None, "n_val": n_val,
             "stopped_early": epochs < cfg["epochs"], "seconds_per_epoch": elapsed / epochs,
             "skipped_steps": skipped}
+
+
+def _grads_finite(params: list[torch.Tensor]) -> bool:
+    """Whether every gradient element is finite: one check over all of them (one sync per step, not
+    one per parameter tensor)."""
+    grads = [p.grad.reshape(-1) for p in params if p.grad is not None]
+    return not grads or bool(torch.isfinite(torch.cat(grads)).all())
 
 
 # ---------------------------------------------------------------------------------------------

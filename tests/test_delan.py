@@ -191,3 +191,40 @@ def test_trained_briefly_beats_a_constant_predictor():
         mse = torch.mean((m.inverse_dynamics(*test[:3]) - test[3]) ** 2).item()
     const = torch.mean((train[3].mean(0) - test[3]) ** 2).item()
     assert mse < 0.2 * const, (mse, const)
+
+
+@pytest.mark.parametrize("transform", ["cos_sin", "none"])
+@pytest.mark.parametrize("friction", [False, True])
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_training_path_equals_the_components_path_values_and_gradients(n, friction, transform):
+    """The inverse dynamics that trains (no ∂H/∂q tensors) is H qdd + c + g + F of :meth:`components`."""
+    from linn_bench.models.base import DynamicsModel
+
+    m = _model(12 + n, n, scale=1.5, friction=friction, input_transform=transform)
+    q, qd, qdd = _states(13, 32, n)
+    fast = m.inverse_dynamics(q, qd, qdd)
+    slow = DynamicsModel.inverse_dynamics(m, q, qd, qdd)
+    torch.testing.assert_close(fast, slow, rtol=1e-12, atol=1e-12)
+    w = torch.randn(32, n, generator=torch.Generator().manual_seed(14), dtype=F64)
+    params = list(m.parameters())  # V's output bias does not enter g = ∂V/∂q: no gradient in either
+    g_fast = torch.autograd.grad((fast * w).sum(), params, allow_unused=True)
+    g_slow = torch.autograd.grad((slow * w).sum(), params, allow_unused=True)
+    assert sum(g is None for g in g_fast) == sum(g is None for g in g_slow) == 1
+    for a, b in zip(g_fast, g_slow):
+        if a is not None or b is not None:
+            torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)
+
+
+def test_float32_model_gives_the_float64_torques_to_single_precision():
+    m64 = _model(15, 3, scale=1.2)
+    m32 = DeLaN(3, dtype="float32")
+    m32.load_state_dict({k: v.float() for k, v in m64.state_dict().items()})
+    q, qd, qdd = _states(16, 64, 3)
+    tau64 = m64.inverse_dynamics(q, qd, qdd).detach()
+    tau32 = m32.inverse_dynamics(q, qd, qdd).detach()
+    assert tau32.dtype == torch.float32
+    err = float((tau32.double() - tau64).abs().max() / tau64.abs().max())
+    assert 0 < err < 1e-5
+    cm = m32.control_model()  # the control model is float64 NumPy from the float32 weights
+    np.testing.assert_allclose(cm.inverse(q[0].numpy(), qd[0].numpy(), qdd[0].numpy()), tau64[0].numpy(),
+                               rtol=1e-5, atol=1e-5 * float(tau64.abs().max()))

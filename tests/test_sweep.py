@@ -372,3 +372,59 @@ def test_a_metric_that_could_not_be_computed_is_a_failure_column_not_a_number(tm
     meta = {"spec": spec.to_json(), "grid_keys": [], "statuses": {"ok": 2}}
     line = next(l for l in sweep_report.render_markdown(rows, meta, "t").splitlines() if l.startswith("| two_joint"))
     assert "90 / 80 (1 failed)" in line
+
+
+# ---------------------------------------------------------------------------------------------
+# Scheduling
+
+
+class _Recorder:
+    """An executor that finishes every task at once and records the order they were started in."""
+
+    slots = 1
+
+    def __init__(self):
+        self.started: list[str] = []
+
+    def submit(self, kind, payload, inputs, results_dir):
+        self.started.append(payload["name"])
+        return payload["name"]
+
+    def wait(self, handles):
+        return [(handles[0], {"ok": True})]
+
+    def abort(self):
+        pass
+
+
+def test_ready_tasks_start_longest_chain_first_and_runs_follow_their_model(tmp_path):
+    """A long run without a model goes before a short training whose run is short; a model's run starts
+    as soon as the model is done when its chain is the longest left."""
+    T = sweep.Task
+    tasks_ = [T("train", "A", {"name": "A"}, 100.0), T("run", "a", {"name": "a"}, 5.0, needs="A"),
+              T("train", "B", {"name": "B"}, 20.0), T("run", "b", {"name": "b"}, 10.0, needs="B"),
+              T("run", "p", {"name": "p"}, 80.0), T("run", "c", {"name": "c"}, 60.0, needs="A")]
+    sweep._set_chain_costs(tasks_)
+    assert {t.key: t.chain for t in tasks_} == {"A": 160.0, "a": 5.0, "B": 30.0, "b": 10.0, "p": 80.0, "c": 60.0}
+    rec, outcomes = _Recorder(), {}
+    sweep._schedule(tasks_, rec, outcomes, tmp_path, False, "order", 0)
+    assert rec.started == ["A", "p", "c", "B", "b", "a"]
+    assert set(outcomes) == {"A", "a", "B", "b", "p", "c"}
+
+
+def test_benchmark_plan_starts_the_costliest_trainings_and_estimates_from_the_config(tmp_path):
+    jobs = sweep.expand(sweep.load_spec("benchmark"), tmp_path)
+    tasks_ = sweep._plan(jobs, tmp_path)
+    first = min(tasks_, key=sweep._priority)
+    assert first.kind == "collect"  # nothing is collected yet: a dataset gates everything after it
+    trains = {t.key: t for t in tasks_ if t.kind == "train"}
+    by_method: dict[str, float] = {}
+    for t in trains.values():
+        task, method = t.key.split("/")[1:3]
+        by_method[f"{task}/{method}"] = t.cost
+    assert by_method["three_joint/delan"] > by_method["two_joint/delan"] > by_method["two_joint/linn"]
+    three = next(j for j in jobs if j.task == "three_joint" and j.method == "pd")
+    two = next(j for j in jobs if j.task == "two_joint" and j.method == "pd")
+    # three_joint runs at 1 ms, two_joint pd at 10 ms: ten times the control steps
+    assert sweep.run_cost(three.cfg, "pd") - sweep.RUN_FIXED_S == pytest.approx(
+        10 * (sweep.run_cost(two.cfg, "pd") - sweep.RUN_FIXED_S))

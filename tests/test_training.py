@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -169,3 +170,28 @@ def test_step_lr_schedule() -> None:
 def test_bad_optimizer_and_schedule_config(cfg: dict, match: str) -> None:
     with pytest.raises(UsageError, match=match):
         training.resolve_train_config(cfg)
+
+
+def test_early_stopping_keeps_the_best_validation_weights() -> None:
+    """After stopping on patience the model holds the weights of its best validation epoch, not the last."""
+    data = analytic.random_dataset("two_joint", 300, seed=3)
+    model = build("two_joint", 2, SMALL_MLP)
+    info = training.fit(model, data, {**FAST_ADAM, "epochs": 500, "lr": 0.5, "patience": 2}, seed=0, progress=False)
+    assert info["stopped_early"]
+    t = training._tensors(data.part("train"))
+    n = t["q"].shape[0]
+    n_fit = n - info["n_val"]
+    val = float(training._loss(model, t, slice(n_fit, n)).detach())
+    assert val == pytest.approx(info["best_val_loss"], rel=1e-12)
+
+
+def test_a_non_finite_gradient_anywhere_skips_the_step() -> None:
+    params = [torch.nn.Parameter(torch.ones(3)), torch.nn.Parameter(torch.ones(2, 2))]
+    assert training._grads_finite(params)  # no gradients yet
+    params[0].grad, params[1].grad = torch.zeros(3), torch.zeros(2, 2)
+    assert training._grads_finite(params)
+    for bad in (math.nan, math.inf, -math.inf):
+        params[1].grad[1, 0] = bad
+        assert not training._grads_finite(params)
+    params[1].grad[1, 0] = 1e30
+    assert training._grads_finite(params)

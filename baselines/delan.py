@@ -39,7 +39,7 @@ import torch
 from torch import nn
 
 from baselines import _nets
-from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError
+from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError, batch_solve
 
 DEFAULTS: dict[str, Any] = {
     "width": 64,
@@ -276,6 +276,62 @@ class DeLaNControlModel(ControlModel):
 
     def mass_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return self.mass_and_derivatives(q)[0]
+
+    def _batch_features(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The nets' inputs (B, d) and their transposed q-Jacobian (B, n, d) at a batch of states."""
+        B, n = q.shape
+        if self._transform == "none":
+            return q, np.broadcast_to(np.eye(n), (B, n, n))
+        s, c = np.sin(q), np.cos(q)
+        dz = np.zeros((B, n, 2 * n))
+        dz[:, self._diag, self._diag] = -s
+        dz[:, self._diag, n + self._diag] = c
+        return np.concatenate([c, s], axis=1), dz
+
+    def _batch_mlp(self, params: list, z: np.ndarray, dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs (B, o) and their transposed q-Jacobian (B, n, o) of an exported net at a batch."""
+        h, J = z, dz
+        for W, b in params[:-1]:
+            h, d = _nets.np_act(self._act, h @ W.T + b, 1)
+            J = d[:, None, :] * (J @ W.T)
+        W, b = params[-1]
+        return h @ W.T + b, J @ W.T
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, None]:
+        """:meth:`forward` at a batch of states (B, n) in one pass; rows that are not finite are NaN.
+
+        With ``u = Lᵀ qd`` and ``L̇ = Σ_k ∂L/∂q_k qd_k``: ``c = L̇ u + L (L̇ᵀ qd) − [qdᵀ ∂L/∂q_k u]_k``
+        (the torch training path's form). No H is returned: like :meth:`forward`, no condition test.
+        """
+        if theta is not None:
+            raise TypeError("DeLaN has no adaptive weights")
+        q, qd, tau = (np.asarray(x, dtype=float) for x in (q, qd, tau))
+        B, n = q.shape
+        with np.errstate(all="ignore"):
+            z, dz = self._batch_features(q)
+            y, Jy = self._batch_mlp(self._mass, z, dz)
+            yd = y[:, :n] + self._shift
+            rows = np.concatenate([self._diag, self._off[0]])
+            cols = np.concatenate([self._diag, self._off[1]])
+            sig = 0.5 * (1.0 + np.tanh(0.5 * yd))
+            l_ = np.concatenate([np.logaddexp(0.0, yd) + self._eps, y[:, n:]], axis=1)
+            Jl = np.concatenate([sig[:, None, :] * Jy[:, :, :n], Jy[:, :, n:]], axis=2)  # (B, k, entry)
+            L = np.zeros((B, n, n))
+            L[:, rows, cols] = l_
+            Ldot = np.zeros((B, n, n))
+            Ldot[:, rows, cols] = np.einsum("bk,bke->be", qd, Jl)
+            u = np.einsum("bji,bj->bi", L, qd)  # Lᵀ qd
+            w = np.einsum("bji,bj->bi", Ldot, qd)  # L̇ᵀ qd
+            dT = np.einsum("bke,be->bk", Jl, qd[:, rows] * u[:, cols])
+            g = self._batch_mlp(self._pot, z, dz)[1][:, :, 0]
+            rest = np.einsum("bij,bj->bi", Ldot, u) + np.einsum("bij,bj->bi", L, w) - dT + g
+            if self._friction is not None:
+                rest = rest + self._friction[0] * qd + self._friction[1] * np.sign(qd)
+            H = L @ L.transpose(0, 2, 1)
+            qdd = batch_solve(H, tau - rest)
+        qdd[~np.isfinite(qdd).all(axis=1)] = np.nan
+        return qdd, None
 
 
 def build(task: str, n_joints: int, model_config: dict) -> DeLaN:

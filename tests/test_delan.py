@@ -228,3 +228,22 @@ def test_float32_model_gives_the_float64_torques_to_single_precision():
     cm = m32.control_model()  # the control model is float64 NumPy from the float32 weights
     np.testing.assert_allclose(cm.inverse(q[0].numpy(), qd[0].numpy(), qdd[0].numpy()), tau64[0].numpy(),
                                rtol=1e-5, atol=1e-5 * float(tau64.abs().max()))
+
+
+@pytest.mark.parametrize("transform", ["cos_sin", "none"])
+@pytest.mark.parametrize("friction", [False, True])
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_batched_numpy_forward_equals_the_one_state_forward(n, friction, transform):
+    """The metrics' batched forward dynamics (windowed and one-step BFR) is :meth:`forward` row by row."""
+    cm = _model(17 + n, n, scale=1.3, friction=friction, input_transform=transform).control_model()
+    q, qd, tau = (t.numpy() for t in _states(18, 40, n))
+    qdd, H = cm.forward_batch(q, qd, tau)
+    assert H is None and qdd.shape == (40, n)
+    ref = np.stack([cm.forward(q[i], qd[i], tau[i]) for i in range(40)])
+    np.testing.assert_allclose(qdd, ref, rtol=1e-10, atol=1e-10)
+    q[3, 0] = np.nan  # a state that is not finite gives a NaN row, the others are unchanged
+    again, _ = cm.forward_batch(q, qd, tau)
+    assert np.isnan(again[3]).all()
+    np.testing.assert_allclose(np.delete(again, 3, 0), np.delete(ref, 3, 0), rtol=1e-10, atol=1e-10)
+    with pytest.raises(TypeError):
+        cm.forward_batch(q, qd, tau, theta=np.zeros((40, 1)))

@@ -229,6 +229,8 @@ class DeLaNControlModel(ControlModel):
         self._shift, self._eps, self._friction = shift, epsilon, friction
         self._diag = np.arange(n_joints)
         self._off = np.tril_indices(n_joints, -1)
+        self._rows = np.concatenate([self._diag, self._off[0]])  # L's entries in the mass net's output order
+        self._cols = np.concatenate([self._diag, self._off[1]])
 
     def mass_and_derivatives(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``H`` (n, n) and ``dH[k] = ∂H/∂q_k`` (n, n, n) at one configuration."""
@@ -261,15 +263,27 @@ class DeLaNControlModel(ControlModel):
     def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Accelerations ``H⁻¹ (tau − c − g − F)`` from one evaluation of the nets (H is SPD).
 
+        ``c`` in the form of :meth:`forward_batch` (no ∂H/∂q tensor), the features computed once.
+
         Raises:
             SingularModelError: when the result is not finite.
         """
-        H, dH = self.mass_and_derivatives(q)
-        P = dH @ qd
-        rest = np.tensordot(qd, dH, axes=1) @ qd - 0.5 * (P @ qd) + self.gravity(q)
+        n = self.n_joints
+        z, dz = np_input_features(q, self._transform)
+        y, Jy = _nets.np_mlp_jacobian(self._mass, self._act, z, dz)  # Jy (entries, n)
+        yd = y[:n] + self._shift
+        Jl = Jy.copy()
+        Jl[:n] *= (0.5 * (1.0 + np.tanh(0.5 * yd)))[:, None]
+        L = np.zeros((n, n))
+        L[self._rows, self._cols] = np.concatenate([np.logaddexp(0.0, yd) + self._eps, y[n:]])
+        Ldot = np.zeros((n, n))
+        Ldot[self._rows, self._cols] = Jl @ qd
+        u = qd @ L
+        rest = (Ldot @ u + L @ (qd @ Ldot) - (qd[self._rows] * u[self._cols]) @ Jl
+                + _nets.np_mlp_jacobian(self._pot, self._act, z, dz)[1][0])
         if self._friction is not None:
             rest = rest + self._friction[0] * qd + self._friction[1] * np.sign(qd)
-        qdd = np.linalg.solve(H, tau - rest)
+        qdd = np.linalg.solve(L @ L.T, tau - rest)
         if not np.all(np.isfinite(qdd)):
             raise SingularModelError(f"DeLaN forward dynamics is not finite at q = {np.round(q, 4).tolist()}")
         return qdd
@@ -312,8 +326,7 @@ class DeLaNControlModel(ControlModel):
             z, dz = self._batch_features(q)
             y, Jy = self._batch_mlp(self._mass, z, dz)
             yd = y[:, :n] + self._shift
-            rows = np.concatenate([self._diag, self._off[0]])
-            cols = np.concatenate([self._diag, self._off[1]])
+            rows, cols = self._rows, self._cols
             sig = 0.5 * (1.0 + np.tanh(0.5 * yd))
             l_ = np.concatenate([np.logaddexp(0.0, yd) + self._eps, y[:, n:]], axis=1)
             Jl = np.concatenate([sig[:, None, :] * Jy[:, :, :n], Jy[:, :, n:]], axis=2)  # (B, k, entry)

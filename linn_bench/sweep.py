@@ -56,7 +56,7 @@ NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 BASE_COLUMNS = ("task", "method", "seed", "status", "run_dir")
 #: Estimated seconds per training epoch of each Adam-fitted model method on a two-joint arm, one
 #: quiet core (issue 12's measurements); scaled by n_joints / 2 and the configured epochs.
-TRAIN_EPOCH_S = {"lnn": 0.15, "delan": 0.04, "linn-convex": 0.15, "linn-mlp": 0.15, "linn": 0.02}
+TRAIN_EPOCH_S = {"lnn": 0.15, "delan": 0.075, "linn-convex": 0.15, "linn-mlp": 0.15, "linn": 0.02}
 #: Seconds a training spends besides its epochs (data, the identification metrics of train.json).
 TRAIN_FIXED_S = 5.0
 #: Estimated seconds per control step of a run's episode (with its model), by method.

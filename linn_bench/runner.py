@@ -20,6 +20,7 @@ from dm_control.rl.control import PhysicsError
 
 import tasks
 
+isfinite = math.isfinite
 Policy = Callable[[float, dict[str, np.ndarray]], np.ndarray]
 
 
@@ -132,6 +133,7 @@ class TrackingLog:
     diverged_at_s: float | None = None
     reason: str | None = None
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     period: float = tasks.DEFAULT_CONTROL_PERIOD
     weight_norms: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
@@ -197,44 +199,54 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
                      qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),
                      duration=episode["duration"], control_period=dt)
     n_steps = int(round(episode["duration"] / dt))
-    log = TrackingLog.empty(n_steps, env.physics.n_joints, dt)
+    n = env.physics.n_joints
+    log = TrackingLog.empty(n_steps, n, dt)
+    # The state rows: q[k + 1] is q_next[k] (one copy per step); rows a step did not reach stay NaN.
+    Q, QD = np.full((n_steps + 1, n), np.nan), np.full((n_steps + 1, n), np.nan)
+    log.q, log.q_next, log.qd, log.qd_next = Q[:-1], Q[1:], QD[:-1], QD[1:]
     for probe in probes:
         probe.begin(env, log, controller)
     step_hooks = [probe.step for probe in probes if hasattr(probe, "step")]
     per_chunk = max(1, int(round(1.0 / dt)))
     q_bound = float(episode["q_bound"])
     status, diverged_at, reason = "ok", None, None
-    rows = (log.q, log.qd, log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat)
+    Q_ref, QD_ref, QDD_ref, TAU, E, S, P_HAT = log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat
+    step_ns = log.step_ns
     compute, adapt, perf = controller.compute, controller.adapt, time.perf_counter_ns
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     ts = env.reset()
+    # The observation of every step, read directly: the state from mjData, the reference (a function
+    # of the time) for all steps at once; the physics is stepped without dm-control's Python layers.
+    data = env.physics.data.ptr
+    qpos, qvel = data.qpos, data.qvel
+    Q[0], QD[0] = ts.observation["q"], ts.observation["qd"]
+    Q_ref[...], QD_ref[...], QDD_ref[...] = env.task.reference.sample(tasks.common.observation_times(env, n_steps))
+    step = tasks.common.physics_stepper(env)
     done, k = 0, 0
     for k in range(n_steps):
-        obs = ts.observation
-        q, qd, q_ref, qd_ref, qdd_ref = obs["q"], obs["qd"], obs["q_ref"], obs["qd_ref"], obs["qdd_ref"]
         t0 = perf()
-        info = compute(q, qd, q_ref, qd_ref, qdd_ref)
+        info = compute(Q[k], QD[k], Q_ref[k], QD_ref[k], QDD_ref[k])
         t1 = perf()
         for hook in step_hooks:
             hook(k)
         t2 = perf()
         adapt()
-        log.step_ns[k] = (t1 - t0) + (perf() - t2)
-        for row, value in zip(rows, (q, qd, q_ref, qd_ref, qdd_ref, info.tau, info.e, info.s, info.p_hat)):
-            row[k] = value
+        step_ns[k] = (t1 - t0) + (perf() - t2)
+        tau = info.tau
+        TAU[k], E[k], S[k], P_HAT[k] = tau, info.e, info.s, info.p_hat
         reason = _check_control(info)
         if reason is None:
             try:
-                ts = env.step(info.tau)
+                step(tau)
             except PhysicsError as err:
                 reason = f"unstable simulation ({err})"
-        if reason is None:
-            q1, qd1 = ts.observation["q"], ts.observation["qd"]
-            log.q_next[k], log.qd_next[k] = q1, qd1
-            if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(qd1))):
-                reason = "non-finite state"
-            elif np.max(np.abs(q1)) > q_bound:
-                reason = f"|q| passed the bound {q_bound:.3g} rad"
+            else:
+                Q[k + 1], QD[k + 1] = qpos, qvel
+                q1, qd1 = qpos.tolist(), qvel.tolist()
+                if not isfinite(sum(q1) + sum(qd1)) and not all(map(isfinite, q1 + qd1)):  # fast path first
+                    reason = "non-finite state"
+                elif max(map(abs, q1)) > q_bound:
+                    reason = f"|q| passed the bound {q_bound:.3g} rad"
         if reason is not None:
             status, diverged_at = "diverged", round(k * dt, 6)
             break
@@ -248,23 +260,47 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
         for probe in probes:
             probe.chunk(log, done, ran)
     log.status, log.diverged_at_s, log.reason = status, diverged_at, reason
-    log.wall_s = time.perf_counter() - wall0
+    log.wall_s, log.cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
     return log
 
 
 def _check_control(info) -> str | None:
-    """Why the controller's output cannot be applied, or None (plain-float arithmetic: a few joints)."""
-    if not all(map(math.isfinite, info.tau.tolist())):
+    """Why the controller's output cannot be applied, or None (plain-float arithmetic: a few joints).
+
+    Fast paths, exact: a sum of floats is finite when every term is (a non-finite sum sends the row to
+    the term-by-term test), and for n ≤ 3 the closed-form determinant of ``Ĥ`` is non-finite when any
+    entry is (every entry multiplies a cofactor, and ``x · ±inf`` and ``x · nan`` are never finite).
+    """
+    tau = info.tau.tolist()
+    if not isfinite(sum(tau)) and not all(map(isfinite, tau)):
         return "non-finite torque"
     H_hat = info.H_hat
-    if H_hat is not None:
-        rows = H_hat.tolist()
+    if H_hat is None:
+        return None
+    rows = H_hat.tolist()
+    n = len(rows)
+    if n == 2:
+        (a, b), (c, d) = rows
+        det = a * d - b * c
+        flat = rows[0] + rows[1]
+    elif n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = rows
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        flat = rows[0] + rows[1] + rows[2]
+    else:
         flat = [x for row in rows for x in row]
-        if not all(map(math.isfinite, flat)):
+        if not all(map(isfinite, flat)):
             return "non-finite H_hat"
-        scale = max(map(abs, flat))
-        if scale == 0.0 or abs(_det(H_hat, rows)) <= 1e-12 * scale ** len(rows):
-            return "singular H_hat"
+        det = _det(H_hat, rows)
+    if not isfinite(det) and not all(map(isfinite, flat)):
+        return "non-finite H_hat"
+    scale = max(map(abs, flat))
+    try:
+        bound = 1e-12 * scale ** n
+    except OverflowError:  # a float power raises where NumPy gives inf, which every |det| but NaN is below
+        bound = math.inf
+    if scale == 0.0 or abs(det) <= bound:
+        return "singular H_hat"
     return None
 
 

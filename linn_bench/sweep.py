@@ -366,12 +366,12 @@ def execute(kind: str, payload: dict[str, Any], results_dir: str) -> dict[str, A
     Never raises for a job's own failure: the outcome then has ``ok = False`` and the error.
 
     Returns:
-        ``ok``, ``wall_s``, ``host``, ``pid`` and, for a run, ``status``, ``config_hash``, ``run_dir``;
+        ``ok``, ``wall_s``, ``cpu_s`` (the worker's CPU time), ``host``, ``pid`` and, for a run, ``status``, ``config_hash``, ``run_dir``;
         for a training, ``reused`` and ``train_s``; on failure ``error`` and ``traceback``.
     """
     import socket
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out: dict[str, Any] = {"kind": kind, "host": socket.gethostname(), "pid": os.getpid()}
     try:
         if kind == "collect":
@@ -402,6 +402,7 @@ def execute(kind: str, payload: dict[str, Any], results_dir: str) -> dict[str, A
         out.update(ok=False, error=f"{type(err).__name__}: {err}".splitlines()[0][:500],
                    traceback=traceback.format_exc())
     out["wall_s"] = time.perf_counter() - t0
+    out["cpu_s"] = time.process_time() - c0  # this process's CPU time: the work, whatever the machine's load
     return out
 
 

@@ -162,7 +162,8 @@ def fit(model: DynamicsModel, dataset: Dataset, train_config: dict | None, seed:
 
     Returns:
         ``solver``, ``epochs``, ``train_loss`` (eq. (9) / the model's loss on the whole training part,
-        final weights), ``best_val_loss`` (None for lstsq), ``train_s``, ``seconds_per_epoch``,
+        final weights), ``best_val_loss`` (None for lstsq), ``train_s``, ``train_cpu_s`` (this
+        process's CPU time, which a loaded machine does not inflate), ``seconds_per_epoch``,
         ``n_train``, ``n_val``, ``stopped_early``.
     """
     cfg = resolve_train_config(train_config)
@@ -172,7 +173,7 @@ def fit(model: DynamicsModel, dataset: Dataset, train_config: dict | None, seed:
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg["threads"])
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         _reset_parameters(model, seed)
         model.prepare(train)
         data = _tensors(train)
@@ -188,6 +189,7 @@ def fit(model: DynamicsModel, dataset: Dataset, train_config: dict | None, seed:
         model.eval()
         out["train_loss"] = float(_loss(model, data).detach())
         out["train_s"] = time.perf_counter() - t0
+        out["train_cpu_s"] = time.process_time() - c0  # CPU time: comparable across machine loads
     finally:
         torch.set_num_threads(threads)
     return {"solver": cfg["solver"], "n_train": train.n_samples, **out}
@@ -407,7 +409,8 @@ def _train(task: str, m, seed: int, config: dict, sections: dict, results_dir: P
         "n_joints": dataset.n_joints, "n_test": test.n_samples,
         "training": {k: fit_info[k] for k in ("solver", "epochs", "n_train", "n_val", "train_loss",
                                               "best_val_loss", "stopped_early", "skipped_steps")},
-        "timing": {"train_s": fit_info["train_s"], "seconds_per_epoch": fit_info["seconds_per_epoch"],
+        "timing": {"train_s": fit_info["train_s"], "train_cpu_s": fit_info["train_cpu_s"],
+                   "seconds_per_epoch": fit_info["seconds_per_epoch"],
                    "metrics_s": metrics_s},
         "metrics": id_metrics,
         "versions": checkpoint.versions(),

@@ -44,6 +44,7 @@ def test_adam_reduces_loss_and_reports_timing() -> None:
     info = training.fit(model, data, {**FAST_ADAM, "epochs": 60, "patience": 60, "lr": 0.05}, seed=0, progress=False)
     assert info["train_loss"] < 0.2 * start
     assert info["n_val"] == 48 and info["epochs"] >= 1 and info["train_s"] > 0 and info["seconds_per_epoch"] > 0
+    assert 0 < info["train_cpu_s"] <= 1.5 * info["train_s"] + 0.05  # one thread: CPU time is at most about the wall time
 
 
 def test_same_seed_same_weights() -> None:

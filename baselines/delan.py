@@ -39,7 +39,7 @@ import torch
 from torch import nn
 
 from baselines import _nets
-from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError
+from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError, batch_solve
 
 DEFAULTS: dict[str, Any] = {
     "width": 64,
@@ -109,6 +109,8 @@ class DeLaN(DynamicsModel):
         rows, cols = np.tril_indices(n, -1)
         self._off = (torch.as_tensor(rows), torch.as_tensor(cols))
         self._diag = torch.arange(n)
+        # L's entries in the order of the mass net's outputs: the diagonal, then the strict lower part.
+        self._entries = (torch.cat([self._diag, self._off[0]]), torch.cat([self._diag, self._off[1]]))
 
     # -- the structured pieces --------------------------------------------------------------------
     def lower(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -158,6 +160,38 @@ class DeLaN(DynamicsModel):
         C = 0.5 * (Hdot + P.transpose(-1, -2) - P)
         return Components(H=H, c=c, G=self.potential(q)[1], F=self.friction(qd), C=C)
 
+    def inverse_dynamics(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> torch.Tensor:
+        """``tau_hat = H qdd + c + g + F`` (B, n) without forming ``∂H/∂q`` (the training path).
+
+        With ``H = L Lᵀ``, ``u = Lᵀ qd`` and ``L̇ = Σ_k ∂L/∂q_k qd_k``: ``H qdd = L (Lᵀ qdd)``,
+        ``Ḣ qd = L̇ u + L (L̇ᵀ qd)`` and ``½ ∂(qdᵀ H qd)/∂q_k = qdᵀ ∂L/∂q_k u``, so only the entries of L
+        and their q-gradients are needed (vectors, no (B, n, n, n) tensors). Equal to
+        :meth:`components` up to round-off (tested).
+        """
+        q, qd, qdd = q.to(self.dtype), qd.to(self.dtype), qdd.to(self.dtype)
+        n, B = self.n_joints, q.shape[0]
+        z, dz = input_features(q, self._cfg["input_transform"])
+        act = self._cfg["activation"]
+        y, Jy = _nets.mlp_with_jacobian_t(self.mass_net, act, z, dz)  # Jy[b, k, o] = ∂y_o/∂q_k
+        yd = y[:, :n] + self._cfg["diagonal_shift"]
+        l_ = torch.cat([nn.functional.softplus(yd) + self._cfg["diagonal_epsilon"], y[:, n:]], dim=-1)
+        Jl = torch.cat([torch.sigmoid(yd).unsqueeze(1) * Jy[:, :, :n], Jy[:, :, n:]], dim=-1)
+        rows, cols = self._entries
+        L = q.new_zeros(B, n, n)
+        L[:, rows, cols] = l_
+        Ldot = q.new_zeros(B, n, n)
+        Ldot[:, rows, cols] = (qd.unsqueeze(1) @ Jl).squeeze(1)
+        Lt = L.transpose(-1, -2)
+
+        def mv(M: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+            return (M @ v.unsqueeze(-1)).squeeze(-1)
+
+        u = mv(Lt, qd)
+        dT = (Jl @ (qd[:, rows] * u[:, cols]).unsqueeze(-1)).squeeze(-1)  # ½ ∂(qdᵀ H qd)/∂q
+        g = _nets.mlp_with_jacobian_t(self.potential_net, act, z, dz)[1][:, :, 0]
+        tau = mv(L, mv(Lt, qdd) + mv(Ldot.transpose(-1, -2), qd)) + mv(Ldot, u) - dT + g
+        return tau + self.friction(qd) if self._cfg["friction"] else tau
+
     def prepare(self, train: Any) -> None:
         """Store the per-joint variance of the training torques (``np.var``, ddof 0) in ``tau_var``."""
         var = torch.as_tensor(np.var(np.asarray(train.tau, dtype=float), axis=0), dtype=self.dtype)
@@ -195,6 +229,8 @@ class DeLaNControlModel(ControlModel):
         self._shift, self._eps, self._friction = shift, epsilon, friction
         self._diag = np.arange(n_joints)
         self._off = np.tril_indices(n_joints, -1)
+        self._rows = np.concatenate([self._diag, self._off[0]])  # L's entries in the mass net's output order
+        self._cols = np.concatenate([self._diag, self._off[1]])
 
     def mass_and_derivatives(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``H`` (n, n) and ``dH[k] = ∂H/∂q_k`` (n, n, n) at one configuration."""
@@ -227,21 +263,88 @@ class DeLaNControlModel(ControlModel):
     def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Accelerations ``H⁻¹ (tau − c − g − F)`` from one evaluation of the nets (H is SPD).
 
+        ``c`` in the form of :meth:`forward_batch` (no ∂H/∂q tensor), the features computed once.
+
         Raises:
             SingularModelError: when the result is not finite.
         """
-        H, dH = self.mass_and_derivatives(q)
-        P = dH @ qd
-        rest = np.tensordot(qd, dH, axes=1) @ qd - 0.5 * (P @ qd) + self.gravity(q)
+        n = self.n_joints
+        z, dz = np_input_features(q, self._transform)
+        y, Jy = _nets.np_mlp_jacobian(self._mass, self._act, z, dz)  # Jy (entries, n)
+        yd = y[:n] + self._shift
+        Jl = Jy.copy()
+        Jl[:n] *= (0.5 * (1.0 + np.tanh(0.5 * yd)))[:, None]
+        L = np.zeros((n, n))
+        L[self._rows, self._cols] = np.concatenate([np.logaddexp(0.0, yd) + self._eps, y[n:]])
+        Ldot = np.zeros((n, n))
+        Ldot[self._rows, self._cols] = Jl @ qd
+        u = qd @ L
+        rest = (Ldot @ u + L @ (qd @ Ldot) - (qd[self._rows] * u[self._cols]) @ Jl
+                + _nets.np_mlp_jacobian(self._pot, self._act, z, dz)[1][0])
         if self._friction is not None:
             rest = rest + self._friction[0] * qd + self._friction[1] * np.sign(qd)
-        qdd = np.linalg.solve(H, tau - rest)
+        qdd = np.linalg.solve(L @ L.T, tau - rest)
         if not np.all(np.isfinite(qdd)):
             raise SingularModelError(f"DeLaN forward dynamics is not finite at q = {np.round(q, 4).tolist()}")
         return qdd
 
     def mass_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return self.mass_and_derivatives(q)[0]
+
+    def _batch_features(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The nets' inputs (B, d) and their transposed q-Jacobian (B, n, d) at a batch of states."""
+        B, n = q.shape
+        if self._transform == "none":
+            return q, np.broadcast_to(np.eye(n), (B, n, n))
+        s, c = np.sin(q), np.cos(q)
+        dz = np.zeros((B, n, 2 * n))
+        dz[:, self._diag, self._diag] = -s
+        dz[:, self._diag, n + self._diag] = c
+        return np.concatenate([c, s], axis=1), dz
+
+    def _batch_mlp(self, params: list, z: np.ndarray, dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs (B, o) and their transposed q-Jacobian (B, n, o) of an exported net at a batch."""
+        h, J = z, dz
+        for W, b in params[:-1]:
+            h, d = _nets.np_act(self._act, h @ W.T + b, 1)
+            J = d[:, None, :] * (J @ W.T)
+        W, b = params[-1]
+        return h @ W.T + b, J @ W.T
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, None]:
+        """:meth:`forward` at a batch of states (B, n) in one pass; rows that are not finite are NaN.
+
+        With ``u = Lᵀ qd`` and ``L̇ = Σ_k ∂L/∂q_k qd_k``: ``c = L̇ u + L (L̇ᵀ qd) − [qdᵀ ∂L/∂q_k u]_k``
+        (the torch training path's form). No H is returned: like :meth:`forward`, no condition test.
+        """
+        if theta is not None:
+            raise TypeError("DeLaN has no adaptive weights")
+        q, qd, tau = (np.asarray(x, dtype=float) for x in (q, qd, tau))
+        B, n = q.shape
+        with np.errstate(all="ignore"):
+            z, dz = self._batch_features(q)
+            y, Jy = self._batch_mlp(self._mass, z, dz)
+            yd = y[:, :n] + self._shift
+            rows, cols = self._rows, self._cols
+            sig = 0.5 * (1.0 + np.tanh(0.5 * yd))
+            l_ = np.concatenate([np.logaddexp(0.0, yd) + self._eps, y[:, n:]], axis=1)
+            Jl = np.concatenate([sig[:, None, :] * Jy[:, :, :n], Jy[:, :, n:]], axis=2)  # (B, k, entry)
+            L = np.zeros((B, n, n))
+            L[:, rows, cols] = l_
+            Ldot = np.zeros((B, n, n))
+            Ldot[:, rows, cols] = np.einsum("bk,bke->be", qd, Jl)
+            u = np.einsum("bji,bj->bi", L, qd)  # Lᵀ qd
+            w = np.einsum("bji,bj->bi", Ldot, qd)  # L̇ᵀ qd
+            dT = np.einsum("bke,be->bk", Jl, qd[:, rows] * u[:, cols])
+            g = self._batch_mlp(self._pot, z, dz)[1][:, :, 0]
+            rest = np.einsum("bij,bj->bi", Ldot, u) + np.einsum("bij,bj->bi", L, w) - dT + g
+            if self._friction is not None:
+                rest = rest + self._friction[0] * qd + self._friction[1] * np.sign(qd)
+            H = L @ L.transpose(0, 2, 1)
+            qdd = batch_solve(H, tau - rest)
+        qdd[~np.isfinite(qdd).all(axis=1)] = np.nan
+        return qdd, None
 
 
 def build(task: str, n_joints: int, model_config: dict) -> DeLaN:

@@ -113,6 +113,16 @@ def refit_dir(results_dir: Path, task: str, method: str, seed: int, key: dict) -
     return Path(results_dir) / "models" / task / method / f"refit-{digest}" / f"seed{int(seed)}"
 
 
+def refit_key(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], episodes_only: bool = False) -> dict:
+    """What a refit depends on: the run's data / model / train sections and the episodes' SHA-256
+    (:func:`refit_dir` hashes it)."""
+    from linn_bench.recording import find_episode
+
+    return {"task": task, "method": method, "seed": int(seed), "data": cfg["data"], "model": cfg["model"],
+            "train": cfg["train"], "episodes_only": bool(episodes_only),
+            "episodes_sha256": [checkpoint.file_sha256(find_episode(Path(p))) for p in episodes]}
+
+
 def refit(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], results_dir: Path,
           episodes_only: bool = False, out_dir: Path | None = None, progress: bool = True) -> tuple[Any, dict, Path]:
     """Fit ``method``'s model on recorded episodes (alone or added to the preset's training data).
@@ -142,11 +152,7 @@ def refit(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], re
     data = combine(train_parts, preset.part("test"),
                    {"task": task, "source": "episodes" if episodes_only else "preset + episodes",
                     "episodes": [str(p) for p in episodes]})
-    from linn_bench.recording import find_episode
-
-    key = {"task": task, "method": method, "seed": int(seed), "data": cfg["data"], "model": cfg["model"],
-           "train": cfg["train"], "episodes_only": bool(episodes_only),
-           "episodes_sha256": [checkpoint.file_sha256(find_episode(p)) for p in episodes]}
+    key = refit_key(task, method, seed, cfg, episodes, episodes_only)
     folder = Path(out_dir) if out_dir is not None else refit_dir(results_dir, task, method, seed, key)
     model = spec.build_model(task, data.n_joints, cfg["model"])
     fit_info = training.fit(model, data, cfg["train"], seed, progress=progress)

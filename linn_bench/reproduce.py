@@ -1,28 +1,38 @@
 """``linn-bench reproduce``: the paper's experiments claim by claim, and the reproduction report.
 
 Runs every experiment the claims need (seeds 0–2, the paper's settings, at the 10 ms and the 1 ms
-control period when ``control.period`` is a setting), then writes ``REPRODUCTION.md`` (one row per
-claim: the paper's statement and number, ours as mean ± std over seeds, a verdict with one line of
-why, and the command that measures it) and paper-style figures into ``reproduction/``.
+control period), then writes ``REPRODUCTION.md`` (one row per claim: the paper's statement and
+number, ours as mean ± std over seeds, a verdict with one line of why, and the command that
+measures it) and paper-style figures into ``reproduction/``.
 
-Stages, in a process pool: (0) every dataset is collected once; (1) the runs of the claims at their
-default control period (each model is trained once, by the first run that needs it, under the
-model cache's lock); (2) what depends on them (offline refit on the recorded closed-loop episodes,
-warm starts from final weights); (3) the other control period, the beyond-the-paper presets and the
-E1 gain study; then held-out scores, tables and figures in this process.
+Every run is an ordinary run directory of the results tree (``runs/<task>/<method>/<config
+hash>/seed<k>/``) and every model an entry of its model cache, so the runs of the benchmark sweep
+(``linn-bench sweep benchmark``: every method's default configuration) are the reproduction's
+``paper`` runs and are read back, not run again, and a run two groups share is run once. The runs go
+through the sweep executor (:func:`linn_bench.sweep.run_sweep`, a local pool of ``--workers``
+processes) group by group, in this order:
 
-Each run variant writes into its own folder under ``<results>/reproduction-work/<variant>/`` whose
-``models/`` and ``datasets/`` are links to one shared cache, so runs that differ only in their
-control settings never overwrite each other and share their trained models.
+``paper``    the paper's experiments at their defaults (= the benchmark's runs of these methods);
+``period``   every paper experiment at the other control period;
+``presets``  three_joint: exact least squares on the paper's data, and the ``identifiable`` preset;
+``vsweep``   E4 with V = 1, 2, 8 (V = 4 is the paper run);
+``gains``    the E1 gain study (f, κ, leak, control period) beyond the paper;
+``refit``    the offline refit on the adaptive three_joint episodes, and runs from it and from the
+             adaptive runs' final weights;
+``scores``   held-out identification scores (and any model whose train.json the report reads);
+``report``   the report and its figures.
+
+Each group's wall time, machine load and counts (runs reused from before this command, runs shared
+with an earlier group, runs run now, models trained) go into ``reproduction/summary.json`` and the
+report. After ``--budget-min`` minutes no new group starts (a group past it only reads back runs
+that are complete); ``--report-only`` starts nothing.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import datetime
 import json
-import math
 import multiprocessing
 import os
 import sys
@@ -33,55 +43,90 @@ from typing import Any
 
 import numpy as np
 
-from linn_bench.errors import UsageError
 from linn_bench.fileio import jsonable, write_bytes_atomically
 
-WORK_DIR = "reproduction-work"
 FIG_DIR = "reproduction"
 REPORT = "REPRODUCTION.md"
 PERIODS = (0.01, 0.001)
 SEEDS = (0, 1, 2)
+DURATION = 20.0  # the default episode (s): runs of this length share the benchmark's run directories
+
+#: The paper's methods per arm (the ``paper`` group; with lnn and delan for the cost claim).
+PAPER_METHODS = {"two_joint": ("linn", "linn-offline", "linn-mlp", "linn-aug", "linn-convex", "oracle", "lnn", "delan"),
+                 "three_joint": ("linn", "linn-offline", "oracle", "lnn", "delan")}
+#: The methods reported at both control periods.
+TWO_JOINT_METHODS = ("linn", "linn-offline", "linn-mlp", "linn-aug", "linn-convex", "oracle")
+THREE_JOINT_METHODS = ("linn", "linn-offline", "oracle")
+V_VALUES = (1, 2, 4, 8)
+#: The E1 gain study, per control period: (f, kappa, leak). Chosen from a seed-0 scan (20 s episodes):
+#: at 10 ms f in {1, 3, 10, 20, 50, 100} x kappa in {0.1, 0.01, 0.001} x leak in {zero, offline}; at
+#: 1 ms f in {1, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000} (kappa 0.01) and f in {200, 500} at
+#: kappa 0.1 with both leaks. kappa = 0.001 tracks as 0.01; the leak matters only at kappa = 0.1; the
+#: reference is lost from f = 50 at 10 ms and f = 5000 at 1 ms (one point each marks that edge).
+GAIN_GRID: dict[float, list[tuple[float, float, str]]] = {
+    0.01: [(1.0, 0.1, "zero"), (1.0, 0.01, "zero"), (3.0, 0.01, "zero"), (10.0, 0.1, "zero"), (10.0, 0.01, "zero"),
+           (20.0, 0.1, "zero"), (20.0, 0.01, "zero"), (50.0, 0.01, "zero"), (1.0, 0.1, "offline"),
+           (10.0, 0.1, "offline")],
+    0.001: [(1.0, 0.1, "zero"), (1.0, 0.01, "zero"), (10.0, 0.01, "zero"), (100.0, 0.01, "zero"),
+            (500.0, 0.01, "zero"), (2000.0, 0.01, "zero"), (5000.0, 0.01, "zero"), (500.0, 0.1, "zero"),
+            (500.0, 0.1, "offline"), (2000.0, 0.01, "offline")],
+}
+QUICK_GAIN_GRID = {0.01: [(1.0, 0.1, "zero"), (20.0, 0.01, "zero")], 0.001: [(20.0, 0.01, "zero")]}
+#: Adam-trained models whose epochs ``--quick`` cuts to a few (the machinery, not the numbers).
+QUICK_TRAIN = {m: {"train.epochs": 3, "train.patience": 0} for m in ("linn-mlp", "linn-convex", "lnn", "delan")}
+GROUPS: dict[str, str] = {
+    "paper": "the paper's experiments at their default settings (the benchmark sweep's runs of these methods)",
+    "period": "every paper experiment at the other control period",
+    "presets": "three_joint: exact least squares on the paper's data; the identifiable preset (both periods)",
+    "vsweep": "E4 (linn-convex) with V = 1, 2, 8; V = 4 is the paper run",
+    "gains": "E1 gain study (f, κ, leak, control period)",
+    "refit": "refit on the adaptive three_joint episodes; runs from the refit and from the final weights",
+    "scores": "held-out identification scores (and models whose train.json the report reads)",
+    "report": "the report and the figures",
+}
 
 
 @dataclasses.dataclass(frozen=True)
 class Job:
-    """One tracking run: ``linn-bench run TASK --method METHOD --seed SEED --set K=V ...``.
+    """One tracking run: ``linn-bench run TASK --method METHOD --seed SEED [--duration D] --set K=V ...``.
 
     Attributes:
-        variant: a name for the run's settings (its work folder); unique per (task, method, overrides).
+        group: the group it belongs to (:data:`GROUPS`).
+        variant: a name for the run's settings in the report (e.g. ``paper-10ms``, ``V8-10ms``).
         task, method, seed: the run.
         overrides: ``--set`` keys.
         duration: episode length (s).
     """
 
+    group: str
     variant: str
     task: str
     method: str
     seed: int
     overrides: tuple[tuple[str, Any], ...] = ()
-    duration: float = 20.0
+    duration: float = DURATION
 
     @property
     def sets(self) -> dict[str, Any]:
         return dict(self.overrides)
 
+    def run_overrides(self) -> dict[str, Any]:
+        """The overrides the run gets (the duration among them when it is not the default)."""
+        out = self.sets
+        if self.duration != DURATION:
+            out["episode.duration"] = self.duration
+        return out
+
     def command(self) -> str:
         parts = [f"linn-bench run {self.task} --method {self.method} --seed {self.seed}"]
-        if self.duration != 20.0:
+        if self.duration != DURATION:
             parts.append(f"--duration {self.duration:g}")
-        parts += [f"--set {k}={json.dumps(v)}" for k, v in self.overrides]
+        parts += [f"--set {k}={json.dumps(v)}" for k, v in self.overrides if not k.startswith("train.")]
         return " ".join(parts)
 
 
 def _sets(**kw: Any) -> tuple[tuple[str, Any], ...]:
     return tuple(sorted((k.replace("__", "."), v) for k, v in kw.items()))
-
-
-def has_period() -> bool:
-    """True when ``control.period`` is a setting (the speed branch's work)."""
-    from linn_bench import config
-
-    return "period" in config.resolve("two_joint", "linn")["control"]
 
 
 def _period_sets(period: float | None) -> tuple[tuple[str, Any], ...]:
@@ -92,73 +137,8 @@ def _pname(period: float | None) -> str:
     return "default" if period is None else f"{period * 1000:g}ms"
 
 
-# ---------------------------------------------------------------------------------------------
-# The plan
-
-
-@dataclasses.dataclass
-class Plan:
-    """Every run of the reproduction, by purpose."""
-
-    seeds: tuple[int, ...]
-    duration: float
-    periods: tuple[float | None, ...]
-    quick: bool
-    jobs: list[Job] = dataclasses.field(default_factory=list)
-    train_overrides: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
-
-    def add(self, variant: str, task: str, method: str, sets: tuple = (), seeds: tuple[int, ...] | None = None,
-            duration: float | None = None) -> None:
-        extra = tuple(self.train_overrides.get(method, {}).items())
-        for seed in seeds if seeds is not None else self.seeds:
-            self.jobs.append(Job(variant, task, method, seed, tuple(sorted(sets + extra)),
-                                 duration if duration is not None else self.duration))
-
-
-#: E1 gain study grid (f, kappa, leak); crossed with the control periods and seeds.
-GAIN_GRID = [(f, k, "zero") for f in (1.0, 5.0, 20.0) for k in (0.1, 0.01)] + [(1.0, 0.1, "offline"),
-                                                                               (20.0, 0.01, "offline")]
-V_VALUES = (1, 2, 4, 8)
-TWO_JOINT_METHODS = ("linn", "linn-offline", "linn-mlp", "linn-aug", "linn-convex", "oracle")
-THREE_JOINT_METHODS = ("linn", "linn-offline", "oracle")
-
-
-def make_plan(quick: bool = False, periods: tuple[float | None, ...] | None = None) -> Plan:
-    """The runs of stage 2 (the refit / warm-start runs of stage 3 depend on their results)."""
-    if periods is None:
-        periods = PERIODS if has_period() else (None,)
-    plan = Plan(seeds=(0,) if quick else SEEDS, duration=3.0 if quick else 20.0, periods=periods, quick=quick)
-    if quick:  # short training: the machinery, not the paper's numbers
-        short = {"train.epochs": 3, "train.patience": 0}
-        plan.train_overrides = {m: short for m in ("linn-mlp", "linn-convex")}
-    for period in periods:
-        ps = _period_sets(period)
-        for method in TWO_JOINT_METHODS:
-            plan.add(f"paper-{_pname(period)}", "two_joint", method, ps)
-        for method in THREE_JOINT_METHODS:
-            plan.add(f"paper-{_pname(period)}", "three_joint", method, ps)
-        # exact least squares on the paper's (undithered) three_joint data
-        plan.add(f"lstsq-{_pname(period)}", "three_joint", "linn-offline", ps + (("train.solver", "lstsq"),))
-        # beyond the paper: the identifiable preset (dither + exact least squares)
-        for method in ("linn", "linn-offline"):
-            plan.add(f"identifiable-{_pname(period)}", "three_joint", method, ps + (("data.preset", "identifiable"),))
-    main_period = default_period_of("two_joint", "linn-convex", periods)
-    for V in V_VALUES:
-        if V != 4:
-            plan.add(f"V{V}-{_pname(main_period)}", "two_joint", "linn-convex",
-                     _period_sets(main_period) + (("model.V", V),))
-    grid = GAIN_GRID[:2] if quick else GAIN_GRID
-    for period in periods:
-        for f, kappa, leak in grid:
-            sets = _period_sets(period) + _sets(control__f=f, control__kappa=kappa, control__leak=leak,
-                                                episode__record=False)
-            plan.add(f"gain-f{f:g}-k{kappa:g}-{leak}-{_pname(period)}", "two_joint", "linn", sets)
-    # cost: LNN and DeLaN trained briefly (seconds per epoch) and run briefly (µs per control step)
-    epochs = {"lnn": 3 if quick else 20, "delan": 5 if quick else 100}
-    for task in ("two_joint", "three_joint"):
-        for method, n in epochs.items():
-            plan.add("cost", task, method, _sets(train__epochs=n, episode__record=False), seeds=(0,), duration=2.0)
-    return plan
+def gain_variant(f: float, kappa: float, leak: str, period: float | None) -> str:
+    return f"gain-f{f:g}-k{kappa:g}-{leak}-{_pname(period)}"
 
 
 def default_period_of(task: str, method: str, periods: tuple[float | None, ...]) -> float | None:
@@ -170,226 +150,261 @@ def default_period_of(task: str, method: str, periods: tuple[float | None, ...])
 
 
 # ---------------------------------------------------------------------------------------------
-# Running
+# The plan
 
 
-def _model_key(sets: dict[str, Any]) -> str:
-    """A short name for the data/model/train overrides of a run (its model cache)."""
-    import hashlib
+@dataclasses.dataclass
+class Plan:
+    """Every run of the reproduction but those that depend on earlier results (the refit group)."""
 
-    relevant = {k: v for k, v in sets.items() if k.split(".")[0] in ("data", "model", "train")}
-    if not relevant:
-        return "base"
-    return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()[:8]
+    seeds: tuple[int, ...]
+    duration: float
+    periods: tuple[float | None, ...]
+    quick: bool
+    jobs: list[Job] = dataclasses.field(default_factory=list)
+    train_overrides: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    gain_grid: dict[float, list[tuple[float, float, str]]] = dataclasses.field(default_factory=dict)
+
+    def add(self, group: str, variant: str, task: str, method: str, sets: tuple = (),
+            seeds: tuple[int, ...] | None = None) -> None:
+        extra = tuple(self.train_overrides.get(method, {}).items())
+        for seed in seeds if seeds is not None else self.seeds:
+            self.jobs.append(Job(group, variant, task, method, seed, tuple(sorted(sets + extra)), self.duration))
+
+    def group(self, name: str) -> list[Job]:
+        return [j for j in self.jobs if j.group == name]
 
 
-def job_folder(root: Path, variant: str, sets: dict[str, Any]) -> Path:
-    """``<root>/<variant>/<model key>/``, its ``models`` linked to ``<root>/_shared/models-<key>`` and
-    its ``datasets`` to ``<root>/_shared/datasets``.
+def make_plan(quick: bool = False) -> Plan:
+    """The runs of every group but ``refit`` (whose runs start from the ``paper`` group's results)."""
+    periods = PERIODS
+    plan = Plan(seeds=(0,) if quick else SEEDS, duration=3.0 if quick else DURATION, periods=periods, quick=quick,
+                train_overrides=QUICK_TRAIN if quick else {}, gain_grid=QUICK_GAIN_GRID if quick else GAIN_GRID)
+    for task, methods in PAPER_METHODS.items():
+        for method in methods:
+            p = default_period_of(task, method, periods)
+            plan.add("paper", f"paper-{_pname(p)}", task, method, _period_sets(p))
+    for task, methods in (("two_joint", TWO_JOINT_METHODS), ("three_joint", THREE_JOINT_METHODS)):
+        for method in methods:
+            for p in periods:
+                if p != default_period_of(task, method, periods):
+                    plan.add("period", f"paper-{_pname(p)}", task, method, _period_sets(p))
+    for p in periods:
+        ps = _period_sets(p)
+        # exact least squares on the paper's (undithered) three_joint data
+        plan.add("presets", f"lstsq-{_pname(p)}", "three_joint", "linn-offline", ps + (("train.solver", "lstsq"),))
+        # beyond the paper: the identifiable preset (dither + exact least squares)
+        for method in ("linn", "linn-offline"):
+            plan.add("presets", f"identifiable-{_pname(p)}", "three_joint", method, ps + (("data.preset", "identifiable"),))
+    pV = default_period_of("two_joint", "linn-convex", periods)
+    for V in V_VALUES:
+        if V != 4:
+            plan.add("vsweep", f"V{V}-{_pname(pV)}", "two_joint", "linn-convex", _period_sets(pV) + (("model.V", V),))
+    for p, grid in plan.gain_grid.items():
+        for f, kappa, leak in grid:
+            sets = _period_sets(p) + _sets(control__f=f, control__kappa=kappa, control__leak=leak,
+                                           episode__record=False)
+            plan.add("gains", gain_variant(f, kappa, leak, p), "two_joint", "linn", sets)
+    return plan
 
-    The model cache has one folder per task, method and seed, so runs whose models differ (another
-    solver, another V) must not share one; runs of the same model do, across variants.
-    """
-    key = _model_key(sets)
-    folder = root / variant / key
-    folder.mkdir(parents=True, exist_ok=True)
-    for name, target in (("models", f"models-{key}"), ("datasets", "datasets")):
-        shared = root / "_shared" / target
-        shared.mkdir(parents=True, exist_ok=True)
-        link = folder / name
-        if not link.exists():
-            try:
-                link.symlink_to(os.path.relpath(shared, folder), target_is_directory=True)
-            except FileExistsError:
-                pass
-    return folder
+
+def episode_jobs(plan: Plan) -> list[Job]:
+    """The ``paper`` runs whose recorded episode the reproduction reads: the adaptive three_joint runs
+    (the refit), and seed 0 of E1–E4 and of three_joint linn (the figures)."""
+    out = []
+    first = min(plan.seeds)
+    for job in plan.group("paper"):
+        if job.task == "three_joint" and job.method == "linn":
+            out.append(job)
+        elif job.seed == first and job.task == "two_joint" and job.method in ("linn", "linn-mlp", "linn-aug", "linn-convex"):
+            out.append(job)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Running, group by group, through the sweep executor
+
+
+def _sweep_job(job: Job, results_dir: Path):
+    """The :class:`linn_bench.sweep.Job` of a reproduction run (its configuration resolved now)."""
+    from linn_bench import config, paths, sweep
+    from linn_bench.methods import get_method
+
+    overrides = job.run_overrides()
+    cfg = config.resolve(job.task, job.method, overrides)
+    chash = paths.config_hash(cfg)
+    spec = get_method(job.method)
+    train_key = None
+    if spec.learned:
+        train_key = paths.model_dir(results_dir, job.task, spec.model_method, job.seed, cfg).relative_to(results_dir).as_posix()
+    run = paths.run_dir(results_dir, job.task, job.method, job.seed, cfg).relative_to(results_dir).as_posix()
+    return sweep.Job(job.task, job.method, job.seed, overrides, overrides, cfg, chash, run, train_key)
+
+
+def _group_spec(name: str, sjobs: list):
+    """A sweep spec naming the group (its table goes to ``sweeps/reproduction-<group>/``)."""
+    from linn_bench import sweep
+
+    keys: dict[str, list] = {}
+    for j in sjobs:
+        for k, v in j.overrides.items():
+            values = keys.setdefault(k, [])
+            if v not in values:
+                values.append(v)
+    tasks = tuple(dict.fromkeys(j.task for j in sjobs))
+    methods = tuple(dict.fromkeys(j.method for j in sjobs))
+    seeds = tuple(sorted({j.seed for j in sjobs}))
+    return sweep.SweepSpec(name=f"reproduction-{name}", tasks=tasks, methods=methods, seeds=seeds, set={},
+                           grid=(sweep.GridBlock(keys),), description=GROUPS.get(name, name))
+
+
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 min load averages (what ``uptime`` shows), or None where unknown."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # pragma: no cover - not on Linux
+        return None
+
+
+class Runner:
+    """Runs groups of jobs through one sweep executor and keeps the results and the timings."""
+
+    def __init__(self, results_dir: Path, workers: int, deadline: float | None, report_only: bool,
+                 progress: bool = True):
+        self.results_dir = Path(results_dir).resolve()
+        self.workers = workers
+        self.deadline = deadline
+        self.report_only = report_only
+        self.progress = progress
+        self.executor = None
+        self.res = Results()
+        self.groups: list[dict[str, Any]] = []
+        self.made_now: set[str] = set()   # run dirs run by this command
+        self.seen: set[str] = set()       # run dirs of every group so far
+
+    def _executor(self):
+        if self.executor is None:
+            from linn_bench import executors
+
+            self.executor = executors.PoolExecutor(self.workers)
+        return self.executor
+
+    def close(self) -> None:
+        if self.executor is not None:
+            self.executor.close()
+            self.executor = None
+
+    def past_deadline(self) -> bool:
+        return self.deadline is not None and time.monotonic() > self.deadline
+
+    def start_group(self, name: str) -> dict[str, Any]:
+        entry = {"group": name, "description": GROUPS.get(name, name), "workers": self.workers,
+                 "load_before": load_average(),
+                 "t0": time.perf_counter(), "started": time.strftime("%H:%M:%S", time.gmtime()),
+                 "skipped_budget": bool(self.report_only or self.past_deadline())}
+        self.groups.append(entry)
+        return entry
+
+    def end_group(self, entry: dict[str, Any]) -> None:
+        entry["wall_s"] = round(time.perf_counter() - entry.pop("t0"), 2)
+        entry["load_after"] = load_average()
+        if self.progress:
+            print(f"reproduce: group {entry['group']}: {entry['wall_s']:.0f} s "
+                  f"(load {entry['load_before']} → {entry['load_after']})", file=sys.stderr)
+
+    def run_group(self, name: str, jobs: list[Job], needs_episode: list[Job] = (),
+                  entry: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Run the unfinished jobs of one group (and re-record ``needs_episode`` runs lacking their
+        episode file), then read every job's result back.
+
+        ``entry``: the group's timing entry when :meth:`start_group` was called already.
+        """
+        from linn_bench import sweep
+
+        entry = self.start_group(name) if entry is None else entry
+        sjobs = {job: _sweep_job(job, self.results_dir) for job in jobs}
+        unique: dict[str, Any] = {}
+        for sj in sjobs.values():
+            unique.setdefault(sj.run_dir, sj)
+        complete = {rd for rd, sj in unique.items() if sweep.is_complete(self.results_dir, sj)}
+        within = complete & self.seen
+        entry.update(runs=len(unique), reused_before=len(complete - within), reused_within=len(within),
+                     run_now=0, failed=0, models_trained=0, rerecorded=0)
+        if not entry["skipped_budget"] and len(complete) < len(unique):
+            report = sweep.run_sweep(_group_spec(name, list(unique.values())), self.results_dir, self._executor(),
+                                     progress=self.progress, command=f"linn-bench reproduce (group {name})",
+                                     jobs=list(unique.values()))
+            entry.update(run_now=report.done, failed=report.failed, models_trained=report.trained)
+            entry["failures"] = [f"{f['kind']} {f['job']}: {f['error']}" for f in report.failures]
+            self.made_now |= set(unique) - complete
+        if not entry["skipped_budget"] and needs_episode:
+            entry["rerecorded"] = self._rerecord([sjobs[j] for j in needs_episode])
+        self.seen |= set(unique)
+        for job, sj in sjobs.items():
+            result = sweep.read_result(self.results_dir / sj.run_dir)
+            if result is None:
+                continue
+            result["_run_dir"] = str(self.results_dir / sj.run_dir)
+            result["_folder"] = str(self.results_dir)
+            result["_reused"] = sj.run_dir not in self.made_now
+            self.res.add(job, result)
+        self.res.planned = len(self.seen)
+        self.end_group(entry)
+        return entry
+
+    def _rerecord(self, sjobs: list) -> int:
+        """Run again the complete runs whose ``episode.mcap`` is missing (a fresh clone holds their
+        result.json, not their recordings): same configuration and seed, so the same numbers."""
+        from linn_bench.experiment import EPISODE_FILE
+
+        todo = [sj for sj in sjobs if (self.results_dir / sj.run_dir / "result.json").is_file()
+                and not (self.results_dir / sj.run_dir / EPISODE_FILE).is_file()]
+        if not todo:
+            return 0
+        ex = self._executor()
+        handles = {ex.submit("run", sj.payload(), [sj.train_key] if sj.train_key else [], self.results_dir): sj
+                   for sj in todo}
+        pending = list(handles)
+        while pending:
+            for handle, outcome in ex.wait(pending):
+                pending.remove(handle)
+                if not outcome["ok"]:
+                    print(f"reproduce: re-recording {handles[handle].run_dir} failed: {outcome.get('error')}",
+                          file=sys.stderr)
+        self.made_now |= {sj.run_dir for sj in todo}
+        return len(todo)
+
+    def ensure_models(self, jobs: list[Job], model_methods: tuple[str, ...] = ("linn", "linn-aug")) -> int:
+        """Train (through the executor) the models of ``jobs`` whose train.json is missing, for the
+        model methods whose train.json the report reads (cheap fits); returns how many were trained."""
+        from linn_bench.methods import get_method
+
+        todo: dict[str, Any] = {}
+        for job in jobs:
+            if get_method(job.method).model_method not in model_methods:
+                continue
+            sj = _sweep_job(job, self.results_dir)
+            if sj.train_key and not (self.results_dir / sj.train_key / "train.json").is_file():
+                todo.setdefault(sj.train_key, sj)
+        if not todo or self.report_only:
+            return 0
+        ex = self._executor()
+        pending = [ex.submit("train", sj.payload(), [], self.results_dir) for sj in todo.values()]
+        n = 0
+        while pending:
+            for handle, outcome in ex.wait(pending):
+                pending.remove(handle)
+                n += bool(outcome.get("ok"))
+        return n
 
 
 def _worker_init() -> None:
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
+    from linn_bench import executors
+
+    os.environ.update(executors.THREAD_ENV)
     import torch
 
     torch.set_num_threads(1)
-
-
-def _collect_job(args: tuple[str, dict, int, str]) -> dict:
-    """Stage 0: collect (or reuse) one dataset, so that no two trainings collect it at once."""
-    task, data_cfg, seed, root = args
-    from linn_bench.data import get_dataset
-
-    try:
-        get_dataset(task, data_cfg, seed, job_folder(Path(root), "_train", {}), progress=False)
-        return {"ok": True}
-    except Exception as err:
-        return {"ok": False, "error": f"{type(err).__name__}: {err}"}
-
-
-def _dataset_keys(jobs: list[Job], root: Path) -> list[tuple[str, dict, int, str]]:
-    from linn_bench import config
-    from linn_bench.methods import get_method
-
-    seen, out = set(), []
-    for job in jobs:
-        if not get_method(job.method).learned:
-            continue
-        cfg = config.resolve(job.task, job.method, job.sets)
-        key = json.dumps([job.task, cfg["data"], job.seed], sort_keys=True)
-        if key not in seen:
-            seen.add(key)
-            out.append((job.task, cfg["data"], job.seed, str(root)))
-    return out
-
-
-def _train_job(args: tuple[str, str, int, dict, str]) -> dict:
-    """Stage 1: train (or reuse) the model of one run's configuration."""
-    task, method, seed, sets, root = args
-    from linn_bench import config, training
-    from linn_bench.methods import get_method
-
-    try:
-        cfg = config.resolve(task, method, sets)
-        spec = get_method(method)
-        t0 = time.perf_counter()
-        folder = job_folder(Path(root), "_train", sets)
-        _, train_json = training.train_and_save(task, spec.model_method, seed, cfg, folder, progress=False)
-        return {"ok": True, "train_json": train_json, "wall_s": time.perf_counter() - t0}
-    except Exception as err:  # a failed training is a recorded result
-        return {"ok": False, "error": f"{type(err).__name__}: {err}", "trace": traceback.format_exc(limit=3)}
-
-
-def _run_job(args: tuple) -> dict | None:
-    """Stage 2/3: one tracking run; returns its result (or the error that stopped it).
-
-    A run whose run directory already holds a ``result.json`` (same configuration, same seed: an
-    earlier, interrupted reproduction) is read back instead of run again.
-    """
-    job, root = args[:2]
-    reuse_only = len(args) > 2 and args[2]
-    from linn_bench import config, experiment, paths, warmstart
-
-    folder = job_folder(Path(root), job.variant, job.sets)
-    try:
-        cfg = config.resolve(job.task, job.method, {**job.sets, "episode.duration": job.duration})
-        warmstart.resolve_init(cfg)
-        done = paths.run_dir(folder, job.task, job.method, job.seed, cfg) / "result.json"
-        if not done.is_file() and reuse_only:
-            # one configuration per (variant, task, method) in a job folder: an earlier code version's hash
-            found = sorted((folder / "runs" / job.task / job.method).glob(f"*/seed{job.seed}/result.json"))
-            done = found[0] if len(found) == 1 else done
-        if done.is_file():
-            try:
-                result = json.loads(done.read_text())
-                result["_reused"] = True
-            except (OSError, ValueError):
-                result = None
-        else:
-            result = None
-        if result is None and reuse_only:
-            return None
-        if result is None:
-            result = experiment.run(job.task, job.method, job.seed, job.sets, job.duration, folder, progress=False)
-        result["_run_dir"] = str(folder / result["run_dir"])
-        result["_folder"] = str(folder)
-        return result
-    except Exception as err:
-        return {"status": "error", "error": f"{type(err).__name__}: {err}", "trace": traceback.format_exc(limit=4)}
-
-
-def _tier(plan: Plan, job: Job) -> int:
-    """Run order: 0 the paper's runs at their default period (then the refit and warm starts),
-    1 the LNN / DeLaN costs, 2 the other period and the beyond-the-paper presets, 3 the V sweep
-    (nine more Adam-trained models), 4 the gain study."""
-    if job.variant.startswith("gain-"):
-        return 4
-    if job.variant.startswith("V"):
-        return 3
-    if job.variant == "cost":
-        return 1
-    if job.variant.startswith("paper-"):
-        period = dict(job.overrides).get("control.period")
-        return 0 if period == default_period_of(job.task, job.method, plan.periods) else 2
-    return 2
-
-
-def _longest_first(jobs: list[Job]) -> list[Job]:
-    return sorted(jobs, key=lambda j: (dict(j.overrides).get("control.period", 0.01), j.task != "three_joint"))
-
-
-def _run_into(res: "Results", pool, jobs: list[Job], root: Path, label: str, deadline: float | None,
-              reuse_only: bool = False, keep_order: bool = False) -> None:
-    ordered = list(jobs) if keep_order else _longest_first(jobs)
-    items = [(j, str(root), reuse_only) for j in ordered]
-    for job, result in zip(ordered, _map(pool, _run_job, items, label, deadline)):
-        if result is not None:
-            res.add(job, result)
-    res.planned += len(jobs)
-
-
-def _pool(workers: int):
-    if workers <= 1:
-        return None
-    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                                  initializer=_worker_init)
-
-
-def _map(pool, fn, items: list, label: str, deadline: float | None = None) -> list:
-    """``fn`` over ``items`` (in the pool when there is one), in order, with a progress line.
-
-    Past ``deadline`` (a ``time.monotonic()`` value) no new item is started; the items that did not
-    run are None.
-    """
-    out: list = [None] * len(items)
-    t0 = time.perf_counter()
-
-    def show(done: int) -> None:
-        print(f"\r{label}: {done}/{len(items)} ({time.perf_counter() - t0:.0f} s)", end="", file=sys.stderr)
-
-    if pool is None:
-        for i, item in enumerate(items):
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            out[i] = fn(item)
-            show(i + 1)
-    else:
-        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
-        pending, done = set(futures), 0
-        while pending:
-            timeout = None if deadline is None else max(0.0, deadline - time.monotonic())
-            finished, pending = concurrent.futures.wait(pending, timeout=timeout,
-                                                        return_when=concurrent.futures.FIRST_COMPLETED)
-            for fut in finished:
-                if not fut.cancelled():
-                    out[futures[fut]] = fut.result()
-                    done += 1
-            show(done)
-            if deadline is not None and time.monotonic() > deadline and pending:
-                for fut in pending:
-                    fut.cancel()
-                deadline = None  # wait for the ones already running
-                pending = {f for f in pending if not f.cancelled()}
-    print(file=sys.stderr)
-    return out
-
-
-def _train_keys(jobs: list[Job], root: Path) -> list[tuple[str, str, int, dict, str]]:
-    """One training job per distinct model (task, model method, seed, data/model/train sections)."""
-    from linn_bench import config
-    from linn_bench.methods import get_method
-
-    seen, out = set(), []
-    for job in jobs:
-        spec = get_method(job.method)
-        if not spec.learned:
-            continue
-        cfg = config.resolve(job.task, job.method, job.sets)
-        key = json.dumps([job.task, spec.model_method, job.seed, cfg["data"], cfg["model"], cfg["train"]], sort_keys=True)
-        if key in seen:
-            continue
-        seen.add(key)
-        sets = {k: v for k, v in job.sets.items() if k.split(".")[0] in ("data", "model", "train")}
-        out.append((job.task, job.method, job.seed, sets, str(root)))
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -416,9 +431,11 @@ class Results:
         if job is None:
             return "—"
         seeds = sorted(self.get(variant, task, method))
-        cmd = job.command().replace(f"--seed {job.seed}", f"--seed {{{','.join(map(str, seeds))}}}" if len(seeds) > 1
-                                    else f"--seed {job.seed}")
-        return cmd
+        return job.command().replace(f"--seed {job.seed}", f"--seed {{{','.join(map(str, seeds))}}}" if len(seeds) > 1
+                                     else f"--seed {job.seed}")
+
+    def n_runs(self) -> int:
+        return len({r.get("_run_dir") for d in self.by.values() for r in d.values()})
 
 
 def metric(results: dict[int, dict], key: str, section: str = "metrics", ok_only: bool = True) -> np.ndarray:
@@ -472,17 +489,19 @@ def diverged_text(results: dict[int, dict]) -> str:
 
 
 def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers: int = 2,
-              out_dir: Path | None = None, budget_min: float | None = None, report_only: bool = False) -> Path:
+              out_dir: Path | None = None, budget_min: float | None = None, report_only: bool = False,
+              progress: bool = True) -> Path:
     """Run every experiment and write ``REPRODUCTION.md`` and ``reproduction/``.
 
     Args:
-        results_dir: root of the results tree; runs go to ``<results_dir>/reproduction-work/``.
-        quick: 1 seed, 3 s episodes, 3-epoch training of the Adam-trained models (tests).
-        workers: process pool size.
+        results_dir: root of the results tree (the benchmark's: its runs and models are reused).
+        quick: 1 seed, 3 s episodes, 3-epoch training of the Adam-trained E2/E4/LNN/DeLaN models (tests).
+        workers: sweep executor pool size.
         out_dir: where the report and figures go (default ``results_dir``).
-        budget_min: after this many minutes no new run is started; the report is written from the
-            runs that finished (it says how many), and a rerun picks up the rest from their run dirs.
-        report_only: run nothing; write the report from the runs an earlier reproduction finished.
+        budget_min: after this many minutes no new group starts; the report is written from the runs
+            that finished (it says how many), and a rerun picks up the rest from their run dirs.
+        report_only: run nothing; write the report from the runs that are complete.
+        progress: progress on stderr.
 
     Returns:
         The report's path.
@@ -491,44 +510,32 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
     deadline = None if budget_min is None else time.monotonic() + 60.0 * budget_min
     results_dir = Path(results_dir)
     out_dir = Path(out_dir) if out_dir is not None else results_dir
-    root = results_dir / WORK_DIR
-    root.mkdir(parents=True, exist_ok=True)
     plan = make_plan(quick)
-    pool = None if report_only else _pool(workers)
+    runner = Runner(results_dir, workers, deadline, report_only, progress)
+    refits: list[dict] = []
     try:
-        if report_only:
-            collected = []
-        else:
-            collected = _map(pool, _collect_job, _dataset_keys(plan.jobs, root), "datasets", deadline)
-        for t in collected:
-            if t is not None and not t["ok"]:
-                print(f"data collection failed: {t['error']}", file=sys.stderr)
-        # Models are trained by the first run that needs them (under the cache's lock), so that the
-        # runs of the claims, which come first, do not wait for the models of the later studies.
-        trained: list[dict] = []
-        early = [j for j in plan.jobs if _tier(plan, j) == 0]
-        late = sorted((j for j in plan.jobs if _tier(plan, j) > 0), key=lambda j: _tier(plan, j))
-        res = Results()
-        _run_into(res, pool, early, root, "runs (paper settings)", deadline, report_only)
-        stage3 = _closed_loop_jobs(plan, res, root)
-        refits = []
-        if stage3:
-            specs = [{**spec, "reuse_only": report_only} for spec, _ in stage3]
-            refits = [r for r in _map(pool, _refit_job, specs, "refit", deadline) if r is not None]
-            _run_into(res, pool, _warm_jobs(plan, res, stage3, refits), root, "warm-start runs", deadline, report_only)
-        _run_into(res, pool, late, root, "runs (costs, other period, presets, V sweep, gain study)", deadline,
-                  report_only, keep_order=True)
+        runner.run_group("paper", plan.group("paper"), needs_episode=episode_jobs(plan))
+        for name in ("period", "presets", "vsweep", "gains"):
+            runner.run_group(name, plan.group(name))
+        refits, _ = _refit_stage(plan, runner)
+        entry = runner.start_group("scores")
+        entry["models_trained"] = runner.ensure_models([j for j in plan.jobs if j.group in ("paper", "period", "presets")])
     finally:
-        if pool is not None:
-            pool.shutdown()
+        runner.close()
+    heldout = _heldout_scores(runner.res, runner.results_dir)
+    runner.end_group(entry)
+    from linn_bench.reproduce_report import make_figures, render_report
+
     fig_dir = out_dir / FIG_DIR
     fig_dir.mkdir(parents=True, exist_ok=True)
-    heldout = _heldout_scores(plan, res, root)
+    entry = runner.start_group("report")
+    figs = make_figures(plan, runner.res, refits, heldout, fig_dir)
+    runner.end_group(entry)
     elapsed = time.perf_counter() - t_start
-    report = render_report(plan, res, refits, heldout, trained, elapsed, fig_dir, out_dir)
+    report = render_report(plan, runner.res, refits, heldout, runner.groups, elapsed, figs)
     summary = {"elapsed_s": elapsed, "quick": quick, "workers": workers, "periods": plan.periods,
-               "seeds": plan.seeds, "duration": plan.duration,
-               "runs": {f"{v}|{t}|{m}": {str(s): _slim(r) for s, r in d.items()} for (v, t, m), d in res.by.items()},
+               "seeds": plan.seeds, "duration": plan.duration, "groups": runner.groups,
+               "runs": {f"{v}|{t}|{m}": {str(s): _slim(r) for s, r in d.items()} for (v, t, m), d in runner.res.by.items()},
                "heldout": heldout, "refits": refits}
     write_bytes_atomically(fig_dir / "summary.json", json.dumps(jsonable(summary), indent=1).encode())
     path = out_dir / REPORT
@@ -541,103 +548,127 @@ def _slim(result: dict) -> dict:
     return {k: v for k, v in result.items() if k not in ("config", "trace")}
 
 
-# --- stage 3: refit on closed-loop data and warm starts ----------------------------------------
+# --- the refit group: refit on closed-loop data and warm starts ---------------------------------
 
 
-def _main_period(plan: Plan, task: str, method: str) -> float | None:
-    return default_period_of(task, method, plan.periods)
+def _refit_specs(plan: Plan, res: Results, results_dir: Path) -> list[dict]:
+    """One refit per seed: three_joint linn on the preset data plus its adaptive run's episode."""
+    from linn_bench import refit
+    from linn_bench.experiment import EPISODE_FILE
 
-
-def _closed_loop_jobs(plan: Plan, res: Results, root: Path) -> list[tuple[dict | None, Job]]:
-    """For each seed: a refit of three_joint linn on its adaptive run's episode (preset data + episode)."""
-    period = _main_period(plan, "three_joint", "linn")
-    variant = f"paper-{_pname(period)}"
+    period = default_period_of("three_joint", "linn", plan.periods)
     out = []
-    for seed, result in sorted(res.get(variant, "three_joint", "linn").items()):
-        run_dir = result.get("_run_dir")
-        if not run_dir or not (Path(run_dir) / "episode.mcap").is_file():
+    for seed, result in sorted(res.get(f"paper-{_pname(period)}", "three_joint", "linn").items()):
+        run_dir = Path(result.get("_run_dir", ""))
+        if not (run_dir / EPISODE_FILE).is_file() or not isinstance(result.get("config"), dict):
             continue
-        sets = dict(_period_sets(period))
-        spec = {"task": "three_joint", "method": "linn", "seed": seed, "sets": {}, "episodes": [run_dir],
-                "root": str(job_folder(root, "_train", {})), "out": str(root / "refit" / f"seed{seed}")}
-        out.append((spec, Job(variant, "three_joint", "linn", seed, tuple(sets.items()), plan.duration)))
+        cfg = result["config"]
+        key = refit.refit_key("three_joint", "linn", seed, cfg, [run_dir])
+        folder = refit.refit_dir(results_dir, "three_joint", "linn", seed, key)
+        out.append({"task": "three_joint", "method": "linn", "seed": seed, "sets": {}, "episodes": [str(run_dir)],
+                    "results_dir": str(results_dir), "folder": str(folder), "run_dir": str(run_dir)})
     return out
 
 
-def _refit_job(spec: dict) -> dict | None:
+def _refit_job(spec: dict) -> dict:
+    """Refit (or read back) one model; a failed fit is a recorded result."""
     from linn_bench import config, refit
 
-    done = Path(spec["out"]) / "train.json"
-    if done.is_file():  # an earlier reproduction's refit
+    done = Path(spec["folder"]) / "train.json"
+    if done.is_file():
         try:
-            return {"ok": True, "seed": spec["seed"], "folder": spec["out"], "train_json": json.loads(done.read_text())}
+            return {"ok": True, "seed": spec["seed"], "folder": spec["folder"], "reused": True,
+                    "train_json": json.loads(done.read_text())}
         except (OSError, ValueError):
             pass
     if spec.get("reuse_only"):
-        return None
+        return {"ok": False, "seed": spec["seed"], "error": "not refitted (report only or past the budget)"}
     try:
         cfg = config.resolve(spec["task"], spec["method"], spec["sets"])
         _, train_json, folder = refit.refit(spec["task"], spec["method"], spec["seed"], cfg,
-                                            [Path(p) for p in spec["episodes"]], Path(spec["root"]),
-                                            out_dir=Path(spec["out"]), progress=False)
-        return {"ok": True, "seed": spec["seed"], "folder": str(folder), "train_json": train_json}
-    except Exception as err:
-        return {"ok": False, "seed": spec["seed"], "error": f"{type(err).__name__}: {err}"}
+                                            [Path(p) for p in spec["episodes"]], Path(spec["results_dir"]),
+                                            progress=False)
+        return {"ok": True, "seed": spec["seed"], "folder": str(folder), "reused": False, "train_json": train_json}
+    except Exception as err:  # noqa: BLE001 - recorded, not raised
+        return {"ok": False, "seed": spec["seed"], "error": f"{type(err).__name__}: {err}",
+                "trace": traceback.format_exc(limit=3)}
 
 
-def _warm_jobs(plan: Plan, res: Results, stage3: list, refits: list[dict]) -> list[Job]:
+def _refit_stage(plan: Plan, runner: Runner) -> tuple[list[dict], list[Job]]:
+    """The ``refit`` group: the refits (in a pool of their own), then the runs that start from them."""
+    entry = runner.start_group("refit")
+    specs = _refit_specs(plan, runner.res, runner.results_dir)
+    reuse_only = entry["skipped_budget"]
+    specs = [{**s, "reuse_only": reuse_only} for s in specs]
+    todo = [s for s in specs if not (Path(s["folder"]) / "train.json").is_file() and not reuse_only]
+    if len(todo) > 1 and runner.workers > 1:
+        with concurrent.futures.ProcessPoolExecutor(min(runner.workers, len(todo)), initializer=_worker_init,
+                                                    mp_context=multiprocessing.get_context("spawn")) as pool:
+            fitted = {s["seed"]: r for s, r in zip(todo, pool.map(_refit_job, todo))}
+    else:
+        fitted = {s["seed"]: _refit_job(s) for s in todo}
+    refits = [fitted.get(s["seed"]) or _refit_job(s) for s in specs]
+    for r in refits:
+        if not r.get("ok"):
+            print(f"reproduce: refit seed {r['seed']}: {r.get('error')}", file=sys.stderr)
+    entry["refits_fitted_now"] = sum(1 for r in refits if r.get("ok") and not r.get("reused"))
+    entry["refits"] = len(refits)
+    jobs = _warm_jobs(plan, specs, refits)
+    runner.run_group("refit", jobs, entry=entry)
+    return refits, jobs
+
+
+def _warm_jobs(plan: Plan, specs: list[dict], refits: list[dict]) -> list[Job]:
     """Runs from the refit model (offline and adaptive) and from the adaptive run's final weights."""
-    jobs = []
+    from linn_bench import warmstart
+
+    period = default_period_of("three_joint", "linn", plan.periods)
+    ps = _period_sets(period)
+    extra = tuple(plan.train_overrides.get("linn", {}).items())
     by_seed = {r["seed"]: r for r in refits}
-    for spec, base in stage3:
-        ps = tuple(base.overrides)
-        seed = base.seed
-        refit_out = by_seed.get(seed, {})
-        if refit_out.get("ok"):
+    jobs = []
+    for spec in specs:
+        seed = spec["seed"]
+        if by_seed.get(seed, {}).get("ok"):
             for method in ("linn-offline", "linn"):
-                jobs.append(Job(f"refit-{_pname(_main_period(plan, 'three_joint', 'linn'))}", "three_joint", method,
-                                seed, tuple(sorted(ps + (("control.init_from", refit_out["folder"]),))),
+                jobs.append(Job("refit", f"refit-{_pname(period)}", "three_joint", method, seed,
+                                tuple(sorted(ps + extra + (("control.init_from", by_seed[seed]["folder"]),))),
                                 plan.duration))
-        final = Path(spec["episodes"][0]) / "final_model"
-        if final.is_dir():
-            jobs.append(Job(f"warm-{_pname(_main_period(plan, 'three_joint', 'linn'))}", "three_joint", "linn-offline",
-                            seed, tuple(sorted(ps + (("control.init_from", str(final.parent)),))), plan.duration))
+        if (Path(spec["run_dir"]) / warmstart.FINAL_MODEL_DIR).is_dir():
+            jobs.append(Job("refit", f"warm-{_pname(period)}", "three_joint", "linn-offline", seed,
+                            tuple(sorted(ps + extra + (("control.init_from", spec["run_dir"]),))), plan.duration))
     return jobs
 
 
 # --- held-out closed-loop trajectory ----------------------------------------------------------
 
 
-def _heldout_scores(plan: Plan, res: Results, root: Path) -> dict:
+def _heldout_scores(res: Results, results_dir: Path) -> dict:
     """Headline BFRs on the dataset's held-out closed-loop trajectory (three_joint: T = 12 s)."""
-    from linn_bench import checkpoint, config, metrics, training
+    from linn_bench import checkpoint, metrics, training, warmstart
     from linn_bench.data import get_dataset
 
     out: dict[str, dict[str, Any]] = {}
-    for variant_prefix in ("paper", "refit", "warm"):
-        for (variant, task, method), by_seed in res.by.items():
-            if not variant.startswith(variant_prefix) or task != "three_joint" or method not in ("linn", "linn-offline"):
+    for (variant, task, method), by_seed in res.by.items():
+        if not variant.startswith(("paper", "refit", "warm")) or task != "three_joint" or method not in ("linn", "linn-offline"):
+            continue
+        for seed, result in by_seed.items():
+            cfg = result.get("config")
+            if cfg is None:
                 continue
-            for seed, result in by_seed.items():
-                cfg = result.get("config")
-                if cfg is None:
-                    continue
-                shared = Path(result.get("_folder", root))
-                try:
-                    data = get_dataset(task, cfg["data"], seed, shared, progress=False).part("test")
-                    final = Path(result.get("_run_dir", "")) / "final_model"
-                    if method == "linn" and final.is_dir():
-                        model = checkpoint.load(final)
-                    elif cfg["control"].get("init_from"):
-                        from linn_bench import warmstart
-
-                        model = warmstart.load_initial(cfg, task, "linn")
-                    else:
-                        model, _ = training.load_trained(task, "linn", seed, cfg, shared)
-                    scores = metrics.dataset_headline_bfr(model.control_model(), data, cfg["episode"]["sim_window_s"])
-                except Exception as err:
-                    scores = {"error": f"{type(err).__name__}: {err}"}
-                out.setdefault(f"{variant}|{task}|{method}", {})[str(seed)] = scores
+            try:
+                data = get_dataset(task, cfg["data"], seed, results_dir, progress=False).part("test")
+                final = Path(result.get("_run_dir", "")) / warmstart.FINAL_MODEL_DIR
+                if method == "linn" and final.is_dir():
+                    model = checkpoint.load(final)
+                elif cfg["control"].get("init_from"):
+                    model = warmstart.load_initial(cfg, task, "linn")
+                else:
+                    model, _ = training.load_trained(task, "linn", seed, cfg, results_dir)
+                scores = metrics.dataset_headline_bfr(model.control_model(), data, cfg["episode"]["sim_window_s"])
+            except Exception as err:  # noqa: BLE001 - a model that cannot be scored is a recorded result
+                scores = {"error": f"{type(err).__name__}: {err}"}
+            out.setdefault(f"{variant}|{task}|{method}", {})[str(seed)] = scores
     return out
 
 
@@ -648,6 +679,3 @@ def heldout(heldout_scores: dict, variant: str, method: str, key: str) -> np.nda
         rows.append(np.asarray(value, dtype=float) if value is not None else None)
     width = max((len(r) for r in rows if r is not None), default=1)
     return np.array([r if r is not None else np.full(width, np.nan) for r in rows]) if rows else np.full((0, 1), np.nan)
-
-
-from linn_bench.reproduce_report import render_report  # noqa: E402  (the report lives in its own module)

@@ -17,6 +17,7 @@ import numpy as np
 from linn_bench.fileio import write_bytes_atomically
 
 R, P, N, T = "reproduced", "partly", "not reproduced", "not testable"
+FIG = "reproduction"  # the figures' folder beside the report (reproduce.FIG_DIR)
 
 
 def _rp():
@@ -26,19 +27,17 @@ def _rp():
 
 
 def _train_json(result: dict, task: str, model_method: str) -> dict | None:
-    """The train.json of the model a run used (its ``model_cache`` folder, else a search of its folder's cache)."""
-    folder = result.get("_folder")
-    if not folder:
+    """The train.json of the model a run used (the model cache entry of its configuration)."""
+    from linn_bench import paths
+
+    folder, cfg = result.get("_folder"), result.get("config")
+    if not folder or not isinstance(cfg, dict):
         return None
-    cache = (result.get("model_cache") or {}).get("dir")
-    candidates = [Path(folder) / cache / "train.json"] if cache else []
-    candidates += sorted((Path(folder) / "models" / task / model_method).glob(f"**/seed{result.get('seed', 0)}/train.json"))
-    for path in candidates:
-        try:
-            return json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
-    return None
+    path = paths.model_dir(Path(folder), task, model_method, int(result.get("seed", 0)), cfg) / "train.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def _tj_metric(by_seed: dict[int, dict], task: str, model_method: str, *keys: str) -> np.ndarray:
@@ -125,11 +124,15 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     rmse = c.m("paper", tj, "linn", "tracking_rmse_final")
     worst = np.nanmax(_per_joint_mean(rmse)) if rmse.size else np.nan
     v = R if worst < 1e-3 else P if worst < 1e-2 else N
+    best = gain_best(gain_rows(c))
+    residual = (f"; the gain study tracks to {ms(best['rmse'])} rad with f = {best['f']:g}, κ = {best['kappa']:g} at "
+                f"{c.pn(best['period'])}, so the residual error is the paper's slow adaptation gain, not the model class"
+                if best is not None and best["rmse_mean"] < _mean(rmse) / 3 else "")
     row("E1 (two_joint, linear eq. (21) LINN): tracking error converges to 0 after a few steps", "Fig. 3: → 0",
         f"final-half RMSE {ms(rmse)} rad at {c.pn(p)} ({c.div('paper', tj, 'linn')}); initial error 0.09 rad",
-        v, "threshold: < 1e-3 rad (1 % of the 0.1 rad reference) reproduced, < 1e-2 partly; the error shrinks "
-        "but settles at a bias the 12 adapted E1 features cannot remove" if v != R else "below 1 % of the reference",
-        c.cmd("paper", tj, "linn"), need=[("paper", tj, "linn")])
+        v, "threshold: worst joint < 1e-3 rad (1 % of the 0.1 rad reference) reproduced, < 1e-2 partly; "
+        + ("the error shrinks but does not reach 1 % of the reference in 20 s" if v != R else "below 1 % of the reference")
+        + residual, c.cmd("paper", tj, "linn"), need=[("paper", tj, "linn")])
     # C2: E1 one-step prediction error -> 0
     b1 = c.m("paper", tj, "linn", "bfr_qd_onestep_final")
     bo = c.m("paper", tj, "linn", "bfr_qd_onestep")
@@ -155,19 +158,27 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     for task in (tj, th):
         a = c.m("paper", task, "linn", "tracking_rmse_final")
         o = c.m("paper", task, "linn-offline", "tracking_rmse_final")
-        ba = c.m("paper", task, "linn", "bfr_qd_window", ok_only=False)
-        bo_ = c.m("paper", task, "linn-offline", "bfr_qd_window", ok_only=False)
         ok_a, ok_o = c.all_ok("paper", task, "linn"), c.all_ok("paper", task, "linn-offline")
         track_better = (ok_a and not ok_o) or (ok_a and ok_o and _mean(a) < _mean(o))
-        bfr_better = _mean(ba) >= _mean(bo_)
+        if task == tj:  # both track: their own episodes
+            ba = c.m("paper", task, "linn", "bfr_qd_window", ok_only=False)
+            bo_ = c.m("paper", task, "linn-offline", "bfr_qd_window", ok_only=False)
+            where = "BFR q̇ 0.25 s windows along each run's episode"
+        else:  # the offline runs diverge within a second: score both models on the held-out trajectory
+            vname = c.v("paper", th, "linn")
+            ba = c.ho(vname, "linn", "bfr_qd_window_heldout")
+            bo_ = c.ho(vname, "linn-offline", "bfr_qd_window_heldout")
+            where = "held-out BFR q̇ 0.25 s windows"
+        bfr_better = _mean(ba) > _mean(bo_) + 1
         better.append((track_better, bfr_better))
         parts.append(f"{task} at {c.pn(c.period(task, 'linn'))}: RMSE {ms(a)} vs {ms(o)} rad "
                      f"({c.div('paper', task, 'linn')} vs {c.div('paper', task, 'linn-offline')}); "
-                     f"BFR q̇ windows {ms(ba, '.3g')} vs {ms(bo_, '.3g')} %")
+                     f"{where} {ms(ba, '.3g')} vs {ms(bo_, '.3g')} %")
     n_t, n_b = sum(t for t, _ in better), sum(b for _, b in better)
     v = R if n_t == 2 and n_b == 2 else P if n_t + n_b >= 2 else N
     row("Online fine-tuning (linn) beats the same offline model in the same SMC (linn-offline)", "Sec. 4 (qualitative)",
-        "; ".join(parts), v, f"fine-tuned better on tracking on {n_t}/2 arms and on identification on {n_b}/2 arms",
+        "; ".join(parts), v, f"fine-tuned better on tracking (lower final RMSE, or tracks where the offline model "
+        f"diverges) on {n_t}/2 arms and on identification (mean BFR more than 1 point higher) on {n_b}/2 arms",
         c.cmd("paper", tj, "linn") + " ; … --method linn-offline",
         need=[("paper", t, m) for t in (tj, th) for m in ("linn", "linn-offline")])
     # C5: the learned ODE of E1 cannot be solved at some states
@@ -184,23 +195,27 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         detail or "—", v, f"the offline E1 model's forward simulation fails (singular Ĥ or blow-up) for {n_fail}/{len(fails)} "
         "seeds, where the true model's does not", "linn-bench train two_joint --method linn --seed 0",
         need=[("paper", tj, "linn-offline")])
-    # C6: E2 similar to E3
+    # C6: E2 similar to E3 (Fig. 4(b), 4(c): the fine-tuned models' predictions)
     parts, verdicts = [], []
     for period in c.plan.periods:
         e2 = c.m("paper", tj, "linn-mlp", "tracking_rmse_final", period)
         e3 = c.m("paper", tj, "linn-aug", "tracking_rmse_final", period)
         b2 = c.m("paper", tj, "linn-mlp", "bfr_qd_window", period, ok_only=False)
         b3 = c.m("paper", tj, "linn-aug", "bfr_qd_window", period, ok_only=False)
+        o2 = c.m("paper", tj, "linn-mlp", "bfr_qd_onestep_final", period, ok_only=False)
+        o3 = c.m("paper", tj, "linn-aug", "bfr_qd_onestep_final", period, ok_only=False)
         ok2 = c.all_ok("paper", tj, "linn-mlp", period)
-        close = ok2 and _mean(e2) < 3 * _mean(e3) + 1e-4 and _mean(b2) > _mean(b3) - 5
+        close = ok2 and _mean(b2) > _mean(b3) - 5 and _mean(o2) > _mean(o3) - 5
         verdicts.append(R if close else P if ok2 else N)
-        parts.append(f"{c.pn(period)}: E2 RMSE {ms(e2)} ({c.div('paper', tj, 'linn-mlp', period)}), BFR {ms(b2)} %; "
-                     f"E3 RMSE {ms(e3)}, BFR {ms(b3)} %")
+        parts.append(f"{c.pn(period)}: E2 BFR q̇ windows {ms(b2)} %, one step {ms(o2)} %, RMSE {ms(e2)} rad "
+                     f"({c.div('paper', tj, 'linn-mlp', period)}); E3 BFR windows {ms(b3)} %, one step {ms(o3)} %, "
+                     f"RMSE {ms(e3)} rad")
     dp = c.period(tj, "linn-mlp")
     v = verdicts[list(c.plan.periods).index(dp)] if dp in c.plan.periods else verdicts[0]
     row("E2 (4×64 tanh LINN) reaches an accuracy similar to E3 (augmented features)", "Fig. 4(b) ≈ 4(c)",
-        "; ".join(parts), v, "similar: E2 does not diverge, RMSE within 3× of E3's and windowed BFR within 5 points; "
-        f"verdict at E2's default period ({c.pn(dp)})", c.cmd("paper", tj, "linn-mlp", dp),
+        "; ".join(parts), v, "similar: E2 tracks on every seed and its mean windowed and one-step BFR q̇ (final model) are "
+        "within 5 points of E3's (partly: E2 tracks but is further); verdict at E2's default period "
+        f"({c.pn(dp)}); at 10 ms E2 diverges", c.cmd("paper", tj, "linn-mlp", dp),
         need=[("paper", tj, "linn-mlp"), ("paper", tj, "linn-aug")])
     # C7: E3 BFR below 100 %
     b3 = c.m("paper", tj, "linn-aug", "bfr_qd_window")
@@ -210,8 +225,11 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     v = R if gap > 1 else N
     row("E3: BFR below 100 % although the augmented features span eq. (20) (effect of data and optimisation)",
         "Fig. 4(c) < 100 %", f"E3 BFR q̇ windows {ms(b3)} %, oracle {ms(bor)} %; offline H relative error {ms(h_err)}",
-        v, "reproduced only if E3 is more than 1 point below the true model: exact least squares on our data "
-        "recovers eq. (20) almost exactly, so the gap is " + (f"{gap:.2g} points" if np.isfinite(gap) else "unknown"),
+        v, "reproduced if the fine-tuned E3 is more than 1 point below the true model on some joint; the gap is "
+        + (f"{gap:.2g} points" if np.isfinite(gap) else "unknown")
+        + ("; the offline least-squares fit is nearly exact (Ĥ error < 1 %), so here the gap comes from the online "
+           "adaptation moving the weights, not from the data or the optimisation the paper names"
+           if np.isfinite(_mean(h_err)) and _mean(h_err) < 0.01 else ""),
         c.cmd("paper", tj, "linn-aug"), need=[("paper", tj, "linn-aug"), ("paper", tj, "oracle")])
     # C8: E4 comparable to E2 while adapting fewer weights
     n_e2, n_e4 = _adapted_weights(tj, "linn-mlp"), _adapted_weights(tj, "linn-convex")
@@ -228,26 +246,22 @@ def claims(c: Ctx) -> list[dict[str, str]]:
         v, "comparable: both track and E4's windowed BFR is within 10 points of E2's", c.cmd("paper", tj, "linn-convex"),
         need=[("paper", tj, "linn-convex"), ("paper", tj, "linn-mlp")])
     # C9: larger V improves E4
-    pV = c.period(tj, "linn-convex")
-    byV = {}
-    for V in c.rp.V_VALUES:
-        if V == 4:
-            byV[V] = (c.m("paper", tj, "linn-convex", "bfr_qd_window", pV), c.m("paper", tj, "linn-convex", "tracking_rmse_final", pV))
-        else:
-            d = c.res.get(f"V{V}-{c.rp._pname(pV)}", tj, "linn-convex")
-            byV[V] = (c.rp.metric(d, "bfr_qd_window"), c.rp.metric(d, "tracking_rmse_final"))
-    means = [(V, _mean(b), _mean(r)) for V, (b, r) in byV.items()]
-    finite = [m for m in means if np.isfinite(m[1])]
-    if len(finite) >= 3:
-        bfrs = [m[1] for m in finite]
+    vs = v_rows(c)
+    finite = [r for r in vs if np.isfinite(r["bfr_mean"])]
+    if len(finite) == len(vs):
+        bfrs = [r["bfr_mean"] for r in vs]
         mono = all(b2_ >= b1_ - 1 for b1_, b2_ in zip(bfrs, bfrs[1:]))
-        v = R if mono and bfrs[-1] > bfrs[0] + 1 else P if bfrs[-1] > bfrs[0] else N
+        v = R if mono and bfrs[-1] > bfrs[0] + 1 else P if bfrs[-1] > bfrs[0] + 1 else N
+        why = (f"mean windowed BFR q̇ {' → '.join(f'{b:.1f}' for b in bfrs)} % for V = "
+               f"{', '.join(str(r['V']) for r in vs)}; reproduced if it never drops by more than 1 point as V grows "
+               "and V = 8 beats V = 1 by more than 1 point, partly if only the latter")
     else:
-        v = T
+        v, why = T, f"runs missing for V = {', '.join(str(r['V']) for r in vs if not np.isfinite(r['bfr_mean']))}"
     row("A larger V improves the fine-tuned E4 model (V = 1, 2, 4, 8)", "Sec. 4.1 (qualitative)",
-        "; ".join(f"V={V}: BFR {ms(byV[V][0])} %, RMSE {ms(byV[V][1])} rad" for V in byV),
-        v, "reproduced: mean windowed BFR never drops by more than 1 point as V grows and V = 8 beats V = 1 by > 1 point",
-        "linn-bench run two_joint --method linn-convex --seed {0,1,2} --set model.V={1,2,4,8}")
+        "; ".join(f"V={r['V']}: BFR q̇ windows {ms(r['bfr'])} %, one step {ms(r['bfr1'])} %, RMSE {ms(r['rmse'])} rad "
+                  f"({r['div']})" for r in vs),
+        v, why, f"linn-bench run two_joint --method linn-convex --seed {{{','.join(map(str, c.plan.seeds))}}} "
+        "--set model.V={1,2,4,8}", need=[("paper", tj, "linn-convex")])
     # C10: three_joint acceptable control despite the poor model
     p3 = c.period(th, "linn")
     mse3 = _tj_metric(c.get("paper", th, "linn"), th, "linn", "metrics", "train_tau_mse")
@@ -325,19 +339,18 @@ def claims(c: Ctx) -> list[dict[str, str]]:
             "the time budget ran out)", "—")
     # C13: cost
     cost = _cost_rows(c)
-    lin_train = max(cost["linn"][th]["train_s"], cost["linn"][tj]["train_s"])
-    lin_step = max(cost["linn"][th]["step_us"], cost["linn"][tj]["step_us"])
-    others = [cost[m][t] for m in ("lnn", "delan") for t in (tj, th)]
-    cheaper = all(lin_train < o["train_s"] and lin_step < o["step_us"] for o in others)
-    v = R if cheaper else P if all(lin_step < o["step_us"] for o in others) else N
+    others = [(m, t) for m in ("lnn", "delan") for t in (tj, th)]
+    train_cheaper = all(cost["linn"][t]["train_s"] < cost[m][t]["train_s"] for m, t in others)
+    step_cheaper = all(cost["linn"][t]["step_us"] < cost[m][t]["step_us"] for m, t in others)
+    v = R if train_cheaper and step_cheaper else P if train_cheaper or step_cheaper else N
     text = "; ".join(f"{m} {t}: train {cost[m][t]['train_s']:.3g} s{cost[m][t]['note']}, control "
-                     f"{cost[m][t]['step_us']:.3g} µs/step" for m in ("linn", "lnn", "delan") for t in (tj, th))
+                     f"{cost[m][t]['step_us']:.3g} µs/step at {cost[m][t]['period']}" for m in ("linn", "lnn", "delan")
+                     for t in (tj, th))
     row("LINN is cheaper to train and to run than LNN (Cranmer) and DeLaN (Lutter)", "Sec. 3.1 (qualitative)", text,
-        v, "train time and median controller time per control step, the same machine and run; LNN/DeLaN training "
-        "time = measured s/epoch × their protocol's epochs", "linn-bench run two_joint --method lnn --set train.epochs=20",
-        need=[("paper", t, "linn") for t in (tj, th)])
-    if not all(c.res.get("cost", t, m) for t in (tj, th) for m in ("lnn", "delan")):
-        rows[-1]["verdict"], rows[-1]["why"] = T, "the LNN / DeLaN cost runs did not finish within the time budget"
+        v, "per arm, the same arm, period and machine: LINN's training time and median controller time per control "
+        f"step below both LNN's and DeLaN's (train: {'yes' if train_cheaper else 'no'}, run: "
+        f"{'yes' if step_cheaper else 'no'}); each model trained by its own protocol (the benchmark's runs)",
+        "linn-bench sweep benchmark", need=[("paper", t, m) for t in (tj, th) for m in ("linn", "lnn", "delan")])
     return rows
 
 
@@ -354,24 +367,20 @@ def _adapted_weights(task: str, method: str) -> int:
 
 
 def _cost_rows(c: Ctx) -> dict[str, dict[str, dict[str, Any]]]:
-    from linn_bench import config
-
+    """Training time and median controller time per control step of the paper runs (each method's
+    own training protocol; the benchmark sweep's runs)."""
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for method in ("linn", "lnn", "delan"):
         out[method] = {}
         for task in ("two_joint", "three_joint"):
-            if method == "linn":
-                d = c.get("paper", task, "linn")
-                train = _mean(c.rp.metric(d, "train_s", "timing", ok_only=False))
-                step = _mean(c.rp.metric(d, "control_step_us_median", "timing", ok_only=False))
-                out[method][task] = {"train_s": train, "step_us": step, "note": ""}
-                continue
-            d = c.res.get("cost", task, method)
-            spe = _mean(_tj_metric(d, task, method, "timing", "seconds_per_epoch"))
-            epochs = config.resolve(task, method)["train"]["epochs"]
+            d = c.get("paper", task, method)
+            train = _mean(c.rp.metric(d, "train_s", "timing", ok_only=False))
             step = _mean(c.rp.metric(d, "control_step_us_median", "timing", ok_only=False))
-            out[method][task] = {"train_s": spe * epochs, "step_us": step,
-                                 "note": f" ({spe:.3g} s/epoch × {epochs})"}
+            spe = _mean(_tj_metric(d, task, method, "timing", "seconds_per_epoch"))
+            epochs = _mean(_tj_metric(d, task, method, "training", "epochs"))
+            note = f" ({spe:.3g} s/epoch × {epochs:.0f})" if np.isfinite(spe) and np.isfinite(epochs) and method != "linn" else ""
+            out[method][task] = {"train_s": train, "step_us": step, "note": note,
+                                 "period": c.pn(c.period(task, method))}
     return out
 
 
@@ -414,27 +423,45 @@ def lstsq_table(c: Ctx) -> list[str]:
     return lines
 
 
+#: A gain point whose final RMSE exceeds this (rad) has lost the reference (0.1 rad amplitude): the
+#: update law's discrete loop is unstable there, whatever the runner's status says.
+LOST = 0.1
+
+
 def gain_rows(c: Ctx) -> list[dict[str, Any]]:
+    """One row per gain point and period: RMSE, chattering (per step and per second), BFR, divergence."""
     out = []
-    for period in c.plan.periods:
-        for f, kappa, leak in c.rp.GAIN_GRID:
-            d = c.res.get(f"gain-f{f:g}-k{kappa:g}-{leak}-{c.rp._pname(period)}", "two_joint", "linn")
+    for period, grid in c.plan.gain_grid.items():
+        for f, kappa, leak in grid:
+            d = c.res.get(c.rp.gain_variant(f, kappa, leak, period), "two_joint", "linn")
             if not d:
                 continue
             rm = c.rp.metric(d, "tracking_rmse_final")
             ch = c.rp.metric(d, "chattering")
             bw = c.rp.metric(d, "bfr_qd_window")
-            out.append({"period": period, "f": f, "kappa": kappa, "leak": leak, "rmse": rm, "chat": ch, "bfr": bw,
-                        "div": c.rp.diverged_text(d), "rmse_mean": _mean(rm), "chat_mean": _mean(ch)})
+            rmse_mean = _mean(rm)
+            out.append({"period": period, "f": f, "kappa": kappa, "leak": leak, "rmse": rm, "chat": ch,
+                        "chat_rate": ch / period, "bfr": bw, "div": c.rp.diverged_text(d), "rmse_mean": rmse_mean,
+                        "chat_mean": _mean(ch), "chat_rate_mean": _mean(ch) / period,
+                        "lost": bool(np.isfinite(rmse_mean) and rmse_mean > LOST),
+                        "paper": (f, kappa, leak, period) == (1.0, 0.1, "zero", c.period("two_joint", "linn"))})
     return out
 
 
+def gain_best(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The gain point with the lowest mean final RMSE among those that track on every seed."""
+    ok = [r for r in rows if r["div"].startswith("0/") and not r["lost"] and np.isfinite(r["rmse_mean"])]
+    return min(ok, key=lambda r: r["rmse_mean"]) if ok else None
+
+
 def gain_table(c: Ctx, rows: list[dict[str, Any]]) -> list[str]:
-    lines = ["| period | f | κ | leak | diverged | final RMSE (rad) | chattering (N m/step) | BFR q̇ windows (%) |",
-             "| --- | ---: | ---: | --- | --- | ---: | ---: | ---: |"]
+    lines = ["| period | f | κ | leak | diverged | final RMSE (rad) | chattering (N m/step) | chattering rate (N m/s) | BFR q̇ windows (%) |",
+             "| --- | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |"]
     for r in rows:
-        lines.append(f"| {c.pn(r['period'])} | {r['f']:g} | {r['kappa']:g} | {r['leak']} | {r['div']} | {ms(r['rmse'])} | "
-                     f"{ms(r['chat'])} | {ms(r['bfr'])} |")
+        mark = " (paper)" if r["paper"] else ""
+        div = r["div"] + ("; reference lost (RMSE > 0.1 rad): unstable discrete update loop" if r["lost"] else "")
+        lines.append(f"| {c.pn(r['period'])} | {r['f']:g}{mark} | {r['kappa']:g} | {r['leak']} | {div} | {ms(r['rmse'])} | "
+                     f"{ms(r['chat'])} | {ms(r['chat_rate'])} | {ms(r['bfr'])} |")
     return lines
 
 
@@ -547,31 +574,92 @@ def figures(c: Ctx, fig_dir: Path, gains: list[dict[str, Any]]) -> list[str]:
         written.append(_fig_save(fig, fig_dir / "fig6_three_joint_windows.png").name)
     # The E1 gain frontier: tracking against torque chattering
     if gains:
-        fig, ax = plt.subplots(figsize=(8, 6))
-        for period, marker in zip(c.plan.periods, ("o", "s", "^")):
-            pts = [g for g in gains if g["period"] == period and np.isfinite(g["rmse_mean"])]
-            if not pts:
-                continue
-            ax.scatter([g["chat_mean"] for g in pts], [g["rmse_mean"] for g in pts], marker=marker,
-                       label=f"control period {c.pn(period)}")
-            for g in pts:
-                ax.annotate(f"f={g['f']:g} κ={g['kappa']:g} {g['leak'][0]}", (g["chat_mean"], g["rmse_mean"]),
-                            fontsize=6, alpha=0.8)
-        front = _frontier([(g["chat_mean"], g["rmse_mean"]) for g in gains if np.isfinite(g["rmse_mean"])])
-        if front:
-            ax.plot(*zip(*front), "k-", linewidth=0.8, label="frontier (no point better in both)")
-        oracle = _mean(c.m("paper", "two_joint", "oracle", "tracking_rmse_final"))
-        if np.isfinite(oracle):
-            ax.axhline(oracle, color="grey", linestyle=":", label=f"oracle {oracle:.2g} rad")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("torque chattering, mean |Δτ| per control step (N m), joint mean")
-        ax.set_ylabel("final-half tracking RMSE (rad), joint mean")
-        ax.set_title("E1 gain study (two_joint linn; seeds averaged; leak z = zero, o = offline)")
-        ax.legend(fontsize="small")
-        fig.tight_layout()
-        written.append(_fig_save(fig, fig_dir / "fig_e1_gain_frontier.png").name)
+        written.append(_frontier_figure(c, gains, fig_dir))
+    # The V sweep of E4
+    vs = v_rows(c)
+    if any(np.isfinite(r["bfr_mean"]) for r in vs):
+        written.append(_v_figure(c, vs, fig_dir))
     return written
+
+
+def _frontier_figure(c: Ctx, gains: list[dict[str, Any]], fig_dir: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8.5, 6))
+    shown = [g for g in gains if np.isfinite(g["rmse_mean"]) and not g["lost"]]
+    for period, marker in zip(c.plan.gain_grid, ("o", "s", "^")):
+        pts = [g for g in shown if g["period"] == period]
+        if not pts:
+            continue
+        ax.scatter([g["chat_rate_mean"] for g in pts], [g["rmse_mean"] for g in pts], marker=marker,
+                   label=f"control period {c.pn(period)}")
+        for g in pts:
+            ax.annotate(f"f={g['f']:g} κ={g['kappa']:g}{' o' if g['leak'] == 'offline' else ''}"
+                        f"{' (paper)' if g['paper'] else ''}", (g["chat_rate_mean"], g["rmse_mean"]), fontsize=6, alpha=0.8)
+    front = _frontier([(g["chat_rate_mean"], g["rmse_mean"]) for g in shown])
+    if front:
+        ax.plot(*zip(*front), "k-", linewidth=0.8, label="frontier (no point better in both)")
+    for period, style in zip(c.plan.periods, (":", "-.")):
+        oracle = _mean(c.m("paper", "two_joint", "oracle", "tracking_rmse_final", period))
+        if np.isfinite(oracle):
+            ax.axhline(oracle, color="grey", linestyle=style, label=f"oracle at {c.pn(period)}: {oracle:.2g} rad")
+    lost = [g for g in gains if g["lost"]]
+    if lost:
+        ax.text(0.01, 0.01, "not shown (reference lost, RMSE > 0.1 rad): "
+                + ", ".join(f"f={g['f']:g} κ={g['kappa']:g} {c.pn(g['period'])}" for g in lost),
+                transform=ax.transAxes, fontsize=6, va="bottom")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("torque chattering rate: mean |Δτ| per control step / control period (N m/s), joint mean")
+    ax.set_ylabel("final-half tracking RMSE (rad), joint mean")
+    ax.set_title(f"E1 gain study (two_joint linn, seeds {', '.join(map(str, c.plan.seeds))} averaged; o = leak toward the offline weights)",
+                 fontsize="small")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return _fig_save(fig, fig_dir / "fig_e1_gain_frontier.png").name
+
+
+def v_rows(c: Ctx) -> list[dict[str, Any]]:
+    """E4 at V = 1, 2, 4, 8 (V = 4: the paper run), at E4's default period."""
+    pV = c.period("two_joint", "linn-convex")
+    out = []
+    for V in c.rp.V_VALUES:
+        d = (c.get("paper", "two_joint", "linn-convex", pV) if V == 4
+             else c.res.get(f"V{V}-{c.rp._pname(pV)}", "two_joint", "linn-convex"))
+        b, r = c.rp.metric(d, "bfr_qd_window"), c.rp.metric(d, "tracking_rmse_final")
+        b1 = c.rp.metric(d, "bfr_qd_onestep_final")
+        out.append({"V": V, "bfr": b, "rmse": r, "bfr1": b1, "bfr_mean": _mean(b), "rmse_mean": _mean(r),
+                    "bfr1_mean": _mean(b1), "div": c.rp.diverged_text(d) if d else "not run", "n": len(d)})
+    return out
+
+
+def _v_figure(c: Ctx, rows: list[dict[str, Any]], fig_dir: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    Vs = [r["V"] for r in rows]
+    for ax, key, label in zip(axes, ("bfr", "bfr1", "rmse"),
+                              ("BFR q̇, 0.25 s windows, final model (%)", "BFR q̇ one step, final model (%)",
+                               "final-half tracking RMSE (rad)")):
+        for j in range(2):
+            vals = [np.atleast_2d(r[key])[:, j] if np.atleast_2d(r[key]).shape[1] > j else np.array([np.nan]) for r in rows]
+            mean = [np.nanmean(v) if np.isfinite(v).any() else np.nan for v in vals]
+            std = [np.nanstd(v, ddof=1) if np.isfinite(v).sum() > 1 else 0.0 for v in vals]
+            ax.errorbar(Vs, mean, yerr=std, marker="o", capsize=3, label=f"joint {j + 1}")
+            for V, v in zip(Vs, vals):
+                ax.scatter([V] * len(v), v, s=8, alpha=0.4, color=f"C{j}")
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(Vs, [str(V) for V in Vs])
+        ax.set_xlabel("V (convex components of Ĥ)")
+        ax.set_title(label, fontsize="small")
+        if key == "rmse":
+            ax.set_yscale("log")
+        ax.legend(fontsize="x-small")
+    fig.suptitle(f"E4 (linn-convex, law (19)) against V, seeds {', '.join(map(str, c.plan.seeds))} "
+                 f"(dots: seeds; bars: ± one std), control period {c.pn(c.period('two_joint', 'linn-convex'))}",
+                 fontsize="small")
+    fig.tight_layout()
+    return _fig_save(fig, fig_dir / "fig_e4_v_sweep.png").name
 
 
 def _frontier(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -587,35 +675,65 @@ def _frontier(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
 # ---------------------------------------------------------------------------------------------
 
 
-def render_report(plan, res, refits, heldout, trained, elapsed, fig_dir: Path, out_dir: Path) -> str:
-    """The Markdown report (and, as a side effect, the figures in ``fig_dir``)."""
+def make_figures(plan, res, refits, heldout, fig_dir: Path) -> list[str]:
+    """Draw the figures into ``fig_dir``; their file names."""
+    c = Ctx(plan, res, refits, heldout)
+    return figures(c, fig_dir, gain_rows(c))
+
+
+def groups_table(groups: list[dict[str, Any]]) -> list[str]:
+    """How the report was made: per group, its runs (reused or run now), models trained, wall time, load."""
+    lines = ["| group | what | runs | reused from before this command | shared with an earlier group | run now | "
+             "failed | models trained | wall (min) | load average (1/5/15 min) before → after |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for g in groups:
+        extra = []
+        if g.get("rerecorded"):
+            extra.append(f"{g['rerecorded']} re-recorded (episode file missing)")
+        if g.get("refits") is not None:
+            extra.append(f"{g.get('refits_fitted_now', 0)} of {g['refits']} refits fitted now")
+        if g.get("skipped_budget"):
+            extra.append("nothing started (report only, or past the budget)")
+        what = g.get("description", "") + (f" ({'; '.join(extra)})" if extra else "")
+        load = lambda x: "/".join(f"{v:.1f}" for v in x) if x else "—"  # noqa: E731
+        cells = [g["group"], what, g.get("runs", "—"), g.get("reused_before", "—"), g.get("reused_within", "—"),
+                 g.get("run_now", "—"), g.get("failed", "—"), g.get("models_trained", "—"),
+                 f"{g.get('wall_s', float('nan')) / 60:.2f}", f"{load(g.get('load_before'))} → {load(g.get('load_after'))}"]
+        lines.append("| " + " | ".join(str(x) for x in cells) + " |")
+    return lines
+
+
+def render_report(plan, res, refits, heldout, groups: list[dict[str, Any]], elapsed: float, figs: list[str]) -> str:
+    """The Markdown report (figures already drawn, see :func:`make_figures`)."""
     c = Ctx(plan, res, refits, heldout)
     rows = claims(c)
     gains = gain_rows(c)
-    figs = figures(c, fig_dir, gains)
     when = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     from linn_bench.leaderboard import machine_description
 
-    n_runs = sum(len(d) for d in res.by.values())
+    n_runs = res.n_runs()
     rel = lambda name: f"{FIG}/{name}"  # noqa: E731
+    reused = sum(g.get("reused_before", 0) for g in groups)
     lines = [
         "# Reproduction of “Physics-guided and Neural Network Learning-based Sliding Mode Control”",
         "",
         f"- Made by: `linn-bench reproduce{' --quick' if plan.quick else ''}` ({n_runs} runs, seeds "
-        f"{', '.join(map(str, plan.seeds))}, {plan.duration:g} s episodes, {elapsed / 60:.1f} min wall)",
+        f"{', '.join(map(str, plan.seeds))}, {plan.duration:g} s episodes, {elapsed / 60:.1f} min wall on "
+        f"{groups[0].get('workers', 2) if groups else 2} workers; {reused} runs read back from earlier commands, "
+        "e.g. the benchmark sweep, see “How this report was made”)",
         f"- Date: {when}; machine: {machine_description()}",
         f"- Runs finished: {n_runs} of {res.planned} planned"
         + ("" if n_runs >= res.planned else " — the time budget ran out; a claim without its runs says so "
            "(rerun the same command to finish: finished runs are read back from their run directories)"),
         f"- Control periods: {', '.join(c.pn(p) for p in plan.periods)}; each claim is judged at its experiment's "
-        "default period (`hyperparams/control.toml`), the other period is in the tables below.",
+        "default period (`linn_bench/hyperparams/control.toml`), the other period is in the tables below.",
         "- Ours: mean ± sample std over seeds (joints separated by “/”); a diverged run is left out of the means and "
         "counted. BFR = 100 % · max(1 − ‖x − x̂‖ / ‖x − x̄‖, 0). Headline BFRs are of the *final* (fine-tuned) "
         "model along the recorded closed-loop episode: one step ahead from every recorded state, and 0.25 s "
         "open-loop windows restarted from the plant's state; the true model scores ≥ 99 % on both (row 0).",
     ]
     if plan.quick:
-        lines += ["- **Quick mode**: one seed, 3 s episodes, 3-epoch training of the Adam-trained E2/E4 models. "
+        lines += ["- **Quick mode**: one seed, 3 s episodes, 3-epoch training of the Adam-trained E2/E4/LNN/DeLaN models. "
                   "The numbers and verdicts below test the machinery, not the paper."]
     lines += ["", "## Claims", "",
               "| # | claim | paper | ours | verdict | why | command |", "| --- | --- | --- | --- | --- | --- | --- |"]
@@ -629,7 +747,8 @@ def render_report(plan, res, refits, heldout, trained, elapsed, fig_dir: Path, o
                     oracle_rows.append(np.nanmin(x))
     low = min(oracle_rows) if oracle_rows else float("nan")
     lines.append(f"| 0 | (metric check) the true model scores ≥ 99 % on every headline BFR, both arms, every period | — | "
-                 f"lowest oracle headline BFR {low:.3f} % | {T if not oracle_rows else R if low >= 99 else N} | a BFR the true model fails measures "
+                 f"lowest oracle headline BFR {low:.3f} % over {len(oracle_rows)} (arm, period, BFR) cells | "
+                 f"**{T if not oracle_rows else R if low >= 99 else N}** | a BFR the true model fails measures "
                  f"the arm, not the model | `linn-bench run two_joint --method oracle` |")
     for i, r in enumerate(rows, start=1):
         cells = [str(i), r["claim"], r["paper"], r["ours"], f"**{r['verdict']}**", r["why"], f"`{r['command']}`"]
@@ -640,21 +759,72 @@ def render_report(plan, res, refits, heldout, trained, elapsed, fig_dir: Path, o
     lines += period_table(c)
     lines += ["", "## three_joint: the paper regime, exact least squares, and the identifiable preset", ""]
     lines += lstsq_table(c)
-    lines += ["", "## E1 gain study (beyond the paper)", "",
-              f"two_joint `linn`, f ∈ {{1, 5, 20}}, κ ∈ {{0.01, 0.1}}, leak ∈ {{zero, offline}}, both periods, seeds "
-              f"{', '.join(map(str, plan.seeds))}. The oracle tracks to "
-              f"{ms(c.m('paper', 'two_joint', 'oracle', 'tracking_rmse_final'))} rad.", ""]
+    lines += ["", "## E4 against V", ""]
+    lines += ["| V | runs | diverged | BFR q̇ windows (%) | BFR q̇ one step (%) | final RMSE (rad) |",
+              "| ---: | ---: | --- | ---: | ---: | ---: |"]
+    lines += [f"| {r['V']}{' (paper)' if r['V'] == 4 else ''} | {r['n']} | {r['div']} | {ms(r['bfr'])} | {ms(r['bfr1'])} | "
+              f"{ms(r['rmse'])} |" for r in v_rows(c)]
+    lines += ["", "## E1 gain study (beyond the paper)", ""]
+    lines += gain_text(c, gains)
     lines += gain_table(c, gains)
     lines += ["", "## Figures", ""]
-    lines += [f"- [{name}]({rel(name)})" for name in figs]
+    lines += [f"- [{name}]({rel(name)}): {FIGURE_CAPTIONS.get(name, '')}" for name in figs]
+    lines += ["", "## How this report was made", "",
+              "Every run is an ordinary run directory (`runs/<task>/<method>/<config hash>/seed<k>/`) and every model "
+              "an entry of the model cache, so a run whose configuration the benchmark sweep (`linn-bench sweep "
+              "benchmark`) or an earlier reproduction already ran is read back, not run again (“reused from before "
+              "this command”), and a run that two groups need is run once (“shared with an earlier group”). The "
+              "groups run one after the other through the sweep executor (`linn_bench/sweep.py`, a local pool); the "
+              "wall time of each is measured on this machine, with the load average beside it (the machine is shared).",
+              ""]
+    lines += groups_table(groups)
     lines += ["", "## Notes", "",
               "- Refit (claim 12): `linn-bench train three_joint --method linn --episodes <run dir>` fits eq. (9) on "
               "the preset's training data plus the adaptive run's recorded `/joint_state` and `/command`; the runs "
               "then start from it with `--set control.init_from=<folder>` (the checkpoint's SHA-256 is part of the "
               "run's config). `warm` = the adaptive run's own final weights (`<run dir>/final_model/`).",
               "- Held-out scores (claims 11, 12) are on the sixth closed-loop trajectory (T = 12 s), not a training period.",
-              "- Raw numbers of every run: `reproduction/summary.json`."]
+              "- Raw numbers of every run and the per-group timings: `reproduction/summary.json`."]
     return "\n".join(lines) + "\n"
 
 
-FIG = "reproduction"
+FIGURE_CAPTIONS = {
+    "fig3_two_joint_E1_tracking.png": "Fig. 3 analogue, E1 tracking and control inputs (seed 0)",
+    "fig4_two_joint_onestep.png": "Fig. 4 analogue, one-step q̇ predictions of the fine-tuned E1–E4 models (seed 0)",
+    "fig5_three_joint_tracking.png": "Fig. 5 analogue, three_joint tracking and control inputs (seed 0)",
+    "fig6_three_joint_windows.png": "Fig. 6 analogue, windowed simulation of q̇2, q̇3 by the fine-tuned three_joint LINN (seed 0)",
+    "fig_e1_gain_frontier.png": "E1 gain study: final tracking RMSE against torque chattering, the frontier and the oracle",
+    "fig_e4_v_sweep.png": "E4 against V: windowed and one-step BFR of the final model, and tracking RMSE",
+}
+
+
+def gain_text(c: Ctx, gains: list[dict[str, Any]]) -> list[str]:
+    """The gain study's question and its answer in numbers."""
+    grid = "; ".join(f"{c.pn(p)}: " + ", ".join(f"(f={f:g}, κ={k:g}, {leak})" for f, k, leak in g)
+                     for p, g in c.plan.gain_grid.items())
+    lines = [f"two_joint `linn` (E1, eq. (21) features, adaptive), {c.plan.duration:g} s episodes, seeds "
+             f"{', '.join(map(str, c.plan.seeds))}; grid {grid}. The grid was chosen from a seed-0 scan (20 s): at "
+             "10 ms f ∈ {1, 3, 10, 20, 50, 100} × κ ∈ {0.1, 0.01, 0.001} × leak ∈ {zero, offline}, at 1 ms f from 1 to "
+             "5000 at κ = 0.01 and f ∈ {200, 500} at κ = 0.1 with both leaks. κ = 0.001 tracks as κ = 0.01; the leak "
+             "toward the offline weights matters only at κ = 0.1 (where the leak toward zero drags the weights away); "
+             "the reference is lost (the explicit-Euler update loop is unstable) from f = 50 at 10 ms and at f = 5000 "
+             "at 1 ms, one point each marks that edge. Question: how close can "
+             "the eq. (21) model class get to the oracle with online adaptation?", ""]
+    best = gain_best(gains)
+    for period in c.plan.periods:
+        oracle = c.m("paper", "two_joint", "oracle", "tracking_rmse_final", period)
+        paper = [g for g in gains if g["period"] == period and (g["f"], g["kappa"], g["leak"]) == (1.0, 0.1, "zero")]
+        pb = gain_best([g for g in gains if g["period"] == period])
+        if pb is None:
+            continue
+        lines.append(f"- {c.pn(period)}: best f = {pb['f']:g}, κ = {pb['kappa']:g}, leak {pb['leak']}: final RMSE "
+                     f"{ms(pb['rmse'])} rad (chattering {ms(pb['chat'])} N m/step); the paper's gains "
+                     f"{ms(paper[0]['rmse']) if paper else '—'}; the oracle {ms(oracle)} rad, "
+                     f"so the best adaptive E1 tracks {pb['rmse_mean'] / _mean(oracle):.3g}× the oracle's error."
+                     if np.isfinite(_mean(oracle)) else f"- {c.pn(period)}: best f = {pb['f']:g}, κ = {pb['kappa']:g}: "
+                     f"{ms(pb['rmse'])} rad")
+    if best is not None:
+        lines.append(f"- Overall best: f = {best['f']:g}, κ = {best['kappa']:g}, leak {best['leak']} at "
+                     f"{c.pn(best['period'])}, final RMSE {ms(best['rmse'])} rad.")
+    lines.append("")
+    return lines

@@ -162,9 +162,100 @@ def test_reproduce_plan_covers_every_claim() -> None:
         assert need in have
     Vs = {dict(j.overrides).get("model.V", 4) for j in plan.jobs if j.method == "linn-convex"}
     assert Vs == {1, 2, 4, 8}
+    # the gain study runs at both periods, every seed
+    gains = plan.group("gains")
+    assert {dict(j.overrides)["control.period"] for j in gains} == {0.01, 0.001}
+    assert {j.seed for j in gains} == {0, 1, 2}
     # every (variant, task, method, seed) is one run
     keys = [(j.variant, j.task, j.method, j.seed) for j in plan.jobs]
     assert len(keys) == len(set(keys))
+
+
+def test_paper_runs_are_the_benchmark_sweeps_runs(tmp_path: Path) -> None:
+    """The paper group resolves to the run directories the benchmark sweep writes (same config hash),
+    so after `linn-bench sweep benchmark` none of them runs again; the other groups' runs differ."""
+    from linn_bench import reproduce, sweep
+
+    bench = {j.run_dir for j in sweep.expand(sweep.load_spec("benchmark"), tmp_path)}
+    plan = reproduce.make_plan(quick=False)
+    paper = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("paper")}
+    assert len(paper) == len(plan.group("paper")) == 39
+    assert paper <= bench
+    others = {reproduce._sweep_job(j, tmp_path).run_dir for g in ("period", "presets", "vsweep")
+              for j in plan.group(g)}
+    assert not others & bench
+    # the paper-gain point of the gain study at E1's default period is the benchmark's E1 run (record is cosmetic)
+    gains = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("gains")}
+    assert len(gains & bench) == 3
+
+
+def _claim_rows(text: str) -> list[str]:
+    """The numbered rows of the report's claim table."""
+    section = text.split("## Claims", 1)[1].split("\n## ", 1)[0]
+    return [line for line in section.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
+
+
+def _fake(status="ok", **metrics) -> dict:
+    return {"status": status, "metrics": {k: list(v) for k, v in metrics.items()}, "timing": {}}
+
+
+def _row(rows: list[dict], start: str) -> dict:
+    return next(r for r in rows if r["claim"].startswith(start))
+
+
+def _ctx(entries: dict) -> "object":
+    from linn_bench import reproduce
+    from linn_bench.reproduce_report import Ctx
+
+    plan = reproduce.make_plan(quick=False)
+    res = reproduce.Results()
+    for (variant, task, method), by_seed in entries.items():
+        for seed, result in by_seed.items():
+            res.add(reproduce.Job("x", variant, task, method, seed), result)
+    return Ctx(plan, res, [], {})
+
+
+@pytest.mark.parametrize("bfrs, verdict", [((40, 45, 50, 60), "reproduced"), ((40, 55, 50, 60), "partly"),
+                                           ((60, 50, 45, 40), "not reproduced")])
+def test_v_sweep_verdict_follows_the_numbers(bfrs, verdict) -> None:
+    from linn_bench.reproduce_report import claims
+
+    entries = {}
+    for V, b in zip((1, 2, 4, 8), bfrs):
+        variant = "paper-10ms" if V == 4 else f"V{V}-10ms"
+        entries[(variant, "two_joint", "linn-convex")] = {
+            s: _fake(bfr_qd_window=(b + s, b - s), tracking_rmse_final=(1e-3, 1e-3), bfr_qd_onestep_final=(90, 90))
+            for s in (0, 1, 2)}
+    row = _row(claims(_ctx(entries)), "A larger V")
+    assert row["verdict"] == verdict, row
+    # one V missing: not testable
+    del entries[("V2-10ms", "two_joint", "linn-convex")]
+    assert _row(claims(_ctx(entries)), "A larger V")["verdict"] == "not testable"
+
+
+@pytest.mark.parametrize("rmse, verdict", [(5e-4, "reproduced"), (5e-3, "partly"), (2e-2, "not reproduced")])
+def test_e1_tracking_verdict_threshold(rmse, verdict) -> None:
+    from linn_bench.reproduce_report import claims
+
+    entries = {("paper-10ms", "two_joint", "linn"): {s: _fake(tracking_rmse_final=(rmse, rmse / 2)) for s in (0, 1, 2)}}
+    assert _row(claims(_ctx(entries)), "E1 (two_joint")["verdict"] == verdict
+
+
+def test_gain_study_best_point_skips_lost_and_diverged_points() -> None:
+    from linn_bench.reproduce_report import gain_best, gain_rows
+
+    def point(f, kappa, period, rmse, status="ok"):
+        key = (f"gain-f{f:g}-k{kappa:g}-zero-{period * 1000:g}ms", "two_joint", "linn")
+        return key, {s: _fake(status, tracking_rmse_final=(rmse, rmse), chattering=(0.1, 0.1),
+                              bfr_qd_window=(50, 50)) for s in (0, 1, 2)}
+
+    entries = dict([point(1.0, 0.1, 0.01, 8e-3), point(20.0, 0.01, 0.01, 5e-4), point(50.0, 0.01, 0.01, 1.5),
+                    point(2000.0, 0.01, 0.001, 1e-4, status="diverged")])
+    rows = gain_rows(_ctx(entries))
+    assert [r["lost"] for r in rows] == [False, False, True, False]
+    best = gain_best(rows)
+    assert (best["f"], best["kappa"], best["period"]) == (20.0, 0.01, 0.01)
+    assert rows[0]["paper"] and not rows[1]["paper"]
 
 
 def test_report_renders_every_claim_without_runs(tmp_path: Path) -> None:
@@ -175,8 +266,50 @@ def test_report_renders_every_claim_without_runs(tmp_path: Path) -> None:
     plan = reproduce.make_plan(quick=True)
     res = reproduce.Results()
     res.planned = len(plan.jobs)
-    text = render_report(plan, res, [], {}, [], 1.0, tmp_path, tmp_path)
-    rows = [line for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
+    text = render_report(plan, res, [], {}, [], 1.0, [])
+    rows = _claim_rows(text)
     assert len(rows) == 14  # the metric check and the 13 claims of issue 9
     assert all("not testable" in r for r in rows), [r[:80] for r in rows if "not testable" not in r]
     assert "0 of" in text and "time budget ran out" in text
+
+
+@pytest.mark.slow
+def test_reproduce_quick_end_to_end_and_resume(tmp_path: Path) -> None:
+    """`reproduce --quick` writes the report, its figures and the per-group timings; a run that an
+    earlier command made (as the benchmark sweep would) is read back, not run again, and a second
+    reproduce runs nothing."""
+    from linn_bench import paths
+
+    results = tmp_path / "results"
+    before = experiment.run("two_joint", "oracle", 0, {"control.period": 0.01}, duration=3.0, results_dir=results,
+                            progress=False)
+    result_file = results / before["run_dir"] / "result.json"
+    stamp = result_file.stat().st_mtime_ns
+    assert main(["reproduce", "--quick", "--results-dir", str(results), "--out-dir", str(tmp_path / "out")]) == 0
+    assert result_file.stat().st_mtime_ns == stamp  # read back, not rewritten
+    text = (tmp_path / "out" / "REPRODUCTION.md").read_text()
+    rows = _claim_rows(text)
+    assert len(rows) == 14
+    verdicts = [line.split("|")[5].strip().strip("*") for line in rows]
+    assert set(verdicts) <= {"reproduced", "partly", "not reproduced", "not testable"}
+    assert verdicts[0] == "reproduced"  # the oracle's headline BFRs
+    summary = json.loads((tmp_path / "out" / "reproduction" / "summary.json").read_text())
+    groups = {g["group"]: g for g in summary["groups"]}
+    assert list(groups) == ["paper", "period", "presets", "vsweep", "gains", "refit", "scores", "report"]
+    assert all(g["wall_s"] >= 0 and g["load_before"] for g in groups.values())
+    assert groups["paper"]["reused_before"] == 1 and groups["paper"]["failed"] == 0
+    assert groups["gains"]["reused_within"] >= 1  # the paper-gain point is the paper group's E1 run
+    assert groups["refit"]["refits"] == 1 and groups["refit"]["runs"] == 3
+    figs = {p.name for p in (tmp_path / "out" / "reproduction").glob("*.png")}
+    assert {"fig3_two_joint_E1_tracking.png", "fig4_two_joint_onestep.png", "fig5_three_joint_tracking.png",
+            "fig6_three_joint_windows.png", "fig_e1_gain_frontier.png", "fig_e4_v_sweep.png"} <= figs
+    # the refit runs start from the refit checkpoint: their config carries its hash
+    warm = [r for key, d in summary["runs"].items() if key.startswith("refit-") for r in d.values()]
+    assert warm and all(r["status"] in ("ok", "diverged") for r in warm)
+    # a second reproduce reads everything back
+    assert main(["reproduce", "--quick", "--results-dir", str(results), "--out-dir", str(tmp_path / "out2")]) == 0
+    again = json.loads((tmp_path / "out2" / "reproduction" / "summary.json").read_text())
+    for g in again["groups"]:
+        if "runs" in g:
+            assert g["run_now"] == 0 and g["reused_before"] + g["reused_within"] == g["runs"], g
+    assert paths.config_hash(before["config"]) in json.dumps(again["runs"])

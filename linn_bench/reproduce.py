@@ -73,7 +73,10 @@ GAIN_GRID: dict[float, list[tuple[float, float, str]]] = {
 }
 QUICK_GAIN_GRID = {0.01: [(1.0, 0.1, "zero"), (20.0, 0.01, "zero")], 0.001: [(20.0, 0.01, "zero")]}
 #: Adam-trained models whose epochs ``--quick`` cuts to a few (the machinery, not the numbers).
-QUICK_TRAIN = {m: {"train.epochs": 3, "train.patience": 0} for m in ("linn-mlp", "linn-convex", "lnn", "delan")}
+QUICK_TRAIN = {(t, m): {"train.epochs": 3, "train.patience": 0} for t in ("two_joint", "three_joint")
+               for m in ("linn-mlp", "linn-convex")} | {("three_joint", "linn"): {"train.epochs": 30, "train.patience": 0}}
+#: ``--quick`` leaves LNN and DeLaN out (claim 13 is then not testable): their training dominates it.
+QUICK_SKIP = ("lnn", "delan")
 GROUPS: dict[str, str] = {
     "paper": "the paper's experiments at their default settings (the benchmark sweep's runs of these methods)",
     "period": "every paper experiment at the other control period",
@@ -162,12 +165,15 @@ class Plan:
     periods: tuple[float | None, ...]
     quick: bool
     jobs: list[Job] = dataclasses.field(default_factory=list)
-    train_overrides: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    #: extra ``--set`` keys per (task, model method), e.g. ``--quick``'s short trainings
+    train_overrides: dict[tuple[str, str], dict[str, Any]] = dataclasses.field(default_factory=dict)
     gain_grid: dict[float, list[tuple[float, float, str]]] = dataclasses.field(default_factory=dict)
 
     def add(self, group: str, variant: str, task: str, method: str, sets: tuple = (),
             seeds: tuple[int, ...] | None = None) -> None:
-        extra = tuple(self.train_overrides.get(method, {}).items())
+        from linn_bench.methods import get_method
+
+        extra = tuple(self.train_overrides.get((task, get_method(method).model_method), {}).items())
         for seed in seeds if seeds is not None else self.seeds:
             self.jobs.append(Job(group, variant, task, method, seed, tuple(sorted(sets + extra)), self.duration))
 
@@ -182,6 +188,8 @@ def make_plan(quick: bool = False) -> Plan:
                 train_overrides=QUICK_TRAIN if quick else {}, gain_grid=QUICK_GAIN_GRID if quick else GAIN_GRID)
     for task, methods in PAPER_METHODS.items():
         for method in methods:
+            if quick and method in QUICK_SKIP:
+                continue
             p = default_period_of(task, method, periods)
             plan.add("paper", f"paper-{_pname(p)}", task, method, _period_sets(p))
     for task, methods in (("two_joint", TWO_JOINT_METHODS), ("three_joint", THREE_JOINT_METHODS)):
@@ -365,6 +373,9 @@ class Runner:
         handles = {ex.submit("run", sj.payload(), [sj.train_key] if sj.train_key else [], self.results_dir): sj
                    for sj in todo}
         pending = list(handles)
+        if self.progress:
+            print(f"reproduce: re-recording {len(todo)} complete runs whose episode.mcap is missing "
+                  "(their models are trained if the cache lacks them)", file=sys.stderr)
         while pending:
             for handle, outcome in ex.wait(pending):
                 pending.remove(handle)
@@ -495,7 +506,7 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
 
     Args:
         results_dir: root of the results tree (the benchmark's: its runs and models are reused).
-        quick: 1 seed, 3 s episodes, 3-epoch training of the Adam-trained E2/E4/LNN/DeLaN models (tests).
+        quick: 1 seed, 3 s episodes, short training of the Adam-trained models, no LNN/DeLaN (tests).
         workers: sweep executor pool size.
         out_dir: where the report and figures go (default ``results_dir``).
         budget_min: after this many minutes no new group starts; the report is written from the runs
@@ -624,7 +635,7 @@ def _warm_jobs(plan: Plan, specs: list[dict], refits: list[dict]) -> list[Job]:
 
     period = default_period_of("three_joint", "linn", plan.periods)
     ps = _period_sets(period)
-    extra = tuple(plan.train_overrides.get("linn", {}).items())
+    extra = tuple(plan.train_overrides.get(("three_joint", "linn"), {}).items())
     by_seed = {r["seed"]: r for r in refits}
     jobs = []
     for spec in specs:

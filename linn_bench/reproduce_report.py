@@ -113,7 +113,7 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     rows = []
 
     def row(claim, paper, ours, verdict, why, command, need=()):
-        missing = [f"{t} {m}" for (pre, t, m) in need if not c.get(pre, t, m)]
+        missing = [f"{n[1]} {n[2]}" for n in need if not c.get(*n)]
         if missing:
             verdict, why = T, f"its runs ({', '.join(missing)}) did not finish within the time budget"
         rows.append({"claim": claim, "paper": paper, "ours": ours, "verdict": verdict, "why": why, "command": command})
@@ -131,7 +131,7 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     row("E1 (two_joint, linear eq. (21) LINN): tracking error converges to 0 after a few steps", "Fig. 3: → 0",
         f"final-half RMSE {ms(rmse)} rad at {c.pn(p)} ({c.div('paper', tj, 'linn')}); initial error 0.09 rad",
         v, "threshold: worst joint < 1e-3 rad (1 % of the 0.1 rad reference) reproduced, < 1e-2 partly; "
-        + ("the error shrinks but does not reach 1 % of the reference in 20 s" if v != R else "below 1 % of the reference")
+        + (f"the error shrinks but does not reach 1 % of the reference in {c.plan.duration:g} s" if v != R else "below 1 % of the reference")
         + residual, c.cmd("paper", tj, "linn"), need=[("paper", tj, "linn")])
     # C2: E1 one-step prediction error -> 0
     b1 = c.m("paper", tj, "linn", "bfr_qd_onestep_final")
@@ -231,20 +231,29 @@ def claims(c: Ctx) -> list[dict[str, str]]:
            "adaptation moving the weights, not from the data or the optimisation the paper names"
            if np.isfinite(_mean(h_err)) and _mean(h_err) < 0.01 else ""),
         c.cmd("paper", tj, "linn-aug"), need=[("paper", tj, "linn-aug"), ("paper", tj, "oracle")])
-    # C8: E4 comparable to E2 while adapting fewer weights
+    # C8: E4 comparable to E2 while adapting fewer weights; judged at E2's period (E2 diverges at 10 ms)
     n_e2, n_e4 = _adapted_weights(tj, "linn-mlp"), _adapted_weights(tj, "linn-convex")
-    e4 = c.m("paper", tj, "linn-convex", "tracking_rmse_final")
-    e2 = c.m("paper", tj, "linn-mlp", "tracking_rmse_final", dp)
-    b4 = c.m("paper", tj, "linn-convex", "bfr_qd_window")
-    b2 = c.m("paper", tj, "linn-mlp", "bfr_qd_window", dp)
-    ok4, ok2 = c.all_ok("paper", tj, "linn-convex"), c.all_ok("paper", tj, "linn-mlp", dp)
-    comparable = ok4 and ok2 and _mean(b4) > _mean(b2) - 10
-    v = R if comparable and n_e4 < n_e2 else P if ok4 and n_e4 < n_e2 else N
+    parts, verdicts = [], {}
+    for period in c.plan.periods:
+        e4 = c.m("paper", tj, "linn-convex", "tracking_rmse_final", period)
+        e2 = c.m("paper", tj, "linn-mlp", "tracking_rmse_final", period)
+        b4 = c.m("paper", tj, "linn-convex", "bfr_qd_window", period, ok_only=False)
+        b2 = c.m("paper", tj, "linn-mlp", "bfr_qd_window", period, ok_only=False)
+        o4 = c.m("paper", tj, "linn-convex", "bfr_qd_onestep_final", period, ok_only=False)
+        o2 = c.m("paper", tj, "linn-mlp", "bfr_qd_onestep_final", period, ok_only=False)
+        ok4, ok2 = c.all_ok("paper", tj, "linn-convex", period), c.all_ok("paper", tj, "linn-mlp", period)
+        comparable = ok4 and ok2 and _mean(b4) > _mean(b2) - 10 and _mean(o4) > _mean(o2) - 10
+        verdicts[period] = R if comparable and n_e4 < n_e2 else P if ok4 and n_e4 < n_e2 else N
+        parts.append(f"{c.pn(period)}: E4 BFR q̇ windows {ms(b4)} %, one step {ms(o4)} %, RMSE {ms(e4)} rad "
+                     f"({c.div('paper', tj, 'linn-convex', period)}); E2 BFR windows {ms(b2)} %, one step {ms(o2)} %, "
+                     f"RMSE {ms(e2)} rad ({c.div('paper', tj, 'linn-mlp', period)})")
+    v = verdicts.get(dp, N)
     row("E4 (convex H, V = 4, law (19)) is comparable to E2 while fine-tuning fewer weights", "Fig. 4(d) ≈ 4(b)",
-        f"adapted weights E4 {n_e4} vs E2 {n_e2}; E4 RMSE {ms(e4)} rad, BFR {ms(b4)} % ({c.div('paper', tj, 'linn-convex')}); "
-        f"E2 RMSE {ms(e2)}, BFR {ms(b2)} % ({c.div('paper', tj, 'linn-mlp', dp)})",
-        v, "comparable: both track and E4's windowed BFR is within 10 points of E2's", c.cmd("paper", tj, "linn-convex"),
-        need=[("paper", tj, "linn-convex"), ("paper", tj, "linn-mlp")])
+        f"adapted weights E4 {n_e4} vs E2 {n_e2}; " + "; ".join(parts),
+        v, "comparable: both track on every seed and E4's mean windowed and one-step BFR q̇ are within 10 points of "
+        f"E2's (partly: E4 tracks but is further); judged at E2's default period ({c.pn(dp)}), where both run "
+        f"(E4's own default is {c.pn(c.period(tj, 'linn-convex'))})", c.cmd("paper", tj, "linn-convex", dp),
+        need=[("paper", tj, "linn-convex", dp), ("paper", tj, "linn-mlp", dp)])
     # C9: larger V improves E4
     vs = v_rows(c)
     finite = [r for r in vs if np.isfinite(r["bfr_mean"])]
@@ -733,7 +742,7 @@ def render_report(plan, res, refits, heldout, groups: list[dict[str, Any]], elap
         "open-loop windows restarted from the plant's state; the true model scores ≥ 99 % on both (row 0).",
     ]
     if plan.quick:
-        lines += ["- **Quick mode**: one seed, 3 s episodes, 3-epoch training of the Adam-trained E2/E4/LNN/DeLaN models. "
+        lines += ["- **Quick mode**: one seed, 3 s episodes, 3-epoch training of E2/E4, 30 epochs for the three_joint LINN, no LNN/DeLaN. "
                   "The numbers and verdicts below test the machinery, not the paper."]
     lines += ["", "## Claims", "",
               "| # | claim | paper | ours | verdict | why | command |", "| --- | --- | --- | --- | --- | --- | --- |"]

@@ -254,3 +254,34 @@ def np_mlp_taylor3_sliced(params: list[tuple[np.ndarray, np.ndarray]], act: str,
     out = W[0] @ M
     return (float(out[0] + b[0]), out[1:sizes[1]], out[sizes[1]:sizes[2]].reshape(R, d),
             out[sizes[2]:].reshape(R, R, K))
+
+
+def np_mlp_taylor2_rows_batch(params: list[tuple[np.ndarray, np.ndarray]], act: str, x: np.ndarray,
+                              rows: np.ndarray, x_jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Value (B,), gradient (B, d) and Hessian rows ``hess[:, rows, :]`` (B, R, d) of an exported scalar
+    MLP at a batch of inputs ``x`` (B, d_in), with respect to ``u`` where ``x_jac = ∂x/∂u`` (B, d_in, d).
+
+    The batched second-order part of :func:`np_mlp_taylor3_sliced`, under the same condition: the
+    ``rows`` coordinates of ``u`` enter ``x`` linearly and apart from the others, so ``∂x/∂u`` is all
+    that is needed. The layer width is the last axis throughout, so that each layer is one matrix product
+    over every state and derivative at once.
+    """
+    B, d, R = x.shape[0], x_jac.shape[2], len(rows)
+    W, b = params[0]
+    z = x @ W.T + b  # (B, w)
+    J = np.swapaxes(x_jac, 1, 2) @ W.T  # (B, d, w)
+    s, d1, d2 = np_act(act, z, 2)
+    Hr = d2[:, None, None, :] * J[:, rows, None, :] * J[:, None, :, :]  # (B, R, d, w)
+    Jh = d1[:, None, :] * J
+    h = s
+    for W, b in params[1:-1]:
+        w = W.shape[0]
+        z = h @ W.T + b
+        Jz = (Jh.reshape(B * d, -1) @ W.T).reshape(B, d, w)
+        Hz = (Hr.reshape(B * R * d, -1) @ W.T).reshape(B, R, d, w)
+        s, d1, d2 = np_act(act, z, 2)
+        Hr = d2[:, None, None, :] * Jz[:, rows, None, :] * Jz[:, None, :, :] + d1[:, None, None, :] * Hz
+        Jh = d1[:, None, :] * Jz
+        h = s
+    W, b = params[-1]
+    return h @ W[0] + b[0], Jh @ W[0], Hr @ W[0]

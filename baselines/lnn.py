@@ -87,7 +87,7 @@ import torch
 from torch.func import grad, jacfwd, jacrev, vmap
 
 from baselines import _nets
-from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError
+from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError, batch_solve
 
 #: ``lagrangian(q, qd) -> (B,)`` for a batch of states (tensors (B, n)).
 Lagrangian = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -211,6 +211,22 @@ def np_apply_inverse(H: np.ndarray, rhs: np.ndarray, solver: str, damping: float
         return np.linalg.solve(H, rhs)
     except np.linalg.LinAlgError as err:
         raise SingularModelError("LNN Hessian is singular") from err
+
+
+def _np_apply_inverse_batch(H: np.ndarray, rhs: np.ndarray, solver: str, damping: float) -> np.ndarray:
+    """:func:`np_apply_inverse` at a batch (B, n, n), (B, n); rows it cannot solve are NaN."""
+    n = H.shape[-1]
+    if solver == "pinv":
+        out = np.full(rhs.shape, np.nan)
+        ok = np.isfinite(H).all(axis=(1, 2))
+        if ok.any():
+            out[ok] = np.einsum("bij,bj->bi", np.linalg.pinv(H[ok]), rhs[ok])
+        return out
+    if solver == "damped":
+        Ht = H.transpose(0, 2, 1)
+        lam = damping * np.sum(H * H, axis=(1, 2)) / n
+        return batch_solve(Ht @ H + lam[:, None, None] * np.eye(n), np.einsum("bij,bj->bi", Ht, rhs))
+    return batch_solve(H, rhs)
 
 
 def hessian_penalty(H: torch.Tensor, h_floor: float, h_unit: float | torch.Tensor = 1.0) -> torch.Tensor:
@@ -450,6 +466,43 @@ class LNNControlModel(ControlModel):
 
     def mass_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return self._taylor(q, qd, third=False)[2][:, self.n_joints:]
+
+    def _encode_batch(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`_encode` at a batch (B, n): ``x`` (B, d_in) and ``∂x/∂(q, qd)`` (B, d_in, 2n)."""
+        B, n = q.shape
+        i = np.arange(n)
+        if self._input == "cos_sin":
+            s, c = np.sin(q), np.cos(q)
+            jac = np.zeros((B, 3 * n, 2 * n))
+            jac[:, i, i] = -s
+            jac[:, n + i, i] = c
+            jac[:, 2 * n + i, n + i] = self._inv_s
+            return np.concatenate([c, s, qd * self._inv_s], axis=1), jac
+        angles = np.mod(q, TWO_PI) if self._input == "wrap" else q
+        jac = np.broadcast_to(np.diag(np.concatenate([np.ones(n), self._inv_s])), (B, 2 * n, 2 * n))
+        return np.concatenate([angles, qd * self._inv_s], axis=1), jac
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, None]:
+        """:meth:`forward` at a batch of states (B, n) in one pass; rows that are not finite are NaN.
+
+        The MLP's gradient and the qd rows of its Hessian come batched
+        (:func:`baselines._nets.np_mlp_taylor2_rows_batch`); the solver is :meth:`forward`'s. No H is
+        returned: like :meth:`forward`, no condition test.
+        """
+        if theta is not None:
+            raise TypeError("LNN has no adaptive weights")
+        q, qd, tau = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, qd, tau))
+        n = self.n_joints
+        with np.errstate(all="ignore"):
+            x, jac = self._encode_batch(q, qd)
+            _, g, hr = _nets.np_mlp_taylor2_rows_batch(self._params, self._act, x, self._qd_idx, jac)
+            g, hr = self._l * g, self._l * hr
+            H, A = hr[:, :, n:], hr[:, :, :n]
+            rhs = tau + g[:, :n] - np.einsum("bij,bj->bi", A, qd)
+            qdd = _np_apply_inverse_batch(H, rhs, self._solver, self._damping)
+        qdd[~np.isfinite(qdd).all(axis=1)] = np.nan
+        return qdd, None
 
 
 def build(task: str, n_joints: int, model_config: dict) -> LNN:

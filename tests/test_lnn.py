@@ -215,6 +215,28 @@ def test_numpy_forward_matches_torch(solver):
                                    rtol=1e-8, atol=1e-8)
 
 
+@pytest.mark.parametrize("solver", ["pinv", "damped", "solve"])
+@pytest.mark.parametrize("encoding", ["cos_sin", "wrap", "none"])
+def test_batched_numpy_forward_matches_torch_and_the_one_state_path(solver, encoding):
+    model = _small_lnn(3, depth=3, input=encoding, solver=solver, damping=0.5)
+    cm = model.control_model()
+    q, qd, tau = _random_states(11, 7)
+    ref = model.forward_dynamics(*(torch.as_tensor(x) for x in (q, qd, tau))).detach().numpy()
+    got, H = cm.forward_batch(q, qd, tau)
+    assert H is None and got.shape == ref.shape
+    np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-8)
+    for i in range(len(q)):
+        np.testing.assert_allclose(got[i], cm.forward(q[i], qd[i], tau[i]), rtol=1e-10, atol=1e-12)
+
+
+def test_batched_numpy_forward_marks_rows_that_are_not_finite():
+    cm = _small_lnn(3).control_model()
+    q, qd, tau = _random_states(12, 4)
+    tau[2] = np.nan
+    got, _ = cm.forward_batch(q, qd, tau)
+    assert np.isnan(got[2]).all() and np.isfinite(np.delete(got, 2, axis=0)).all()
+
+
 def test_training_losses():
     q, qd, qdd, = (torch.as_tensor(x) for x in _random_states(7, 8))
     tau = torch.as_tensor(_random_states(17, 8)[2])

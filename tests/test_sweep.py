@@ -150,7 +150,7 @@ def test_builtin_specs_expand(tmp_path):
     assert set(sweep.builtin_specs()) >= {"benchmark", "robustness"}
     bench = sweep.load_spec("benchmark")
     jobs = sweep.expand(bench, tmp_path)
-    assert len(jobs) == 2 * 9 * 3 and bench.leaderboard
+    assert len(jobs) == 2 * 10 * 3 and bench.leaderboard  # two arms, ten methods, seeds 0-2
     robust = sweep.load_spec("robustness")
     keys = set(robust.grid_keys)
     assert {"plant.payload_kg", "plant.friction_scale", "reference.omega"} <= keys

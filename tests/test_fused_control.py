@@ -10,18 +10,11 @@ from linn_bench import analytic, config
 from linn_bench.control import SlidingModeController
 from linn_bench.models.linn import build
 
-SMALL = {"hidden": [16, 16], "base_hidden": [16, 16, 16], "cg_hidden": [16, 16]}
-VARIANTS = [
-    ("two_joint", {"variant": "linear", "features": "eq21"}),
-    ("two_joint", {"variant": "linear", "features": "augmented"}),
-    ("two_joint", {"variant": "mlp", "features": "eq21"}),
-    ("two_joint", {"variant": "convex", "features": "eq21"}),
-    ("three_joint", {"variant": "linear", "features": "dictionary"}),
-    ("three_joint", {"variant": "linear", "features": "eq21"}),
-    ("three_joint", {"variant": "mlp", "features": "eq21"}),
-    ("three_joint", {"variant": "convex", "features": "dictionary"}),
-]
-IDS = [f"{t}-{c['variant']}-{c['features']}" for t, c in VARIANTS]
+from linn_variants import SMALL, ids
+from linn_variants import VARIANTS as _VARIANTS
+
+VARIANTS = _VARIANTS + [("three_joint", {"variant": "linear", "features": "eq21"})]
+IDS = ids(VARIANTS)
 
 
 def _model(task, cfg, activation="tanh"):

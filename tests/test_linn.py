@@ -15,17 +15,9 @@ from linn_bench.methods import get_method
 from linn_bench.models.base import AdaptiveControlModel, SingularModelError
 from linn_bench.models.linn import build
 
-SMALL = {"hidden": [16, 16], "base_hidden": [16, 16, 16], "cg_hidden": [16, 16]}
-VARIANTS = [
-    ("two_joint", {"variant": "linear", "features": "eq21"}),
-    ("two_joint", {"variant": "linear", "features": "augmented"}),
-    ("two_joint", {"variant": "mlp", "features": "eq21"}),
-    ("two_joint", {"variant": "convex", "features": "eq21"}),
-    ("three_joint", {"variant": "linear", "features": "dictionary"}),
-    ("three_joint", {"variant": "mlp", "features": "eq21"}),
-    ("three_joint", {"variant": "convex", "features": "dictionary"}),
-]
-IDS = [f"{t}-{c['variant']}-{c['features']}" for t, c in VARIANTS]
+from linn_variants import SMALL, VARIANTS, ids
+
+IDS = ids(VARIANTS)
 
 
 def _model(task: str, cfg: dict, seed: int = 0, small: bool = False):

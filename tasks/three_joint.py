@@ -18,41 +18,31 @@ DEFAULT_REFERENCE = {
     "phase": -np.pi / 2,
 }
 
+#: Section 4.2 as printed: five closed-loop trajectories, one period each, no dither, all 5,000
+#: samples for training; a sixth trajectory (T = 12 s, not a training period) is the held-out
+#: closed-loop test. The offline fit is gradient descent on eq. (9) (linn.toml).
+PAPER_DATA = {
+    "preset": "paper",
+    "periods": [5.0, 7.0, 10.0, 13.0, 15.0],
+    "offset_deg": [27.5, 42.5, 50.0],
+    "amplitude_deg": [27.5, 42.5, 47.0],
+    "test_periods": [12.0],
+    "kp": [150.0, 600.0, 300.0],
+    "kd": [20.0, 60.0, 25.0],
+    "nominal_mass_scale": 0.8,
+    "dither_amplitude": [0.0, 0.0, 0.0],
+    "bit_period": 0.05,
+    "noise_std_q": 0.0,
+    "noise_std_qd": 0.0,
+}
+
 PRESETS = {
-    # Section 4.2 as printed: five closed-loop trajectories, one period each, no dither, all
-    # 5,000 samples for training; a sixth trajectory (T = 12 s, not a training period) is the
-    # held-out closed-loop test. The offline fit is gradient descent on eq. (9) (linn.toml).
-    "paper": Preset(planner="tracking", split="test_periods", defaults={
-        "preset": "paper",
-        "periods": [5.0, 7.0, 10.0, 13.0, 15.0],
-        "offset_deg": [27.5, 42.5, 50.0],
-        "amplitude_deg": [27.5, 42.5, 47.0],
-        "test_periods": [12.0],
-        "kp": [150.0, 600.0, 300.0],
-        "kd": [20.0, 60.0, 25.0],
-        "nominal_mass_scale": 0.8,
-        "dither_amplitude": [0.0, 0.0, 0.0],
-        "bit_period": 0.05,
-        "noise_std_q": 0.0,
-        "noise_std_qd": 0.0,
-    }),
+    "paper": Preset(planner="tracking", split="test_periods", defaults=PAPER_DATA),
     # Beyond the paper: a PRBS dither on the same trajectories makes the dictionary model
     # identifiable, and exact least squares then recovers it (linn.toml's preset table).
     # The T = 15 s trajectory is the test part.
     "identifiable": Preset(planner="tracking", split="test_periods", defaults={
-        "preset": "identifiable",
-        "periods": [5.0, 7.0, 10.0, 13.0, 15.0],
-        "offset_deg": [27.5, 42.5, 50.0],
-        "amplitude_deg": [27.5, 42.5, 47.0],
-        "test_periods": [15.0],
-        "kp": [150.0, 600.0, 300.0],
-        "kd": [20.0, 60.0, 25.0],
-        "nominal_mass_scale": 0.8,
-        "dither_amplitude": [2.0, 10.0, 4.0],
-        "bit_period": 0.05,
-        "noise_std_q": 0.0,
-        "noise_std_qd": 0.0,
-    }),
+        **PAPER_DATA, "preset": "identifiable", "test_periods": [15.0], "dither_amplitude": [2.0, 10.0, 4.0]}),
 }
 
 ARM = Arm(

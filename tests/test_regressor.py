@@ -158,3 +158,44 @@ def test_coriolis_of_the_regressor_is_christoffel_hdot_minus_2c_skew(arm):
         N = H_dot - 2 * C
         np.testing.assert_allclose(N + N.T, 0.0, atol=1e-6)
         assert np.abs(C).max() > 1e-2  # not trivially zero
+
+
+@pytest.mark.parametrize("arm", ALL)
+def test_slotine_li_forward_dynamics_of_the_estimate_equals_the_regressor_path(arm):
+    """The CRBA/RNEA path of :class:`SlotineLiModel` (the post-episode metrics') is ``Y π̂`` solved for q̈,
+    for a wrong estimate (the ×0.8 guess with perturbed friction), one state and a batch; a zero mass
+    falls back to the regressor path."""
+    from linn_bench.control.slotine_li import SlotineLiModel
+    from linn_bench.models.base import ControlModel
+
+    model, Y, _ = _setup(arm)
+    n = model.nv
+    theta = guess_parameters(model)
+    theta[-2 * n:] += 0.05
+    sl = SlotineLiModel(Y, theta)
+    rng = np.random.default_rng(6)
+    states = list(_states(model, rng, count=8))
+    q, qd, tau = (np.array([s[i] for s in states]) for i in (0, 1, 3))
+    expected = np.array([ControlModel.forward(sl, *x) for x in zip(q, qd, tau)])  # H and Y π̂ from the regressor
+    for i in range(len(q)):
+        np.testing.assert_allclose(sl.mass_matrix(q[i], qd[i]), Y.mass_matrix(q[i], theta), atol=1e-10, rtol=1e-10)
+        np.testing.assert_allclose(sl.forward(q[i], qd[i], tau[i]), expected[i], atol=1e-8, rtol=1e-8)
+        np.testing.assert_allclose(sl.forward_unchecked(q[i], qd[i], tau[i])[0], expected[i], atol=1e-8, rtol=1e-8)
+    qdd, H = sl.forward_batch(q, qd, tau)
+    np.testing.assert_allclose(qdd, expected, atol=1e-8, rtol=1e-8)
+    np.testing.assert_allclose(H @ qdd[..., None], (tau - np.array([sl.torque(a, b, np.zeros(n), b)
+                                                                   for a, b in zip(q, qd)]))[..., None], atol=1e-8)
+    theta[0] = 0.0  # a massless first link: no pinocchio inertia, the regressor path
+    assert sl._estimated_arm() is None
+    np.testing.assert_allclose(sl.forward(q[0], qd[0], tau[0]), ControlModel.forward(sl, q[0], qd[0], tau[0]))
+
+
+@pytest.mark.parametrize("task", ("two_joint", "three_joint"))
+def test_slotine_li_forward_with_the_true_parameters_is_the_closed_form(task):
+    from linn_bench.control.slotine_li import SlotineLiModel
+
+    model, Y, theta = _setup(task)
+    sl = SlotineLiModel(Y, theta)
+    for q, qd, _, tau in _states(model, np.random.default_rng(7), count=10):
+        rhs = tau - analytic.C(task, q, qd) @ qd - analytic.G(task, q) - analytic.friction(task, qd)
+        np.testing.assert_allclose(sl.forward(q, qd, tau), np.linalg.solve(analytic.H(task, q), rhs), atol=1e-7, rtol=1e-7)

@@ -91,6 +91,38 @@ class ArmRegressor:
         return H
 
 
+    def estimated_arm(self, theta: np.ndarray) -> tuple | None:
+        """A pinocchio ``(model, data)`` of the arm whose links have ``theta``'s inertial parameters.
+
+        None when a link's mass is not positive (pinocchio's inertia needs ``m > 0``).
+        """
+        k = N_BODY_PARAMS * self.n_joints
+        body = np.asarray(theta[:k], dtype=float).reshape(self.n_joints, N_BODY_PARAMS)
+        if not np.all(body[:, 0] > 1e-9) or not np.all(np.isfinite(theta)):
+            return None
+        model = pin.Model(self.model)
+        model.armature[:] = 0.0  # pinocchio's CRBA adds the MJCF armature; theta carries its own
+        for j in range(self.n_joints):
+            model.inertias[j + 1] = pin.Inertia.FromDynamicParameters(body[j].copy())
+        return model, model.createData()
+
+    def arm_mass_matrix(self, arm: tuple, q: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """``H(q)`` of ``theta`` (the arm of :meth:`estimated_arm`): CRBA plus the armature."""
+        model, data = arm
+        M = np.triu(pin.crba(model, data, q))
+        M = M + np.triu(M, 1).T
+        k = N_BODY_PARAMS * self.n_joints
+        M[np.arange(self.n_joints), np.arange(self.n_joints)] += theta[k: k + self.n_joints]
+        return M
+
+    def arm_bias(self, arm: tuple, q: np.ndarray, qd: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """``C(q, q̇) q̇ + G(q) + F(q̇)`` of ``theta``: RNEA at zero acceleration plus the friction columns."""
+        model, data = arm
+        n, k = self.n_joints, N_BODY_PARAMS * self.n_joints
+        rest = pin.rnea(model, data, q, qd, self._zero).copy()
+        return rest + theta[k + n: k + 2 * n] * qd + theta[k + 2 * n: k + 3 * n] * np.sign(qd)
+
+
 def _check_serial_hinges(model: mujoco.MjModel) -> None:
     if not np.all(model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE):
         raise ValueError("the regressor handles arms of hinge joints only")

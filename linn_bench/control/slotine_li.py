@@ -22,25 +22,73 @@ import numpy as np
 
 from linn_bench.control.regressor import ArmRegressor, true_parameters
 from linn_bench.control.smc import StepInfo, sat
-from linn_bench.models.base import ControlModel
+from linn_bench.models.base import ControlModel, batch_solve, solve_forward
 
 #: The stated wrong initial guess: every link's mass (and inertia) times this factor.
 GUESS_MASS_SCALE = 0.8
 
 
 class SlotineLiModel(ControlModel):
-    """``p̂ = Y(q, q̇, v, a) π̂`` for the current estimate (a live view of the controller's ``theta``)."""
+    """``p̂ = Y(q, q̇, v, a) π̂`` for the current estimate (a live view of the controller's ``theta``).
+
+    ``torque`` (the controller's path) goes through the regressor. The forward dynamics and ``H`` of the
+    post-episode metrics use pinocchio's CRBA and RNEA on a copy of the arm whose link inertias are
+    ``π̂``'s (rebuilt when ``π̂`` changes): ``Y π̂`` is linear in ``π̂``, so this is the same function
+    (round-off), in 2 calls instead of ``n + 4`` regressor evaluations. A link whose estimated mass is
+    not positive has no pinocchio inertia; then the regressor path is used.
+    """
 
     def __init__(self, regressor: ArmRegressor, theta: np.ndarray):
         self.regressor = regressor
         self.theta = theta
         self.n_joints = regressor.n_joints
+        self._built_for: np.ndarray | None = None
+        self._pin: tuple | None = None
 
     def torque(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self.regressor(q, qd, v, a) @ self.theta
 
+    def _estimated_arm(self) -> tuple | None:
+        """``(model, data)`` of pinocchio with ``π̂``'s inertias, or None when a mass is not positive."""
+        if self._built_for is None or not np.array_equal(self._built_for, self.theta):
+            self._built_for = self.theta.copy()
+            self._pin = self.regressor.estimated_arm(self._built_for)
+        return self._pin
+
     def mass_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return self.regressor.mass_matrix(q, self.theta)
+        arm = self._estimated_arm()
+        if arm is None:
+            return self.regressor.mass_matrix(q, self.theta)
+        return self.regressor.arm_mass_matrix(arm, q, self._built_for)
+
+    def _mass_and_rest(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``H(q)`` and ``C(q, q̇) q̇ + G(q) + F(q̇)`` of the estimate."""
+        arm = self._estimated_arm()
+        if arm is None:
+            zero = np.zeros(self.n_joints)
+            return self.regressor.mass_matrix(q, self.theta), self.torque(q, qd, zero, qd)
+        return self.regressor.arm_mass_matrix(arm, q, self._built_for), self.regressor.arm_bias(arm, q, qd, self._built_for)
+
+    def forward(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        H, rest = self._mass_and_rest(q, qd)
+        return solve_forward(H, tau - rest, q)
+
+    def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        H, rest = self._mass_and_rest(q, qd)
+        with np.errstate(all="ignore"):
+            return batch_solve(H[None], (tau - rest)[None])[0], H
+
+    def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                      theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`forward` at a batch of states, with the H's for the caller's batched singularity test."""
+        if theta is not None:
+            raise TypeError("SlotineLiModel has no per-row weights")
+        B, n = np.shape(q)
+        H, rhs = np.empty((B, n, n)), np.empty((B, n))
+        for i in range(B):
+            H[i], rest = self._mass_and_rest(q[i], qd[i])
+            rhs[i] = tau[i] - rest
+        return batch_solve(H, rhs), H
 
 
 class SlotineLiController:

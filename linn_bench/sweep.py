@@ -14,7 +14,9 @@ A spec (TOML; a file or a built-in name from ``linn_bench/sweeps/``)::
 ``grid`` may also be an array of tables (``[[grid]]``): the jobs are then the union of each table's
 product (one axis at a time, say), and a table may name the ``tasks`` it applies to (a reference
 frequency differs per arm). Jobs = tasks × methods × seeds × grid points, each with ``[set]`` and its
-grid point as overrides; jobs that resolve to the same configuration are one job.
+grid point as overrides; jobs that resolve to the same configuration are one job. With
+``seed_independent_once = true`` a method whose runs ignore the seed (pd, oracle, slotine-li) runs at
+the first seed only (its other seeds give the same numbers; the leaderboard shows one value for it).
 
 A job is a pure function of its configuration that writes its normal run directory
 (:func:`linn_bench.paths.run_dir`). The sweep
@@ -50,7 +52,7 @@ from typing import Any
 
 from linn_bench.errors import UsageError
 
-SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "set", "grid", "leaderboard")
+SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "set", "grid", "leaderboard", "seed_independent_once")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: Fixed columns of a sweep's table, before the override keys and the metrics.
 BASE_COLUMNS = ("task", "method", "seed", "status", "run_dir")
@@ -107,6 +109,9 @@ class SweepSpec:
     description: str = ""
     leaderboard: bool = False
     source: str = ""
+    #: methods whose runs ignore the seed (``Method.seed_independent``: pd, oracle, slotine-li) run at
+    #: the first seed only: their other seeds would repeat the same numbers
+    seed_independent_once: bool = False
 
     @property
     def grid_keys(self) -> list[str]:
@@ -126,7 +131,8 @@ class SweepSpec:
         return {"name": self.name, "description": self.description, "tasks": list(self.tasks),
                 "methods": list(self.methods), "seeds": list(self.seeds), "set": self.set,
                 "grid": [{"tasks": None if b.tasks is None else list(b.tasks), "axes": b.axes} for b in self.grid],
-                "leaderboard": self.leaderboard, "source": self.source}
+                "leaderboard": self.leaderboard, "seed_independent_once": self.seed_independent_once,
+                "source": self.source}
 
 
 def builtin_specs() -> list[str]:
@@ -219,9 +225,12 @@ def parse_spec(data: dict[str, Any], label: str = "sweep spec") -> SweepSpec:
     leaderboard = data.get("leaderboard", False)
     if not isinstance(leaderboard, bool):
         raise UsageError(f"{where}: leaderboard must be true or false, got {leaderboard!r}")
+    once = data.get("seed_independent_once", False)
+    if not isinstance(once, bool):
+        raise UsageError(f"{where}: seed_independent_once must be true or false, got {once!r}")
     return SweepSpec(name=name, tasks=tuple(names_tasks), methods=tuple(names_methods), seeds=tuple(seeds),
                      set=overrides, grid=tuple(blocks), description=description, leaderboard=leaderboard,
-                     source=label)
+                     source=label, seed_independent_once=once)
 
 
 def _str_list(data: dict, key: str, where: str, allowed: list[str]) -> list[str]:
@@ -317,7 +326,8 @@ def expand(spec: SweepSpec, results_dir: Path) -> list[Job]:
                         raise UsageError(f"sweep {spec.name}: job {task}/{method} ({shown or 'defaults'}): {err}") from None
                     chash = paths.config_hash(cfg)
                     m = get_method(method)
-                    for seed in spec.seeds:
+                    seeds = spec.seeds[:1] if spec.seed_independent_once and m.seed_independent else spec.seeds
+                    for seed in seeds:
                         if (task, method, seed, chash) in seen:
                             continue
                         seen.add((task, method, seed, chash))

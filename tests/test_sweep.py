@@ -150,11 +150,27 @@ def test_builtin_specs_expand(tmp_path):
     assert set(sweep.builtin_specs()) >= {"benchmark", "robustness"}
     bench = sweep.load_spec("benchmark")
     jobs = sweep.expand(bench, tmp_path)
-    assert len(jobs) == 2 * 10 * 3 and bench.leaderboard  # two arms, ten methods, seeds 0-2
+    # two arms; seven learned methods at seeds 0-2, the three seed-independent ones at seed 0
+    from linn_bench.methods import get_method
+
+    once = {m for m in bench.methods if get_method(m).seed_independent}
+    assert once == {"pd", "oracle", "slotine-li"} and bench.seed_independent_once
+    assert len(jobs) == 2 * (7 * 3 + 3 * 1) and bench.leaderboard
+    assert {j.seed for j in jobs if j.method in once} == {0}
+    assert {j.seed for j in jobs if j.method not in once} == {0, 1, 2}
     robust = sweep.load_spec("robustness")
     keys = set(robust.grid_keys)
     assert {"plant.payload_kg", "plant.friction_scale", "reference.omega"} <= keys
     assert len(sweep.expand(robust, tmp_path)) > 0
+
+
+def test_seed_independent_once_is_a_boolean_and_off_by_default(tmp_path):
+    base = {"name": "x", "tasks": ["two_joint"], "methods": ["pd", "linn"], "seeds": [0, 1]}
+    assert len(sweep.expand(sweep.parse_spec(base), tmp_path)) == 4
+    once = sweep.expand(sweep.parse_spec({**base, "seed_independent_once": True}), tmp_path)
+    assert sorted((j.method, j.seed) for j in once) == [("linn", 0), ("linn", 1), ("pd", 0)]
+    with pytest.raises(UsageError, match="seed_independent_once must be true or false"):
+        sweep.parse_spec({**base, "seed_independent_once": "yes"})
 
 
 def test_files_travel_back_atomically_and_stay_inside_the_results_dir(tmp_path):

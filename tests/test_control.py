@@ -185,3 +185,21 @@ def test_normalised_update_law_divides_the_gain_by_the_regressor_norm():
     for part in ("H", "C", "G", "F"):
         np.testing.assert_allclose(normed.weights[part] - weights[part],
                                    (plain.weights[part] - weights[part]) / (1 + mu * sq), rtol=1e-12)
+
+
+@pytest.mark.parametrize("task", ("two_joint", "three_joint"))
+def test_true_plant_forward_batch_is_the_one_state_path_and_the_closed_form(task):
+    """The oracle's batched forward dynamics equals its one-state path bit for bit, and eq. (10) of the
+    closed-form plant (``analytic.py``)."""
+    from linn_bench import analytic
+
+    plant = MujocoPlantModel(tasks.load(task, "track").physics.model.ptr)
+    rng = np.random.default_rng(3)
+    n = plant.n_joints
+    q, qd, tau = rng.uniform(-np.pi, np.pi, (12, n)), rng.uniform(-4, 4, (12, n)), rng.uniform(-20, 20, (12, n))
+    qdd, H = plant.forward_batch(q, qd, tau)
+    for i in range(len(q)):
+        one, H_one = plant.forward_unchecked(q[i], qd[i], tau[i])
+        assert np.array_equal(qdd[i], one) and np.array_equal(H[i], H_one)
+        rhs = tau[i] - analytic.C(task, q[i], qd[i]) @ qd[i] - analytic.G(task, q[i]) - analytic.friction(task, qd[i])
+        np.testing.assert_allclose(qdd[i], np.linalg.solve(analytic.H(task, q[i]), rhs), rtol=1e-7, atol=1e-7)

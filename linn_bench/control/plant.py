@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from linn_bench.models.base import ControlModel
+from linn_bench.models.base import ControlModel, batch_solve
 
 
 class MujocoPlantModel(ControlModel):
@@ -103,13 +103,32 @@ class MujocoPlantModel(ControlModel):
 
     def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
                       theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`forward_unchecked` at a batch of states (B, n): ``(qdd, H)``, rows that fail NaN.
+
+        Per state only the MuJoCo calls (one position pass, ``H``, the bias at ``0`` and at ``2 qd``);
+        the sums and the solves are done for all rows at once (the same arithmetic, so the same numbers).
+        """
         if theta is not None:
             raise TypeError("the true plant has no adaptive weights")
-        B, n = np.shape(q)
-        qdd, H = np.full((B, n), np.nan), np.empty((B, n, n))
+        q, qd, tau = (np.asarray(x, dtype=float) for x in (q, qd, tau))
+        B, n = q.shape
+        H = np.empty((B, n, n))
+        gravity, fast = np.empty((B, n)), np.empty((B, n))
+        double = qd + qd
+        model, data, qpos, qvel = self.model, self.data, self._qpos, self._qvel
+        kinematics, com_pos, make_m, full_m = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_makeM, mujoco.mj_fullM
+        com_vel, rne = mujoco.mj_comVel, mujoco.mj_rne
         for i in range(B):
-            try:
-                qdd[i], H[i] = self.forward_unchecked(q[i], qd[i], tau[i])
-            except np.linalg.LinAlgError:
-                H[i] = np.nan
-        return qdd, H
+            qpos[:] = q[i]
+            kinematics(model, data)
+            com_pos(model, data)
+            make_m(model, data)
+            full_m(model, data, H[i])
+            qvel[:] = 0.0
+            com_vel(model, data)
+            rne(model, data, 0, gravity[i])
+            qvel[:] = double[i]
+            com_vel(model, data)
+            rne(model, data, 0, fast[i])
+        rest = 0.25 * (fast - gravity) + gravity + model.dof_frictionloss * np.sign(qd)
+        return batch_solve(H, tau - rest), H

@@ -10,7 +10,7 @@ averaged. The default view shows, for each task × method, only the runs of its 
 (the hash of ``config.resolve(task, method)`` with no overrides) and names the hashes it used;
 ``every=True`` (``leaderboard --all``) shows every configuration, ``config=HASH`` (``--config``) one.
 A result file that cannot be read or is not a result is skipped with a one-line warning on stderr.
-Methods that ignore the seed (``Method.seed_independent``: pd, oracle) show the one value their runs
+Methods that ignore the seed (``Method.seed_independent``: pd, oracle, slotine-li) show the one value their runs
 share instead of a spread over seeds.
 Each cell is the mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge;
 a diverged run is counted but its metrics are left out. Per-joint metrics are shown joint by joint.

@@ -161,7 +161,79 @@ class DeLaN(DynamicsModel):
         return Components(H=H, c=c, G=self.potential(q)[1], F=self.friction(qd), C=C)
 
     def inverse_dynamics(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> torch.Tensor:
-        """``tau_hat = H qdd + c + g + F`` (B, n) without forming ``∂H/∂q`` (the training path).
+        """``tau_hat = H qdd + c + g + F`` (B, n): the training path, one forward tangent and one backward
+        sweep through the nets instead of their full q-Jacobians.
+
+        With ``u = Lᵀ qd`` and ``L̇ = Σ_k ∂L/∂q_k qd_k`` (as :meth:`inverse_dynamics_jacobians`):
+        ``tau = L (Lᵀ qdd + L̇ᵀ qd) + L̇ u + ∇_q Φ + F`` with ``Φ(q) = V(q) − Σ_e w_e l_e(q)``, ``l`` the
+        entries of L and ``w_e = qd_i u_j`` for entry ``(i, j)`` held fixed, since
+        ``½ ∂(qdᵀ H qd)/∂q_k = qdᵀ ∂L/∂q_k u``. So ``L̇`` is the mass net's directional derivative along
+        ``qd`` (one tangent (B, width) carried through the forward pass, not n), and ``g − ½ ∂(qdᵀ H qd)/∂q``
+        is one hand-written backward sweep through both nets at once: they share the input and their
+        first layers are evaluated as one stacked layer. L and L̇ are assembled from their entries by a
+        product with a constant 0/1 matrix (exact). The same function as :meth:`components` and
+        :meth:`inverse_dynamics_jacobians` up to round-off (tested), at about half the cost per
+        training step (issue 12). Depth-0 nets (no hidden layer) use :meth:`inverse_dynamics_jacobians`.
+        """
+        if self._cfg["depth"] < 1:
+            return self.inverse_dynamics_jacobians(q, qd, qdd)
+        q, qd, qdd = q.to(self.dtype), qd.to(self.dtype), qdd.to(self.dtype)
+        n, B, act = self.n_joints, q.shape[0], self._cfg["activation"]
+        M, P = self.mass_net, self.potential_net
+        w = M[0].out_features
+        if self._cfg["input_transform"] == "cos_sin":
+            s, c = torch.sin(q), torch.cos(q)
+            z, t = torch.cat([c, s], dim=-1), torch.cat([-s * qd, c * qd], dim=-1)  # t = ∂z/∂q qd
+        else:
+            z, t = q, qd
+        hm, d = _nets.torch_act(act, M[0](z))
+        tm = d * (t @ M[0].weight.T)  # the mass net's tangent along qd
+        hp, dp1 = _nets.torch_act(act, P[0](z))
+        dm, dp = [d], [dp1]
+        for lm, lp in zip(M[1:-1], P[1:-1]):
+            hm, d = _nets.torch_act(act, lm(hm))
+            tm = d * (tm @ lm.weight.T)
+            dm.append(d)
+            hp, d = _nets.torch_act(act, lp(hp))
+            dp.append(d)
+        y, ydot = M[-1](hm), tm @ M[-1].weight.T  # the entries' values and derivatives along qd
+        yd = y[:, :n] + self._cfg["diagonal_shift"]
+        sig = torch.sigmoid(yd)
+        l_ = torch.cat([nn.functional.softplus(yd) + self._cfg["diagonal_epsilon"], y[:, n:]], dim=-1)
+        ldot = torch.cat([sig * ydot[:, :n], ydot[:, n:]], dim=-1)
+        S = self._scatter(q)
+        L, Ldot = (l_ @ S).view(B, n, n), (ldot @ S).view(B, n, n)
+        Lt = L.transpose(-1, -2)
+        u = (Lt @ qd.unsqueeze(-1)).squeeze(-1)
+        inner = (Lt @ qdd.unsqueeze(-1) + Ldot.transpose(-1, -2) @ qd.unsqueeze(-1))
+        tau = (L @ inner + Ldot @ u.unsqueeze(-1)).squeeze(-1)
+        # Backward sweep of Φ: cotangent −w on the entries, 1 on V.
+        we = (qd.unsqueeze(-1) * u.unsqueeze(-2)).reshape(B, n * n) @ S.T  # w_e = qd_i u_j
+        gm = -torch.cat([we[:, :n] * sig, we[:, n:]], dim=-1) @ M[-1].weight  # (B, width)
+        gp = P[-1].weight[0]
+        for lm, lp, d_m, d_p in zip(reversed(M[:-1]), reversed(P[:-1]), reversed(dm), reversed(dp)):
+            gm, gp = (gm * d_m) @ lm.weight, (gp * d_p) @ lp.weight
+        gz = gm + gp
+        if self._cfg["input_transform"] == "cos_sin":
+            tau = tau + (c * gz[:, n:] - s * gz[:, :n])  # through z = [cos q, sin q]
+        else:
+            tau = tau + gz
+        return tau + self.friction(qd) if self._cfg["friction"] else tau
+
+    def _scatter(self, like: torch.Tensor) -> torch.Tensor:
+        """The 0/1 matrix S (entries, n²) with ``(l @ S).view(n, n) = L`` for L's entries ``l``."""
+        S = getattr(self, "_S", None)
+        if S is None or S.dtype != like.dtype:
+            n = self.n_joints
+            rows, cols = self._entries
+            S = torch.zeros(len(rows), n * n, dtype=like.dtype)
+            S[torch.arange(len(rows)), rows * n + cols] = 1.0
+            self._S = S
+        return S
+
+    def inverse_dynamics_jacobians(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> torch.Tensor:
+        """``tau_hat = H qdd + c + g + F`` (B, n) without forming ``∂H/∂q``, from the nets' full q-Jacobians
+        (the training path before :meth:`inverse_dynamics`; kept for depth-0 nets and as its reference).
 
         With ``H = L Lᵀ``, ``u = Lᵀ qd`` and ``L̇ = Σ_k ∂L/∂q_k qd_k``: ``H qdd = L (Lᵀ qdd)``,
         ``Ḣ qd = L̇ u + L (L̇ᵀ qd)`` and ``½ ∂(qdᵀ H qd)/∂q_k = qdᵀ ∂L/∂q_k u``, so only the entries of L

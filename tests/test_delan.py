@@ -247,3 +247,59 @@ def test_batched_numpy_forward_equals_the_one_state_forward(n, friction, transfo
     np.testing.assert_allclose(np.delete(again, 3, 0), np.delete(ref, 3, 0), rtol=1e-10, atol=1e-10)
     with pytest.raises(TypeError):
         cm.forward_batch(q, qd, tau, theta=np.zeros((40, 1)))
+
+
+@pytest.mark.parametrize("activation", ["tanh", "softplus", "relu"])
+@pytest.mark.parametrize("depth", [1, 2, 3])
+@pytest.mark.parametrize("n,transform,friction", [(1, "cos_sin", False), (2, "none", True), (3, "cos_sin", True),
+                                                  (7, "cos_sin", False), (7, "none", False)])
+def test_tangent_path_equals_the_jacobian_path_values_and_gradients(n, transform, friction, depth, activation):
+    """The training path (one tangent along qd, one backward sweep through both nets) is the Jacobian
+    path it replaced, and :meth:`components`' H qdd + c + g + F, to round-off, in value and in every
+    parameter gradient (also for 7 joints, as the Menagerie arms)."""
+    from linn_bench.models.base import DynamicsModel
+
+    m = _model(20 + n + depth, n, scale=1.5, friction=friction, input_transform=transform, depth=depth,
+               activation=activation, width=16)
+    q, qd, qdd = _states(21, 24, n)
+    fast = m.inverse_dynamics(q, qd, qdd)
+    ref = m.inverse_dynamics_jacobians(q, qd, qdd)
+    scale = float(ref.abs().max())
+    torch.testing.assert_close(fast, ref, rtol=1e-12, atol=1e-12 * scale)
+    torch.testing.assert_close(fast, DynamicsModel.inverse_dynamics(m, q, qd, qdd), rtol=1e-12, atol=1e-12 * scale)
+    w = torch.randn(24, n, generator=torch.Generator().manual_seed(22), dtype=F64)
+    params = list(m.parameters())
+    g_fast = torch.autograd.grad((fast * w).sum(), params, allow_unused=True)
+    g_ref = torch.autograd.grad((ref * w).sum(), params, allow_unused=True)
+    assert [g is None for g in g_fast] == [g is None for g in g_ref]
+    for a, b in zip(g_fast, g_ref):
+        if b is not None:
+            torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10 * float(b.abs().max()))
+
+
+@pytest.mark.parametrize("task", ["two_joint", "three_joint"])
+def test_training_on_the_closed_form_plant_follows_the_jacobian_path(task):
+    """Twenty AdamW steps on the closed-form plant's torques: the two training paths give the same losses
+    and weights to round-off (the loss falls, so the steps are not trivial)."""
+    n = analytic.n_joints(task)
+    data = analytic.random_dataset(task, 256, 23)
+    tensors = [torch.as_tensor(np.asarray(getattr(data, k), dtype=float)) for k in ("q", "qd", "qdd", "tau")]
+    models, losses = [], []
+    for path in ("inverse_dynamics", "inverse_dynamics_jacobians"):
+        m = _model(24, n)
+        m.prepare(data)
+        f = getattr(m, path)
+        opt = torch.optim.AdamW(m.parameters(), lr=1e-3, weight_decay=1e-5)
+        trace = []
+        for _ in range(20):
+            opt.zero_grad()
+            loss = torch.mean(torch.sum((f(*tensors[:3]) - tensors[3]) ** 2 / m.tau_var, dim=-1))
+            loss.backward()
+            opt.step()
+            trace.append(float(loss))
+        models.append(m)
+        losses.append(trace)
+    np.testing.assert_allclose(losses[0], losses[1], rtol=1e-9)
+    assert losses[0][-1] < 0.9 * losses[0][0]
+    for a, b in zip(models[0].parameters(), models[1].parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-10)

@@ -169,18 +169,18 @@ class DeLaN(DynamicsModel):
         entries of L and ``w_e = qd_i u_j`` for entry ``(i, j)`` held fixed, since
         ``½ ∂(qdᵀ H qd)/∂q_k = qdᵀ ∂L/∂q_k u``. So ``L̇`` is the mass net's directional derivative along
         ``qd`` (one tangent (B, width) carried through the forward pass, not n), and ``g − ½ ∂(qdᵀ H qd)/∂q``
-        is one hand-written backward sweep through both nets at once: they share the input and their
-        first layers are evaluated as one stacked layer. L and L̇ are assembled from their entries by a
-        product with a constant 0/1 matrix (exact). The same function as :meth:`components` and
-        :meth:`inverse_dynamics_jacobians` up to round-off (tested), at about half the cost per
-        training step (issue 12). Depth-0 nets (no hidden layer) use :meth:`inverse_dynamics_jacobians`.
+        is one hand-written backward sweep through both nets (they share the input, so their input
+        gradients add). L and L̇ are assembled from their entries by a product with a constant 0/1
+        matrix (exact). The same function as :meth:`components` and :meth:`inverse_dynamics_jacobians`
+        up to round-off in values and parameter gradients (tested), at 0.73x (2 joints), 0.61x (3) and
+        0.35x (7) the CPU time per training step (issue 12). Depth-0 nets (no hidden layer) use
+        :meth:`inverse_dynamics_jacobians`.
         """
         if self._cfg["depth"] < 1:
             return self.inverse_dynamics_jacobians(q, qd, qdd)
         q, qd, qdd = q.to(self.dtype), qd.to(self.dtype), qdd.to(self.dtype)
         n, B, act = self.n_joints, q.shape[0], self._cfg["activation"]
         M, P = self.mass_net, self.potential_net
-        w = M[0].out_features
         if self._cfg["input_transform"] == "cos_sin":
             s, c = torch.sin(q), torch.cos(q)
             z, t = torch.cat([c, s], dim=-1), torch.cat([-s * qd, c * qd], dim=-1)  # t = ∂z/∂q qd

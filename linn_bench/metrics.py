@@ -238,11 +238,24 @@ def simulate_batch(control_model: ControlModel, q0: np.ndarray, qd0: np.ndarray,
 
 def simulation_metrics(control_model: ControlModel, test: Dataset, substeps: int = DEFAULT_SUBSTEPS,
                        bound: float = DEFAULT_BOUND) -> dict[str, Any]:
-    """``bfr_q_sim``, ``bfr_qd_sim``, ``sim_failed_at_s`` (and the failing segment) on ``test``."""
+    """``bfr_q_sim``, ``bfr_qd_sim``, ``sim_failed_at_s`` (and the failing segment) on ``test``.
+
+    Every segment is simulated from its own first state, so a test part of several segments is
+    integrated all at once (:func:`simulate_batch`, one batched evaluation per RK4 stage instead of
+    one per segment). The segments that failed there are simulated again alone (:func:`simulate`), in
+    order, and the first that fails alone is the failure reported, as when every segment is
+    simulated alone in turn (which is what a single segment gets).
+    """
     n, dt = test.n_joints, test.dt
-    q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
+    segments = test.segments()
     failure: dict[str, Any] = {"sim_failed_at_s": None, "sim_failed_segment": None, "sim_failure": None}
-    for k, rows in enumerate(test.segments()):
+    if len(segments) > 1:
+        q_hat, qd_hat, alone = _simulate_segments(control_model, test, segments, substeps, bound)
+    else:
+        q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
+        alone = list(range(len(segments)))
+    for k in alone:
+        rows = segments[k]
         sim = simulate(control_model, test.q0[rows.start], test.qd0[rows.start], test.tau[rows], dt, substeps, bound)
         q_hat[rows], qd_hat[rows] = sim.q, sim.qd
         if not sim.ok:
@@ -255,23 +268,39 @@ def simulation_metrics(control_model: ControlModel, test: Dataset, substeps: int
     return {"bfr_q_sim": bfr(test.q1, q_hat).tolist(), "bfr_qd_sim": bfr(test.qd1, qd_hat).tolist(), **failure}
 
 
+def _simulate_segments(control_model: ControlModel, test: Dataset, segments: list[slice], substeps: int,
+                       bound: float) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Every segment of ``test`` simulated from its first state, batched: ``q_hat``, ``qd_hat`` (N, n)
+    and the indices of the segments that failed, in order."""
+    n = test.n_joints
+    starts = np.array([rows.start for rows in segments])
+    lengths = np.array([rows.stop - rows.start for rows in segments])
+    taus = np.zeros((len(segments), int(lengths.max()), n))  # shorter segments padded (masked below)
+    for k, rows in enumerate(segments):
+        taus[k, :lengths[k]] = test.tau[rows]
+    q, qd, failed = simulate_batch(control_model, test.q0[starts], test.qd0[starts], taus, test.dt, substeps, bound)
+    bad = np.flatnonzero((failed >= 0) & (failed < lengths))
+    keep = np.arange(taus.shape[1])[None, :] < lengths[:, None]
+    return q[keep].reshape(-1, n), qd[keep].reshape(-1, n), bad.tolist()
+
+
 def onestep_metrics(control_model: ControlModel, test: Dataset, substeps: int = DEFAULT_SUBSTEPS,
                     bound: float = DEFAULT_BOUND) -> dict[str, Any]:
-    """``bfr_q_onestep``, ``bfr_qd_onestep``: one-sample predictions from every true start state."""
+    """``bfr_q_onestep``, ``bfr_qd_onestep``: one-sample predictions from every true start state.
+
+    All samples are stepped at once (:func:`simulate_batch`); a sample whose step fails (singular H,
+    non-finite, ``|x| > bound``) counts in ``onestep_failed`` and is left out of the BFR.
+    """
     n = test.n_joints
-    q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
-    failed = 0
-    for i in range(test.n_samples):
-        sim = simulate(control_model, test.q0[i], test.qd0[i], test.tau[i:i + 1], test.dt, substeps, bound)
-        if sim.ok:
-            q_hat[i], qd_hat[i] = sim.q[0], sim.qd[0]
-        else:
-            failed += 1
-    ok = ~np.isnan(q_hat[:, 0])
+    if not test.n_samples:
+        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": 0}
+    q_hat, qd_hat, failed = simulate_batch(control_model, test.q0, test.qd0, np.asarray(test.tau)[:, None, :], test.dt,
+                                           substeps, bound)
+    ok = failed < 0
     if not ok.any():
-        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": failed}
-    return {"bfr_q_onestep": bfr(test.q1[ok], q_hat[ok]).tolist(),
-            "bfr_qd_onestep": bfr(test.qd1[ok], qd_hat[ok]).tolist(), "onestep_failed": failed}
+        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": int((~ok).sum())}
+    return {"bfr_q_onestep": bfr(test.q1[ok], q_hat[ok, 0]).tolist(),
+            "bfr_qd_onestep": bfr(test.qd1[ok], qd_hat[ok, 0]).tolist(), "onestep_failed": int((~ok).sum())}
 
 
 def true_components(task: str, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -124,3 +124,93 @@ def test_identification_metrics_keys() -> None:
     for key in ("test_tau_mse", "tau_sq_err_mean", "bfr_q_sim", "bfr_qd_sim", "sim_failed_at_s", "bfr_q_onestep",
                 "bfr_qd_onestep", "H_rmse", "Cqd_rmse", "G_rmse", "H_rel_err", "Cqd_rel_err", "G_rel_err"):
         assert key in out
+
+
+# --- the batched simulation and one-step metrics against the per-segment / per-sample loops --------
+
+
+def _sequential_simulation_metrics(model, test: Dataset, substeps: int, bound: float) -> dict:
+    """The simulation metrics as one :func:`metrics.simulate` per segment, stopping at the first failure."""
+    n = test.n_joints
+    q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
+    for k, rows in enumerate(test.segments()):
+        sim = metrics.simulate(model, test.q0[rows.start], test.qd0[rows.start], test.tau[rows], test.dt, substeps,
+                               bound)
+        q_hat[rows], qd_hat[rows] = sim.q, sim.qd
+        if not sim.ok:
+            return {"bfr_q_sim": [0.0] * n, "bfr_qd_sim": [0.0] * n, "sim_failed_at_s": round(sim.failed_at * test.dt, 6),
+                    "sim_failed_segment": k, "sim_failure": sim.reason}
+    return {"bfr_q_sim": metrics.bfr(test.q1, q_hat).tolist(), "bfr_qd_sim": metrics.bfr(test.qd1, qd_hat).tolist(),
+            "sim_failed_at_s": None, "sim_failed_segment": None, "sim_failure": None}
+
+
+def _sequential_onestep_metrics(model, test: Dataset, substeps: int, bound: float) -> dict:
+    """The one-step metrics as one :func:`metrics.simulate` per sample."""
+    n = test.n_joints
+    q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
+    failed = 0
+    for i in range(test.n_samples):
+        sim = metrics.simulate(model, test.q0[i], test.qd0[i], test.tau[i:i + 1], test.dt, substeps, bound)
+        if sim.ok:
+            q_hat[i], qd_hat[i] = sim.q[0], sim.qd[0]
+        else:
+            failed += 1
+    ok = ~np.isnan(q_hat[:, 0])
+    if not ok.any():
+        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": failed}
+    return {"bfr_q_onestep": metrics.bfr(test.q1[ok], q_hat[ok]).tolist(),
+            "bfr_qd_onestep": metrics.bfr(test.qd1[ok], qd_hat[ok]).tolist(), "onestep_failed": failed}
+
+
+def _assert_same_metrics(new: dict, old: dict) -> None:
+    assert new.keys() == old.keys()
+    for key, value in old.items():
+        if isinstance(value, list):
+            np.testing.assert_allclose(new[key], value, rtol=1e-9, atol=1e-12, err_msg=key)
+        else:
+            assert new[key] == value, key
+
+
+def _trained_models(task: str) -> dict:
+    """A LINN mlp and convex trained by Adam on the true arm's data, and DeLaN and LNN at their initial weights."""
+    from linn_bench import training
+    from linn_bench.methods import get_method
+    from tests.linn_variants import SMALL
+
+    n = analytic.n_joints(task)
+    data = analytic.random_dataset(task, 600, seed=11, qd_range=1.0)
+    out = {}
+    for variant in ("mlp", "convex"):
+        model = build(task, n, {"variant": variant, "features": "eq21", **SMALL})
+        training.fit(model, data, {"solver": "adam", "epochs": 20, "lr": 1e-2, "batch_size": 128, "patience": 20},
+                     seed=0, progress=False)
+        out[variant] = model.control_model()
+    for method in ("delan", "lnn"):
+        torch.manual_seed(0)
+        out[method] = get_method(method).build_model(task, n, {}).control_model()
+    return out
+
+
+@pytest.mark.parametrize("task", ["two_joint", "three_joint"])
+def test_batched_simulation_and_onestep_equal_the_loops(task: str) -> None:
+    """Every segment integrated at once and every one-step prediction at once give the per-segment and
+    per-sample loops' metrics to round-off, failures (segment, time, reason) included."""
+    test = _reference_dataset(task, seed=6, steps=40, segments=3)
+    # Segments of different lengths: drop the first 15 rows of the second segment.
+    keep = np.ones(test.n_samples, bool)
+    keep[40:55] = False
+    test = Dataset(**{k: getattr(test, k)[keep] for k in ("q", "qd", "qdd", "tau", "q0", "qd0", "q1", "qd1", "segment",
+                                                          "t")},
+                   split={"train": [0, 0], "test": [0, int(keep.sum())]}, meta={"dt": DT, "task": task})
+    assert [s.stop - s.start for s in test.segments()] == [40, 25, 40]
+    models = {"true": analytic.AnalyticControlModel(task, with_friction=False), **_trained_models(task)}
+    failures = 0
+    for name, model in models.items():
+        for bound in (metrics.DEFAULT_BOUND, 3.0):  # 3.0: some segments or steps blow up
+            old_sim = _sequential_simulation_metrics(model, test, 4, bound)
+            _assert_same_metrics(metrics.simulation_metrics(model, test, 4, bound), old_sim)
+            failures += old_sim["sim_failed_at_s"] is not None
+            old_one = _sequential_onestep_metrics(model, test, 4, bound)
+            _assert_same_metrics(metrics.onestep_metrics(model, test, 4, bound), old_one)
+    assert failures >= 2  # the failure paths were exercised
+    assert metrics.simulation_metrics(models["true"], test, 4)["sim_failed_at_s"] is None

@@ -219,11 +219,12 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
             group["lr"] = lr
         model.train()
         order = torch.randperm(n_fit, generator=gen)
+        shuffled = {k: v[order] for k, v in fit_data.items()}  # once per epoch; each batch is then a slice
         losses = []
         for start in range(0, n_fit, cfg["batch_size"]):
-            rows = order[start:start + cfg["batch_size"]]
+            rows = slice(start, start + cfg["batch_size"])
             opt.zero_grad(set_to_none=True)
-            loss = _loss(model, fit_data, rows)
+            loss = _loss(model, shuffled, rows)
             if not torch.isfinite(loss):  # a non-finite step is skipped, not taken (nor the epoch ended)
                 skipped += 1
                 continue
@@ -256,10 +257,19 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
 
 
 def _grads_finite(params: list[torch.Tensor]) -> bool:
-    """Whether every gradient element is finite: one check over all of them (one sync per step, not
-    one per parameter tensor)."""
-    grads = [p.grad.reshape(-1) for p in params if p.grad is not None]
-    return not grads or bool(torch.isfinite(torch.cat(grads)).all())
+    """Whether every gradient element is finite.
+
+    One fused pass first: the L2 norm of every gradient (``torch._foreach_norm``), finite when all its
+    elements are (a NaN or an infinity makes it non-finite). Only when some norm is not finite, which
+    an overflow of the squares of finite elements beyond 1e154 could also cause, are the elements
+    themselves tested, so the answer is always the element-wise one.
+    """
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return True
+    if bool(torch.isfinite(torch.stack(torch._foreach_norm(grads))).all()):
+        return True
+    return all(bool(torch.isfinite(g).all()) for g in grads)
 
 
 # ---------------------------------------------------------------------------------------------

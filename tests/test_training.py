@@ -196,3 +196,75 @@ def test_a_non_finite_gradient_anywhere_skips_the_step() -> None:
         assert not training._grads_finite(params)
     params[1].grad[1, 0] = 1e30
     assert training._grads_finite(params)
+    wide = torch.nn.Parameter(torch.ones(4, dtype=torch.float64))
+    wide.grad = torch.tensor([1.0, 1e200, -1e200, 0.0], dtype=torch.float64)  # finite; its L2 norm overflows
+    assert training._grads_finite([wide])
+    wide.grad[3] = math.nan
+    assert not training._grads_finite([wide])
+
+
+def _reference_fit_adam(model, data, cfg: dict, seed: int) -> None:
+    """The Adam loop as first written: a gather of every batch's rows, an element-wise test of all
+    gradients concatenated, a deep copy of the best weights."""
+    import copy
+
+    training._reset_parameters(model, seed)
+    model.prepare(data.part("train"))
+    t = training._tensors(data.part("train"))
+    n = t["q"].shape[0]
+    n_val = max(1, int(round(cfg["val_fraction"] * n)))
+    n_fit = n - n_val
+    fit_data = {k: v[:n_fit] for k, v in t.items()}
+    gen = torch.Generator().manual_seed(seed)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"], fused=cfg["fused"] or None)
+    params = [p for p in model.parameters() if p.requires_grad]
+    best, best_state, since = math.inf, copy.deepcopy(model.state_dict()), 0
+    for epoch in range(cfg["epochs"]):
+        for group in opt.param_groups:
+            group["lr"] = cfg["lr"] * training.lr_factor(epoch, cfg["epochs"], cfg["lr_milestones"], 0.1)
+        model.train()
+        order = torch.randperm(n_fit, generator=gen)
+        for start in range(0, n_fit, cfg["batch_size"]):
+            rows = order[start:start + cfg["batch_size"]]
+            opt.zero_grad(set_to_none=True)
+            loss = training._loss(model, fit_data, rows)
+            if not torch.isfinite(loss):
+                continue
+            loss.backward()
+            if not bool(torch.isfinite(torch.cat([p.grad.reshape(-1) for p in params if p.grad is not None])).all()):
+                continue
+            opt.step()
+        model.eval()
+        val = float(training._loss(model, t, slice(n_fit, n)).detach())
+        if val < best:
+            best, best_state, since = val, copy.deepcopy(model.state_dict()), 0
+        else:
+            since += 1
+        if since >= cfg["patience"]:
+            break
+    model.load_state_dict(best_state)
+
+
+@pytest.mark.parametrize("method,fused", [("linn-mlp", True), ("linn-convex", False), ("delan", False), ("lnn", True)])
+def test_fit_gives_the_reference_loops_weights(method: str, fused: bool) -> None:
+    """The trainer's batches (slices of a once-per-epoch shuffled copy) and its gradient test give
+    bit for bit the weights of the plain loop (a gather per batch, an element-wise test)."""
+    from linn_bench.methods import get_method
+    from tests.linn_variants import SMALL
+
+    task = "three_joint"
+    data = analytic.random_dataset(task, 700, seed=4, qd_range=1.0)
+    config = {"features": "eq21", **SMALL} if method.startswith("linn") else {}
+    cfg = {"solver": "adam", "epochs": 6, "lr": 3e-3, "lr_milestones": [0.5], "batch_size": 96, "patience": 3,
+           "val_fraction": 0.15, "fused": fused}
+    if method == "linn-mlp":
+        config["variant"] = "mlp"
+    elif method == "linn-convex":
+        config["variant"] = "convex"
+    models = [get_method(method).build_model(task, 3, config) for _ in range(2)]
+    training.fit(models[0], data, cfg, seed=3, progress=False)
+    _reference_fit_adam(models[1], data, training.resolve_train_config(cfg), seed=3)
+    a, b = models[0].state_dict(), models[1].state_dict()
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key

@@ -271,17 +271,31 @@ def simulation_metrics(control_model: ControlModel, test: Dataset, substeps: int
 def _simulate_segments(control_model: ControlModel, test: Dataset, segments: list[slice], substeps: int,
                        bound: float) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Every segment of ``test`` simulated from its first state, batched: ``q_hat``, ``qd_hat`` (N, n)
-    and the indices of the segments that failed, in order."""
+    and the indices of the segments that failed, in order.
+
+    The batch shrinks as segments end or fail: the time axis is cut at every segment length, and each
+    piece continues the segments still running from the states the previous piece ended in (RK4
+    carries nothing else from one sample to the next, so the pieces give the very same trajectory).
+    """
     n = test.n_joints
     starts = np.array([rows.start for rows in segments])
     lengths = np.array([rows.stop - rows.start for rows in segments])
-    taus = np.zeros((len(segments), int(lengths.max()), n))  # shorter segments padded (masked below)
-    for k, rows in enumerate(segments):
-        taus[k, :lengths[k]] = test.tau[rows]
-    q, qd, failed = simulate_batch(control_model, test.q0[starts], test.qd0[starts], taus, test.dt, substeps, bound)
-    bad = np.flatnonzero((failed >= 0) & (failed < lengths))
-    keep = np.arange(taus.shape[1])[None, :] < lengths[:, None]
-    return q[keep].reshape(-1, n), qd[keep].reshape(-1, n), bad.tolist()
+    q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
+    q, qd = np.array(test.q0[starts], dtype=float), np.array(test.qd0[starts], dtype=float)
+    running = np.ones(len(segments), bool)
+    tau = np.asarray(test.tau, dtype=float)
+    begin = 0
+    for end in np.unique(lengths):
+        active = np.flatnonzero(running & (lengths >= end))
+        if not len(active):
+            break
+        rows = starts[active, None] + np.arange(begin, end)[None, :]  # (B, end - begin)
+        qs, qds, failed = simulate_batch(control_model, q[active], qd[active], tau[rows], test.dt, substeps, bound)
+        q_hat[rows], qd_hat[rows] = qs, qds
+        q[active], qd[active] = qs[:, -1], qds[:, -1]
+        running[active[failed >= 0]] = False
+        begin = end
+    return q_hat, qd_hat, np.flatnonzero(~running).tolist()
 
 
 def onestep_metrics(control_model: ControlModel, test: Dataset, substeps: int = DEFAULT_SUBSTEPS,

@@ -285,3 +285,114 @@ def np_mlp_taylor2_rows_batch(params: list[tuple[np.ndarray, np.ndarray]], act: 
         h = s
     W, b = params[-1]
     return h @ W[0] + b[0], Jh @ W[0], Hr @ W[0]
+
+
+def torch_act2(name: str, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Activation and its first two derivatives at ``z`` (torch; :func:`np_act` to order 2)."""
+    if name == "tanh":
+        t = torch.tanh(z)
+        d1 = 1.0 - t * t
+        return t, d1, -2.0 * t * d1
+    if name == "softplus":
+        s = torch.sigmoid(z)
+        return nn.functional.softplus(z), s, s * (1.0 - s)
+    if name == "relu":
+        return torch.relu(z), (z > 0).to(z.dtype), torch.zeros_like(z)
+    raise ValueError(f"unknown activation {name!r}; choose from: {', '.join(ACTIVATIONS)}")
+
+
+def mlp_taylor2_rows(layers: nn.ModuleList, act: str, x: torch.Tensor, J0: torch.Tensor,
+                     rows: slice) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Value (B,), gradient (B, d) and Hessian rows ``hess[:, rows, :]`` (B, R, d) of a scalar MLP
+    (torch) in some coordinates ``u``: :func:`np_mlp_taylor2_rows_batch`'s numbers, computed another way.
+
+    ``x`` (B, d_in) is the MLP's input and ``J0 = ∂z₁/∂u`` (B, d, width) the first layer's
+    pre-activation Jacobian, i.e. ``(W₁ ∂x/∂u)ᵀ``. The ``rows`` coordinates of ``u`` must enter ``x``
+    linearly and apart from the others (``∂²x/∂u_r∂u = 0``), so that no second derivative of the input
+    map appears in those rows.
+
+    Each pre-activation ``z_l`` is linear in the previous layer's output, so the only curvature is the
+    activations': ``∂²y/∂u² = Σ_l J_lᵀ diag(σ''(z_l) ⊙ δ_l) J_l`` with ``J_l = ∂z_l/∂u`` (carried
+    forward, ``J_{l+1} = W_{l+1} diag(σ'(z_l)) J_l``) and ``δ_l = ∂y/∂σ(z_l)`` (carried backward,
+    ``δ_l = W_{l+1}ᵀ (σ'(z_{l+1}) ⊙ δ_{l+1})``, ``δ_last = w_out``). The rows are then one batched
+    matrix product per layer, (B, R, width) @ (B, width, d), and no (B, R, d, width) tensor is formed.
+    Every operation is a plain tensor op, so autograd differentiates the results in the weights with one
+    reverse pass (no autograd of autograd).
+    """
+    hidden = layers[:-1]
+    Js, d1s, d2s = [], [], []
+    h, J = x, J0
+    for i, lin in enumerate(hidden):
+        if i > 0:
+            J = Ja @ lin.weight.T  # (B, d, w)
+        h, d1, d2 = torch_act2(act, lin(h))
+        Js.append(J)
+        d1s.append(d1)
+        d2s.append(d2)
+        Ja = d1.unsqueeze(1) * J
+    out = layers[-1]
+    w = out.weight[0]
+    delta: torch.Tensor = w
+    hr = None
+    for i in range(len(hidden) - 1, -1, -1):
+        J = Js[i]
+        term = (J[:, rows] * (delta * d2s[i]).unsqueeze(1)) @ J.transpose(1, 2)  # (B, R, d)
+        hr = term if hr is None else hr + term
+        if i > 0:
+            delta = (delta * d1s[i]) @ hidden[i].weight
+    return out(h)[:, 0], Ja @ w, hr
+
+
+def mlp_taylor2_tangent(layers: nn.ModuleList, act: str, x: torch.Tensor, dx: torch.Tensor,
+                        x_rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A scalar MLP ``y(x(u))`` (torch) and the second-order terms a Lagrangian's inverse dynamics needs,
+    without any (B, d, width) tensor: what :func:`mlp_taylor2_rows` gives, contracted with a tangent.
+
+    Args:
+        layers, act: the MLP.
+        x: its input (B, d_in).
+        dx: the input's tangent ``(∂x/∂u) v`` along a direction ``v`` of the coordinates, (B, d_in).
+        x_rows: ``∂x/∂u_r`` for the R "row" coordinates, (R, d_in) or (B, R, d_in). Those coordinates
+            must enter ``x`` linearly and apart from the others (``∂²x/∂u_r∂u = 0``).
+
+    Returns:
+        ``y`` (B,); ``∂y/∂x`` (B, d_in) (the caller applies the input map's Jacobian); the row block of
+        the Hessian ``∂²y/∂u_r∂u_s`` (B, R, R); and the Hessian rows applied to the tangent,
+        ``Σ_j ∂²y/∂u_r∂u_j v_j`` (B, R).
+
+    As in :func:`mlp_taylor2_rows`, ``∂²y/∂u_r∂u = Σ_l J_l[r]ᵀ diag(σ''(z_l) ⊙ δ_l) J_l``; here only the
+    rows ``J_l[r]`` (B, R, width) and the tangent ``J_l v`` (B, width) are carried forward, and the
+    adjoint ``δ_l`` backward. Plain tensor ops: autograd differentiates the results in the weights with
+    one reverse pass.
+    """
+    hidden = layers[:-1]
+    Jr, ts, d1s, d2s = [], [], [], []
+    h = x
+    for i, lin in enumerate(hidden):
+        W = lin.weight
+        if i == 0:
+            r, t = x_rows @ W.T, dx @ W.T  # (…, R, w), (B, w)
+        else:
+            r, t = (d1.unsqueeze(-2) * r) @ W.T, (d1 * t) @ W.T
+        h, d1, d2 = torch_act2(act, lin(h))
+        Jr.append(r)
+        ts.append(t)
+        d1s.append(d1)
+        d2s.append(d2)
+    out = layers[-1]
+    delta: torch.Tensor = out.weight[0]
+    hrr = hv = None
+    R = x_rows.shape[-2]
+    for i in range(len(hidden) - 1, -1, -1):
+        c = delta * d2s[i]  # (B, w)
+        r = Jr[i]
+        if r.dim() == 2:  # rows the same for every sample (the first layer's): plain matrix products
+            rr = (c @ (r.unsqueeze(1) * r.unsqueeze(0)).reshape(R * R, -1).T).reshape(-1, R, R)
+            v = (c * ts[i]) @ r.T
+        else:  # (torch's batched matmul of such small matrices is slower than the products and sums)
+            cr = r * c.unsqueeze(-2)  # (B, R, w)
+            rr = (cr.unsqueeze(2) * r.unsqueeze(1)).sum(-1)
+            v = (cr * ts[i].unsqueeze(-2)).sum(-1)
+        hrr, hv = (rr, v) if hrr is None else (hrr + rr, hv + v)
+        delta = (delta * d1s[i]) @ hidden[i].weight
+    return out(h)[:, 0], delta, hrr, hv

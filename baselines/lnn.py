@@ -317,9 +317,57 @@ class LNN(DynamicsModel):
     def _cast(self, *xs: torch.Tensor) -> list[torch.Tensor]:
         return [x.to(self.dtype) for x in xs]
 
+    def terms(self, q: torch.Tensor, qd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``∇_q L`` (B, n), ``A = ∇_q ∇_qd L`` (B, n, n) and ``H = ∇²_qd L`` (B, n, n) at a batch.
+
+        :func:`euler_lagrange_terms` of :meth:`lagrangian` (the same numbers to round-off), carried
+        forward through the MLP's layers (:func:`baselines._nets.mlp_taylor2_rows`: the value, the
+        gradient in ``(q, qd)`` and the qd rows of the Hessian) instead of ``1 + n`` reverse passes with
+        ``create_graph``, so that training differentiates the loss with one reverse pass. The input
+        encoding enters through the first layer's Jacobian ``W₀ ∂x/∂(q, qd)``; qd enters it linearly,
+        as the qd rows need.
+        """
+        q, qd = self._cast(q, qd)
+        n = self.n_joints
+        lin = self.net[0]
+        W = lin.weight  # (width, d_in)
+        Wqd = (W[:, -n:] / self.qd_scale).T.expand(q.shape[0], -1, -1)  # ∂z₀/∂qd, (B, n, width)
+        if self._cfg["input"] == "cos_sin":
+            Wq = -torch.sin(q).unsqueeze(-1) * W[:, :n].T + torch.cos(q).unsqueeze(-1) * W[:, n:2 * n].T
+        else:  # [q or q mod 2π, qd / s]: the wrap's derivative is 1 where it is defined
+            Wq = W[:, :n].T.expand(q.shape[0], -1, -1)
+        _, g, hr = _nets.mlp_taylor2_rows(self.net, self._cfg["activation"], self.encode(q, qd),
+                                          torch.cat([Wq, Wqd], dim=1), slice(n, 2 * n))
+        return self.l_scale * g[:, :n], self.l_scale * hr[:, :, :n], self.l_scale * hr[:, :, n:]
+
+    def torque_terms(self, q: torch.Tensor, qd: torch.Tensor,
+                     qdd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The inverse dynamics ``tau = H qdd + A qd − ∇_q L`` (B, n) and ``H = ∇²_qd L`` (B, n, n).
+
+        What the torque loss and the Hessian penalty need, by forward propagation through the MLP
+        (:func:`baselines._nets.mlp_taylor2_tangent`, the tangent ``v = (qd, qdd)``): equal to
+        :func:`lagrangian_inverse` and :func:`euler_lagrange_terms` to round-off, with one reverse pass
+        for the weight gradient and no ``A`` formed.
+        """
+        q, qd, qdd = self._cast(q, qd, qdd)
+        n = self.n_joints
+        inv_s = 1.0 / self.qd_scale
+        x_rows = torch.zeros(n, self.net[0].in_features, dtype=self.dtype)
+        x_rows[:, -n:] = torch.diag(inv_s)  # ∂x/∂qd: qd / s_qd is the input's last n entries
+        if self._cfg["input"] == "cos_sin":
+            s, c = torch.sin(q), torch.cos(q)
+            x = torch.cat([c, s, qd * inv_s], dim=-1)
+            dx = torch.cat([-s * qd, c * qd, qdd * inv_s], dim=-1)
+        else:
+            x = self.encode(q, qd)
+            dx = torch.cat([qd, qdd * inv_s], dim=-1)
+        _, gx, hrr, hv = _nets.mlp_taylor2_tangent(self.net, self._cfg["activation"], x, dx, x_rows)
+        grad_q = -s * gx[:, :n] + c * gx[:, n:2 * n] if self._cfg["input"] == "cos_sin" else gx[:, :n]
+        return self.l_scale * (hv - grad_q), self.l_scale * hrr
+
     def components(self, q: torch.Tensor, qd: torch.Tensor) -> Components:
         q, qd = self._cast(q, qd)
-        grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
+        grad_q, A, H = self.terms(q, qd)
         G = -self.gravity(q)
         c = (A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q - G
         return Components(H=H, c=c, G=G, F=torch.zeros_like(qd))
@@ -337,8 +385,10 @@ class LNN(DynamicsModel):
 
     def accelerations(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """The forward model with the configured solver, unchecked (what training differentiates)."""
-        return lagrangian_forward(self.lagrangian, *self._cast(q, qd, tau),
-                                  solver=self._cfg["solver"], damping=self._cfg["damping"])
+        q, qd, tau = self._cast(q, qd, tau)
+        grad_q, A, H = self.terms(q, qd)
+        rhs = (tau + grad_q - (A @ qd.unsqueeze(-1)).squeeze(-1)).unsqueeze(-1)
+        return apply_inverse(H, rhs, self._cfg["solver"], self._cfg["damping"]).squeeze(-1)
 
     def forward_dynamics(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """The forward model with the configured solver (not eq. (10)'s plain solve).
@@ -352,21 +402,28 @@ class LNN(DynamicsModel):
         return qdd
 
     def training_loss(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-        """The configured loss (torque, acceleration or both) plus the kinetic-Hessian penalty."""
+        """The configured loss (torque, acceleration or both) plus the kinetic-Hessian penalty.
+
+        The torque loss with the penalty takes :meth:`torque_terms` (no ``A`` is formed); the penalty is
+        left out of the graph when every eigenvalue of the batch's H is at or above ``h_floor``, where it
+        and its gradient are exactly 0.
+        """
         cfg = self._cfg
         q, qd, qdd, tau = self._cast(q, qd, qdd, tau)
-        need_terms = cfg["loss"] != "torque" or cfg["hessian_reg"] > 0
         loss = q.new_zeros(())
-        if need_terms:
-            grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
-            if cfg["hessian_reg"] > 0:
+        if cfg["loss"] == "torque":
+            tau_hat, H = self.torque_terms(q, qd, qdd)
+        else:
+            grad_q, A, H = self.terms(q, qd)
+            tau_hat = (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
+        if cfg["hessian_reg"] > 0:
+            with torch.no_grad():  # every eigenvalue ≥ h_floor ⇔ H − h_floor I has a Cholesky factor
+                eye = torch.eye(self.n_joints, dtype=H.dtype)
+                active = bool(torch.linalg.cholesky_ex(0.5 * (H + H.transpose(-1, -2)) - cfg["h_floor"] * eye).info.any())
+            if active:
                 h_unit = self.l_scale / torch.mean(self.qd_scale**2)  # the scaled model's unit of H
                 loss = loss + cfg["hessian_reg"] * hessian_penalty(H, cfg["h_floor"], h_unit)
         if cfg["loss"] in ("torque", "both"):
-            if need_terms:
-                tau_hat = (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
-            else:
-                tau_hat = self.inverse_dynamics(q, qd, qdd)
             loss = loss + self._error(tau_hat, tau, self.tau_var)
         if cfg["loss"] in ("acceleration", "both"):
             rhs = (tau + grad_q - (A @ qd.unsqueeze(-1)).squeeze(-1)).unsqueeze(-1)

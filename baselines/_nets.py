@@ -343,8 +343,8 @@ def mlp_taylor2_rows(layers: nn.ModuleList, act: str, x: torch.Tensor, J0: torch
     return out(h)[:, 0], Ja @ w, hr
 
 
-def mlp_taylor2_tangent(layers: nn.ModuleList, act: str, x: torch.Tensor, dx: torch.Tensor,
-                        x_rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def mlp_taylor2_tangent(layers: nn.ModuleList, act: str, x: torch.Tensor, dx: torch.Tensor, x_rows: torch.Tensor,
+                        hessian_graph: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """A scalar MLP ``y(x(u))`` (torch) and the second-order terms a Lagrangian's inverse dynamics needs,
     without any (B, d, width) tensor: what :func:`mlp_taylor2_rows` gives, contracted with a tangent.
 
@@ -354,6 +354,8 @@ def mlp_taylor2_tangent(layers: nn.ModuleList, act: str, x: torch.Tensor, dx: to
         dx: the input's tangent ``(∂x/∂u) v`` along a direction ``v`` of the coordinates, (B, d_in).
         x_rows: ``∂x/∂u_r`` for the R "row" coordinates, (R, d_in) or (B, R, d_in). Those coordinates
             must enter ``x`` linearly and apart from the others (``∂²x/∂u_r∂u = 0``).
+        hessian_graph: ``False``: the Hessian block is computed outside autograd (detached), which
+            saves its share of the graph when the caller only inspects it.
 
     Returns:
         ``y`` (B,); ``∂y/∂x`` (B, d_in) (the caller applies the input map's Jacobian); the row block of
@@ -386,13 +388,12 @@ def mlp_taylor2_tangent(layers: nn.ModuleList, act: str, x: torch.Tensor, dx: to
     for i in range(len(hidden) - 1, -1, -1):
         c = delta * d2s[i]  # (B, w)
         r = Jr[i]
-        if r.dim() == 2:  # rows the same for every sample (the first layer's): plain matrix products
-            rr = (c @ (r.unsqueeze(1) * r.unsqueeze(0)).reshape(R * R, -1).T).reshape(-1, R, R)
-            v = (c * ts[i]) @ r.T
-        else:  # (torch's batched matmul of such small matrices is slower than the products and sums)
-            cr = r * c.unsqueeze(-2)  # (B, R, w)
-            rr = (cr.unsqueeze(2) * r.unsqueeze(1)).sum(-1)
-            v = (cr * ts[i].unsqueeze(-2)).sum(-1)
+        v = ((c * ts[i]) @ r.T) if r.dim() == 2 else (r * (c * ts[i]).unsqueeze(-2)).sum(-1)
+        with torch.set_grad_enabled(hessian_graph and torch.is_grad_enabled()):
+            if r.dim() == 2:  # rows the same for every sample (the first layer's): a plain matrix product
+                rr = (c @ (r.unsqueeze(1) * r.unsqueeze(0)).reshape(R * R, -1).T).reshape(-1, R, R)
+            else:  # (torch's batched matmul of such small matrices is slower than products and sums)
+                rr = ((r * c.unsqueeze(-2)).unsqueeze(2) * r.unsqueeze(1)).sum(-1)
         hrr, hv = (rr, v) if hrr is None else (hrr + rr, hv + v)
         delta = (delta * d1s[i]) @ hidden[i].weight
     return out(h)[:, 0], delta, hrr, hv

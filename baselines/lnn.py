@@ -340,14 +340,14 @@ class LNN(DynamicsModel):
                                           torch.cat([Wq, Wqd], dim=1), slice(n, 2 * n))
         return self.l_scale * g[:, :n], self.l_scale * hr[:, :, :n], self.l_scale * hr[:, :, n:]
 
-    def torque_terms(self, q: torch.Tensor, qd: torch.Tensor,
-                     qdd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def torque_terms(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor,
+                     hessian_graph: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
         """The inverse dynamics ``tau = H qdd + A qd − ∇_q L`` (B, n) and ``H = ∇²_qd L`` (B, n, n).
 
         What the torque loss and the Hessian penalty need, by forward propagation through the MLP
         (:func:`baselines._nets.mlp_taylor2_tangent`, the tangent ``v = (qd, qdd)``): equal to
         :func:`lagrangian_inverse` and :func:`euler_lagrange_terms` to round-off, with one reverse pass
-        for the weight gradient and no ``A`` formed.
+        for the weight gradient and no ``A`` formed. ``hessian_graph = False``: H comes detached.
         """
         q, qd, qdd = self._cast(q, qd, qdd)
         n = self.n_joints
@@ -361,13 +361,14 @@ class LNN(DynamicsModel):
         else:
             x = self.encode(q, qd)
             dx = torch.cat([qd, qdd * inv_s], dim=-1)
-        _, gx, hrr, hv = _nets.mlp_taylor2_tangent(self.net, self._cfg["activation"], x, dx, x_rows)
+        _, gx, hrr, hv = _nets.mlp_taylor2_tangent(self.net, self._cfg["activation"], x, dx, x_rows,
+                                                       hessian_graph)
         grad_q = -s * gx[:, :n] + c * gx[:, n:2 * n] if self._cfg["input"] == "cos_sin" else gx[:, :n]
         return self.l_scale * (hv - grad_q), self.l_scale * hrr
 
     def components(self, q: torch.Tensor, qd: torch.Tensor) -> Components:
         q, qd = self._cast(q, qd)
-        grad_q, A, H = self.terms(q, qd)
+        grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
         G = -self.gravity(q)
         c = (A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q - G
         return Components(H=H, c=c, G=G, F=torch.zeros_like(qd))
@@ -385,10 +386,8 @@ class LNN(DynamicsModel):
 
     def accelerations(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """The forward model with the configured solver, unchecked (what training differentiates)."""
-        q, qd, tau = self._cast(q, qd, tau)
-        grad_q, A, H = self.terms(q, qd)
-        rhs = (tau + grad_q - (A @ qd.unsqueeze(-1)).squeeze(-1)).unsqueeze(-1)
-        return apply_inverse(H, rhs, self._cfg["solver"], self._cfg["damping"]).squeeze(-1)
+        return lagrangian_forward(self.lagrangian, *self._cast(q, qd, tau),
+                                  solver=self._cfg["solver"], damping=self._cfg["damping"])
 
     def forward_dynamics(self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """The forward model with the configured solver (not eq. (10)'s plain solve).
@@ -412,7 +411,7 @@ class LNN(DynamicsModel):
         q, qd, qdd, tau = self._cast(q, qd, qdd, tau)
         loss = q.new_zeros(())
         if cfg["loss"] == "torque":
-            tau_hat, H = self.torque_terms(q, qd, qdd)
+            tau_hat, H = self.torque_terms(q, qd, qdd, hessian_graph=False)
         else:
             grad_q, A, H = self.terms(q, qd)
             tau_hat = (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
@@ -421,6 +420,8 @@ class LNN(DynamicsModel):
                 eye = torch.eye(self.n_joints, dtype=H.dtype)
                 active = bool(torch.linalg.cholesky_ex(0.5 * (H + H.transpose(-1, -2)) - cfg["h_floor"] * eye).info.any())
             if active:
+                if H.grad_fn is None and torch.is_grad_enabled():  # the torque path's detached H
+                    H = self.torque_terms(q, qd, qdd)[1]
                 h_unit = self.l_scale / torch.mean(self.qd_scale**2)  # the scaled model's unit of H
                 loss = loss + cfg["hessian_reg"] * hessian_penalty(H, cfg["h_floor"], h_unit)
         if cfg["loss"] in ("torque", "both"):

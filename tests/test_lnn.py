@@ -254,6 +254,73 @@ def test_training_losses():
                                fair.training_loss(q, qd, qdd, tau) + 2.0 * hessian_penalty(H, 0.1, unit))
 
 
+@pytest.mark.parametrize("encoding,activation,depth", [("cos_sin", "softplus", 2), ("cos_sin", "tanh", 3),
+                                                      ("wrap", "softplus", 3), ("none", "tanh", 1)])
+def test_forward_propagated_terms_equal_the_autograd_ones(encoding, activation, depth):
+    """``LNN.terms`` / ``LNN.torque_terms`` (carried forward through the layers) against per-sample
+    ``torch.func`` (``vmap(jacfwd(jacrev))``), batched double backward and the NumPy control model."""
+    model = _small_lnn(21, n=3, depth=depth, input=encoding, activation=activation)
+    q, qd, qdd = (torch.as_tensor(x) for x in _random_states(22, 9, 3))
+    g, A, H = (t.detach() for t in euler_lagrange_terms_func(model.lagrangian, q, qd))
+    for got, want in zip(model.terms(q, qd), (g, A, H)):
+        torch.testing.assert_close(got.detach(), want, rtol=1e-10, atol=1e-10)
+    tau, H2 = model.torque_terms(q, qd, qdd)
+    torch.testing.assert_close(tau.detach(), (H @ qdd[..., None] + A @ qd[..., None])[..., 0] - g, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(tau.detach(), lagrangian_inverse(model.lagrangian, q, qd, qdd).detach(),
+                               rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(H2.detach(), H, rtol=1e-10, atol=1e-10)
+    assert model.torque_terms(q, qd, qdd, hessian_graph=False)[1].grad_fn is None
+    cm = model.control_model()
+    for i in range(q.shape[0]):
+        np.testing.assert_allclose(cm.mass_matrix(q[i].numpy(), qd[i].numpy()), H[i].numpy(), rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(cm.inverse(q[i].numpy(), qd[i].numpy(), qdd[i].numpy()), tau[i].detach().numpy(),
+                                   rtol=1e-9, atol=1e-9)
+
+
+def _double_backward_loss(model: LNN, q, qd, qdd, tau) -> torch.Tensor:
+    """The fair configuration's loss as written before the forward propagation: double backward for
+    ``∇_q L, A, H``, the penalty always in the graph."""
+    g, A, H = euler_lagrange_terms(model.lagrangian, q, qd)
+    unit = model.l_scale / torch.mean(model.qd_scale**2)
+    tau_hat = (H @ qdd[..., None] + A @ qd[..., None])[..., 0] - g
+    err = torch.mean(torch.sum((tau_hat - tau) ** 2 / model.tau_var, dim=-1))
+    return model.config()["hessian_reg"] * hessian_penalty(H, model.config()["h_floor"], unit) + err
+
+
+@pytest.mark.parametrize("active", [True, False])
+def test_training_loss_and_its_gradient_equal_the_double_backward_ones(active):
+    """With the penalty active (a high floor) and inactive (a floor below every eigenvalue, where the
+    penalty is left out of the graph), the loss and every weight gradient equal the double-backward ones."""
+    q, qd, qdd = (torch.as_tensor(x) for x in _random_states(24, 16, 3))
+    tau = torch.as_tensor(_random_states(25, 16, 3)[2])
+    model = _small_lnn(23, n=3, hessian_reg=2.0, h_floor=10.0)
+    if not active:  # softplus'' > 0 and nonnegative weights after the first layer: H is positive definite
+        with torch.no_grad():
+            for lin in model.net[1:]:
+                lin.weight.abs_()
+        lam = torch.linalg.eigvalsh(euler_lagrange_terms(model.lagrangian, q, qd)[2].detach())
+        assert float(lam.min()) > 0
+        model = _small_lnn(23, n=3, hessian_reg=2.0, h_floor=0.5 * float(lam.min()))
+        with torch.no_grad():
+            for lin in model.net[1:]:
+                lin.weight.abs_()
+    floor = model.config()["h_floor"]
+    model.tau_var.copy_(torch.tensor([4.0, 0.25, 9.0], dtype=F64))
+    batch = [q, qd, qdd, tau]
+    params = list(model.parameters())
+    got = model.training_loss(*batch)
+    want = _double_backward_loss(model, *batch)
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=0.0)
+    for a, b in zip(torch.autograd.grad(got, params, allow_unused=True),
+                    torch.autograd.grad(want, params, allow_unused=True)):
+        assert (a is None) == (b is None)
+        if a is not None:
+            torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    H = euler_lagrange_terms(model.lagrangian, *batch[:2])[2].detach()
+    unit = model.l_scale / torch.mean(model.qd_scale**2)
+    assert (float(hessian_penalty(H, floor, unit)) > 0) == active
+
+
 def test_build_configs_and_unknown_keys():
     cfg = build("two_joint", 2, {}).config()
     assert (cfg["config"], cfg["input"], cfg["loss"], cfg["solver"]) == ("fair", "cos_sin", "torque", "damped")

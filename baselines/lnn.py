@@ -59,13 +59,24 @@ Why the reference configuration fails on our data (measurements in ``lnn.toml`` 
 4. *Unscaled inputs and init*: on the arms ``qd`` reaches ±15 rad/s and torques ±50 N m; with the
    reference's init the softplus units saturate and the Hessian in qd vanishes.
 
-Derivatives. Training and batched evaluation use autograd over the whole batch (the batch is a sum,
-so one reverse pass gives every sample's gradient): the inverse model needs only the gradient and one
-Hessian–vector product, ``(A qd + H qdd) = ∇_qd (∇L · [qd, qdd])`` (symmetry of the Hessian), and H
-and A cost one more reverse pass per joint. :func:`euler_lagrange_terms_func` is the previous
-``vmap(jacfwd(jacrev))`` version, kept for the timing comparison and as an independent check. (A
-hand-written forward propagation of the gradient and the Hessian–vector product through the layers
-was tried and measured no faster than the batched double backward, so it was not kept.)
+Derivatives. Training (the torque loss and the Hessian penalty, :meth:`LNN.training_loss`) carries
+the derivatives forward through the MLP's layers by hand (:meth:`LNN.torque_terms`,
+:func:`baselines._nets.mlp_taylor2_tangent`): each pre-activation is linear in the layer below, so
+``∂²L/∂qd ∂(q, qd) = Σ_l J_l[qd]ᵀ diag(σ''(z_l) ⊙ δ_l) J_l`` with the qd rows ``J_l[qd]`` of the
+pre-activations' Jacobian and the tangent ``J_l (qd, qdd)`` carried forward and the adjoint ``δ_l``
+backward; ``A qd + H qdd`` and ``H`` come out of that without ``A`` ever being formed, and autograd
+differentiates the loss in the weights with one reverse pass. H is formed outside the graph to test
+the penalty, whose graph is built only on a step where some eigenvalue is below ``h_floor`` (else the
+penalty and its gradient are exactly 0). The result equals the batched double backward of
+:func:`euler_lagrange_terms` to round-off (``tests/test_lnn.py``). Loss and gradient at batch 128,
+2 × 64, penalty inactive, same process: 2.1× (2 joints) and 2.5× (3 joints) less CPU time than the
+double backward with the penalty in the graph; the whole fit (optimizer and batching included) 1.6×
+on two_joint and 2.0× on three_joint per epoch. Evaluation (:meth:`LNN.components`, the forward model, :meth:`LNN.inverse_dynamics`)
+stays on the generic autograd path for any batched Lagrangian: the gradient and one Hessian–vector
+product, ``(A qd + H qdd) = ∇_qd (∇L · [qd, qdd])`` (symmetry of the Hessian), and H and A at one
+more reverse pass per joint. :func:`euler_lagrange_terms_func` is the ``vmap(jacfwd(jacrev))``
+version, kept as an independent check. (A forward propagation of the full Hessian rows, (B, n, 2n,
+width) per layer, measured no faster than the double backward.)
 
 Components. G is not separable from a black-box L; linn-bench takes ``G(q) = −∇_q L(q, 0)``, the
 generalized force of L at rest, and ``c = A qd − ∇_q L + ∇_q L(q, 0)``, so ``c + G`` is exact.

@@ -70,8 +70,8 @@ the penalty, whose graph is built only on a step where some eigenvalue is below 
 penalty and its gradient are exactly 0). The result equals the batched double backward of
 :func:`euler_lagrange_terms` to round-off (``tests/test_lnn.py``). Loss and gradient at batch 128,
 2 × 64, penalty inactive, same process: 2.1× (2 joints) and 2.5× (3 joints) less CPU time than the
-double backward with the penalty in the graph; the whole fit (optimizer and batching included) 1.6×
-on two_joint and 2.0× on three_joint per epoch. Evaluation (:meth:`LNN.components`, the forward model, :meth:`LNN.inverse_dynamics`)
+double backward with the penalty in the graph; per epoch (optimizer and batching included) 1.6–1.8×
+on two_joint and 1.6–2.2× on three_joint. Evaluation (:meth:`LNN.components`, the forward model, :meth:`LNN.inverse_dynamics`)
 stays on the generic autograd path for any batched Lagrangian: the gradient and one Hessian–vector
 product, ``(A qd + H qdd) = ∇_qd (∇L · [qd, qdd])`` (symmetry of the Hessian), and H and A at one
 more reverse pass per joint. :func:`euler_lagrange_terms_func` is the ``vmap(jacfwd(jacrev))``

@@ -59,13 +59,24 @@ Why the reference configuration fails on our data (measurements in ``lnn.toml`` 
 4. *Unscaled inputs and init*: on the arms ``qd`` reaches ±15 rad/s and torques ±50 N m; with the
    reference's init the softplus units saturate and the Hessian in qd vanishes.
 
-Derivatives. Training and batched evaluation use autograd over the whole batch (the batch is a sum,
-so one reverse pass gives every sample's gradient): the inverse model needs only the gradient and one
-Hessian–vector product, ``(A qd + H qdd) = ∇_qd (∇L · [qd, qdd])`` (symmetry of the Hessian), and H
-and A cost one more reverse pass per joint. :func:`euler_lagrange_terms_func` is the previous
-``vmap(jacfwd(jacrev))`` version, kept for the timing comparison and as an independent check. (A
-hand-written forward propagation of the gradient and the Hessian–vector product through the layers
-was tried and measured no faster than the batched double backward, so it was not kept.)
+Derivatives. Training (the torque loss and the Hessian penalty, :meth:`LNN.training_loss`) carries
+the derivatives forward through the MLP's layers by hand (:meth:`LNN.torque_terms`,
+:func:`baselines._nets.mlp_taylor2_tangent`): each pre-activation is linear in the layer below, so
+``∂²L/∂qd ∂(q, qd) = Σ_l J_l[qd]ᵀ diag(σ''(z_l) ⊙ δ_l) J_l`` with the qd rows ``J_l[qd]`` of the
+pre-activations' Jacobian and the tangent ``J_l (qd, qdd)`` carried forward and the adjoint ``δ_l``
+backward; ``A qd + H qdd`` and ``H`` come out of that without ``A`` ever being formed, and autograd
+differentiates the loss in the weights with one reverse pass. H is formed outside the graph to test
+the penalty, whose graph is built only on a step where some eigenvalue is below ``h_floor`` (else the
+penalty and its gradient are exactly 0). The result equals the batched double backward of
+:func:`euler_lagrange_terms` to round-off (``tests/test_lnn.py``). Loss and gradient at batch 128,
+2 × 64, penalty inactive, same process: 2.1× (2 joints) and 2.5× (3 joints) less CPU time than the
+double backward with the penalty in the graph; per epoch (optimizer and batching included) 1.6–1.8×
+on two_joint and 1.6–2.2× on three_joint. Evaluation (:meth:`LNN.components`, the forward model, :meth:`LNN.inverse_dynamics`)
+stays on the generic autograd path for any batched Lagrangian: the gradient and one Hessian–vector
+product, ``(A qd + H qdd) = ∇_qd (∇L · [qd, qdd])`` (symmetry of the Hessian), and H and A at one
+more reverse pass per joint. :func:`euler_lagrange_terms_func` is the ``vmap(jacfwd(jacrev))``
+version, kept as an independent check. (A forward propagation of the full Hessian rows, (B, n, 2n,
+width) per layer, measured no faster than the double backward.)
 
 Components. G is not separable from a black-box L; linn-bench takes ``G(q) = −∇_q L(q, 0)``, the
 generalized force of L at rest, and ``c = A qd − ∇_q L + ∇_q L(q, 0)``, so ``c + G`` is exact.
@@ -317,6 +328,55 @@ class LNN(DynamicsModel):
     def _cast(self, *xs: torch.Tensor) -> list[torch.Tensor]:
         return [x.to(self.dtype) for x in xs]
 
+    def terms(self, q: torch.Tensor, qd: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``∇_q L`` (B, n), ``A = ∇_q ∇_qd L`` (B, n, n) and ``H = ∇²_qd L`` (B, n, n) at a batch.
+
+        :func:`euler_lagrange_terms` of :meth:`lagrangian` (the same numbers to round-off), carried
+        forward through the MLP's layers (:func:`baselines._nets.mlp_taylor2_rows`: the value, the
+        gradient in ``(q, qd)`` and the qd rows of the Hessian) instead of ``1 + n`` reverse passes with
+        ``create_graph``, so that training differentiates the loss with one reverse pass. The input
+        encoding enters through the first layer's Jacobian ``W₀ ∂x/∂(q, qd)``; qd enters it linearly,
+        as the qd rows need.
+        """
+        q, qd = self._cast(q, qd)
+        n = self.n_joints
+        lin = self.net[0]
+        W = lin.weight  # (width, d_in)
+        Wqd = (W[:, -n:] / self.qd_scale).T.expand(q.shape[0], -1, -1)  # ∂z₀/∂qd, (B, n, width)
+        if self._cfg["input"] == "cos_sin":
+            Wq = -torch.sin(q).unsqueeze(-1) * W[:, :n].T + torch.cos(q).unsqueeze(-1) * W[:, n:2 * n].T
+        else:  # [q or q mod 2π, qd / s]: the wrap's derivative is 1 where it is defined
+            Wq = W[:, :n].T.expand(q.shape[0], -1, -1)
+        _, g, hr = _nets.mlp_taylor2_rows(self.net, self._cfg["activation"], self.encode(q, qd),
+                                          torch.cat([Wq, Wqd], dim=1), slice(n, 2 * n))
+        return self.l_scale * g[:, :n], self.l_scale * hr[:, :, :n], self.l_scale * hr[:, :, n:]
+
+    def torque_terms(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor,
+                     hessian_graph: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+        """The inverse dynamics ``tau = H qdd + A qd − ∇_q L`` (B, n) and ``H = ∇²_qd L`` (B, n, n).
+
+        What the torque loss and the Hessian penalty need, by forward propagation through the MLP
+        (:func:`baselines._nets.mlp_taylor2_tangent`, the tangent ``v = (qd, qdd)``): equal to
+        :func:`lagrangian_inverse` and :func:`euler_lagrange_terms` to round-off, with one reverse pass
+        for the weight gradient and no ``A`` formed. ``hessian_graph = False``: H comes detached.
+        """
+        q, qd, qdd = self._cast(q, qd, qdd)
+        n = self.n_joints
+        inv_s = 1.0 / self.qd_scale
+        x_rows = torch.zeros(n, self.net[0].in_features, dtype=self.dtype)
+        x_rows[:, -n:] = torch.diag(inv_s)  # ∂x/∂qd: qd / s_qd is the input's last n entries
+        if self._cfg["input"] == "cos_sin":
+            s, c = torch.sin(q), torch.cos(q)
+            x = torch.cat([c, s, qd * inv_s], dim=-1)
+            dx = torch.cat([-s * qd, c * qd, qdd * inv_s], dim=-1)
+        else:
+            x = self.encode(q, qd)
+            dx = torch.cat([qd, qdd * inv_s], dim=-1)
+        _, gx, hrr, hv = _nets.mlp_taylor2_tangent(self.net, self._cfg["activation"], x, dx, x_rows,
+                                                       hessian_graph)
+        grad_q = -s * gx[:, :n] + c * gx[:, n:2 * n] if self._cfg["input"] == "cos_sin" else gx[:, :n]
+        return self.l_scale * (hv - grad_q), self.l_scale * hrr
+
     def components(self, q: torch.Tensor, qd: torch.Tensor) -> Components:
         q, qd = self._cast(q, qd)
         grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
@@ -352,21 +412,30 @@ class LNN(DynamicsModel):
         return qdd
 
     def training_loss(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-        """The configured loss (torque, acceleration or both) plus the kinetic-Hessian penalty."""
+        """The configured loss (torque, acceleration or both) plus the kinetic-Hessian penalty.
+
+        The torque loss with the penalty takes :meth:`torque_terms` (no ``A`` is formed); the penalty is
+        left out of the graph when every eigenvalue of the batch's H is at or above ``h_floor``, where it
+        and its gradient are exactly 0.
+        """
         cfg = self._cfg
         q, qd, qdd, tau = self._cast(q, qd, qdd, tau)
-        need_terms = cfg["loss"] != "torque" or cfg["hessian_reg"] > 0
         loss = q.new_zeros(())
-        if need_terms:
-            grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
-            if cfg["hessian_reg"] > 0:
+        if cfg["loss"] == "torque":
+            tau_hat, H = self.torque_terms(q, qd, qdd, hessian_graph=False)
+        else:
+            grad_q, A, H = self.terms(q, qd)
+            tau_hat = (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
+        if cfg["hessian_reg"] > 0:
+            with torch.no_grad():  # every eigenvalue ≥ h_floor ⇔ H − h_floor I has a Cholesky factor
+                eye = torch.eye(self.n_joints, dtype=H.dtype)
+                active = bool(torch.linalg.cholesky_ex(0.5 * (H + H.transpose(-1, -2)) - cfg["h_floor"] * eye).info.any())
+            if active:
+                if H.grad_fn is None and torch.is_grad_enabled():  # the torque path's detached H
+                    H = self.torque_terms(q, qd, qdd)[1]
                 h_unit = self.l_scale / torch.mean(self.qd_scale**2)  # the scaled model's unit of H
                 loss = loss + cfg["hessian_reg"] * hessian_penalty(H, cfg["h_floor"], h_unit)
         if cfg["loss"] in ("torque", "both"):
-            if need_terms:
-                tau_hat = (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
-            else:
-                tau_hat = self.inverse_dynamics(q, qd, qdd)
             loss = loss + self._error(tau_hat, tau, self.tau_var)
         if cfg["loss"] in ("acceleration", "both"):
             rhs = (tau + grad_q - (A @ qd.unsqueeze(-1)).squeeze(-1)).unsqueeze(-1)

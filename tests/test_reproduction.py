@@ -176,11 +176,18 @@ def test_paper_runs_are_the_benchmark_sweeps_runs(tmp_path: Path) -> None:
     so after `linn-bench sweep benchmark` none of them runs again; the other groups' runs differ."""
     from linn_bench import reproduce, sweep
 
+    from linn_bench.methods import get_method
+
     bench = {j.run_dir for j in sweep.expand(sweep.load_spec("benchmark"), tmp_path)}
     plan = reproduce.make_plan(quick=False)
     paper = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("paper")}
     assert len(paper) == len(plan.group("paper")) == 39
-    assert paper <= bench
+    # the benchmark runs a seed-independent method (oracle) at seed 0 only: its seeds 1-2 (4 runs) are
+    # the only paper runs that reproduce makes after the benchmark
+    extra = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("paper")
+             if get_method(j.method).seed_independent and j.seed > 0}
+    assert len(extra) == 4 and not extra & bench
+    assert paper - extra <= bench
     others = {reproduce._sweep_job(j, tmp_path).run_dir for g in ("period", "presets", "vsweep")
               for j in plan.group(g)}
     assert not others & bench

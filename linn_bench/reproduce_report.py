@@ -109,6 +109,13 @@ def ms(x, fmt=".3g"):
 # The claims
 
 
+def _paper_tracking_and_bfrs(c: Ctx, task: str, method: str, period) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A paper run's final tracking RMSE (tracking runs only), windowed and one-step BFR q̇ (every run)."""
+    return (c.m("paper", task, method, "tracking_rmse_final", period),
+            c.m("paper", task, method, "bfr_qd_window", period, ok_only=False),
+            c.m("paper", task, method, "bfr_qd_onestep_final", period, ok_only=False))
+
+
 def claims(c: Ctx) -> list[dict[str, str]]:
     rows = []
 
@@ -198,12 +205,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     # C6: E2 similar to E3 (Fig. 4(b), 4(c): the fine-tuned models' predictions)
     parts, verdicts = [], []
     for period in c.plan.periods:
-        e2 = c.m("paper", tj, "linn-mlp", "tracking_rmse_final", period)
-        e3 = c.m("paper", tj, "linn-aug", "tracking_rmse_final", period)
-        b2 = c.m("paper", tj, "linn-mlp", "bfr_qd_window", period, ok_only=False)
-        b3 = c.m("paper", tj, "linn-aug", "bfr_qd_window", period, ok_only=False)
-        o2 = c.m("paper", tj, "linn-mlp", "bfr_qd_onestep_final", period, ok_only=False)
-        o3 = c.m("paper", tj, "linn-aug", "bfr_qd_onestep_final", period, ok_only=False)
+        e2, b2, o2 = _paper_tracking_and_bfrs(c, tj, "linn-mlp", period)
+        e3, b3, o3 = _paper_tracking_and_bfrs(c, tj, "linn-aug", period)
         ok2 = c.all_ok("paper", tj, "linn-mlp", period)
         close = ok2 and _mean(b2) > _mean(b3) - 5 and _mean(o2) > _mean(o3) - 5
         verdicts.append(R if close else P if ok2 else N)
@@ -235,12 +238,8 @@ def claims(c: Ctx) -> list[dict[str, str]]:
     n_e2, n_e4 = _adapted_weights(tj, "linn-mlp"), _adapted_weights(tj, "linn-convex")
     parts, verdicts = [], {}
     for period in c.plan.periods:
-        e4 = c.m("paper", tj, "linn-convex", "tracking_rmse_final", period)
-        e2 = c.m("paper", tj, "linn-mlp", "tracking_rmse_final", period)
-        b4 = c.m("paper", tj, "linn-convex", "bfr_qd_window", period, ok_only=False)
-        b2 = c.m("paper", tj, "linn-mlp", "bfr_qd_window", period, ok_only=False)
-        o4 = c.m("paper", tj, "linn-convex", "bfr_qd_onestep_final", period, ok_only=False)
-        o2 = c.m("paper", tj, "linn-mlp", "bfr_qd_onestep_final", period, ok_only=False)
+        e4, b4, o4 = _paper_tracking_and_bfrs(c, tj, "linn-convex", period)
+        e2, b2, o2 = _paper_tracking_and_bfrs(c, tj, "linn-mlp", period)
         ok4, ok2 = c.all_ok("paper", tj, "linn-convex", period), c.all_ok("paper", tj, "linn-mlp", period)
         comparable = ok4 and ok2 and _mean(b4) > _mean(b2) - 10 and _mean(o4) > _mean(o2) - 10
         verdicts[period] = R if comparable and n_e4 < n_e2 else P if ok4 and n_e4 < n_e2 else N

@@ -59,16 +59,15 @@ class MujocoPlantModel(ControlModel):
         mujoco.mj_fullM(self.model, self.data, self._M)
         return self._M.copy()
 
-    def torque_batch(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`torque` and ``H`` at a batch of states (B, n): ``(p (B, n), H (B, n, n))``.
+    def _mass_and_biases(self, q: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``H`` (B, n, n) and the bias ``C(q, x) x + G(q)`` at each velocity ``velocities[j]`` (k, B, n).
 
-        Per state only the MuJoCo calls (one position pass, ``H``, three bias evaluations); the sums
-        of :meth:`torque` are then done for all rows at once.
+        Per state only the MuJoCo calls: one position pass, ``H``, and one com-velocity and RNE pass
+        per velocity.
         """
         B, n = np.shape(q)
         H = np.empty((B, n, n))
-        bias = np.empty((3, B, n))  # at qd = 0 (gravity), qd + v, qd − v
-        vel = np.stack([np.zeros((B, n)), qd + v, qd - v])
+        bias = np.empty(np.shape(velocities))
         model, data, qpos, qvel = self.model, self.data, self._qpos, self._qvel
         kinematics, com_pos, make_m, full_m = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_makeM, mujoco.mj_fullM
         com_vel, rne = mujoco.mj_comVel, mujoco.mj_rne
@@ -78,11 +77,20 @@ class MujocoPlantModel(ControlModel):
             com_pos(model, data)
             make_m(model, data)
             full_m(model, data, H[i])
-            for j in range(3):
-                qvel[:] = vel[j, i]
+            for j in range(len(velocities)):
+                qvel[:] = velocities[j, i]
                 com_vel(model, data)
                 rne(model, data, 0, bias[j, i])
-        friction = model.dof_frictionloss * np.sign(qd)
+        return H, bias
+
+    def torque_batch(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`torque` and ``H`` at a batch of states (B, n): ``(p (B, n), H (B, n, n))``.
+
+        Per state only the MuJoCo calls (one position pass, ``H``, three bias evaluations); the sums
+        of :meth:`torque` are then done for all rows at once.
+        """
+        H, bias = self._mass_and_biases(q, np.stack([np.zeros(np.shape(q)), qd + v, qd - v]))  # gravity, qd ± v
+        friction = self.model.dof_frictionloss * np.sign(qd)
         p = np.matmul(H, a[:, :, None])[:, :, 0] + 0.25 * (bias[1] - bias[2]) + bias[0] + friction
         return p, H
 
@@ -97,7 +105,7 @@ class MujocoPlantModel(ControlModel):
         M = np.empty((n, n))
         mujoco.mj_fullM(self.model, self.data, M)
         gravity = self._bias(zero)
-        coriolis = 0.25 * (self._bias(qd + qd) - self._bias(zero))
+        coriolis = 0.25 * (self._bias(qd + qd) - gravity)
         rest = M @ zero + coriolis + gravity + self.model.dof_frictionloss * np.sign(qd)
         return np.linalg.solve(M, tau - rest), M
 
@@ -111,24 +119,6 @@ class MujocoPlantModel(ControlModel):
         if theta is not None:
             raise TypeError("the true plant has no adaptive weights")
         q, qd, tau = (np.asarray(x, dtype=float) for x in (q, qd, tau))
-        B, n = q.shape
-        H = np.empty((B, n, n))
-        gravity, fast = np.empty((B, n)), np.empty((B, n))
-        double = qd + qd
-        model, data, qpos, qvel = self.model, self.data, self._qpos, self._qvel
-        kinematics, com_pos, make_m, full_m = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_makeM, mujoco.mj_fullM
-        com_vel, rne = mujoco.mj_comVel, mujoco.mj_rne
-        for i in range(B):
-            qpos[:] = q[i]
-            kinematics(model, data)
-            com_pos(model, data)
-            make_m(model, data)
-            full_m(model, data, H[i])
-            qvel[:] = 0.0
-            com_vel(model, data)
-            rne(model, data, 0, gravity[i])
-            qvel[:] = double[i]
-            com_vel(model, data)
-            rne(model, data, 0, fast[i])
-        rest = 0.25 * (fast - gravity) + gravity + model.dof_frictionloss * np.sign(qd)
+        H, (gravity, fast) = self._mass_and_biases(q, np.stack([np.zeros(q.shape), qd + qd]))
+        rest = 0.25 * (fast - gravity) + gravity + self.model.dof_frictionloss * np.sign(qd)
         return batch_solve(H, tau - rest), H

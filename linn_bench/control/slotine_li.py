@@ -75,8 +75,7 @@ class SlotineLiModel(ControlModel):
 
     def forward_unchecked(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         H, rest = self._mass_and_rest(q, qd)
-        with np.errstate(all="ignore"):
-            return batch_solve(H[None], (tau - rest)[None])[0], H
+        return batch_solve(H[None], (tau - rest)[None])[0], H
 
     def forward_batch(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
                       theta: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

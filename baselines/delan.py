@@ -424,7 +424,7 @@ def build(task: str, n_joints: int, model_config: dict) -> DeLaN:
     cfg = {**DEFAULTS, **(model_config or {})}
     unknown = set(cfg) - set(DEFAULTS)
     if unknown:
-        from linn_bench.errors import UsageError
+        from linn_bench.core.errors import UsageError
 
         raise UsageError(f"unknown delan model option(s) {sorted(unknown)}; valid: {', '.join(DEFAULTS)}")
     return DeLaN(n_joints, **cfg)

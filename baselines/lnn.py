@@ -42,7 +42,7 @@ Measured (README, "Baselines"; seed 0 unless said): delan_character ``tau_sq_err
 [0.0056, 0.0089] (DeLaN [0.022, 0.097]); three_joint (500 epochs) [2.8e-4, 9.7e-6, 5.5e-6] (DeLaN
 [3.5e-3, 2.0e-4, 1.2e-4]).
 
-The training loop skips a step whose loss or gradient is not finite (:mod:`linn_bench.training`).
+The training loop skips a step whose loss or gradient is not finite (:mod:`linn_bench.training.train`).
 
 Why the reference configuration fails on our data (measurements in ``lnn.toml`` and the README):
 
@@ -579,7 +579,7 @@ def build(task: str, n_joints: int, model_config: dict) -> LNN:
 
     Missing keys take the defaults of the named ``config`` (:data:`DEFAULTS` or :data:`REFERENCE`).
     """
-    from linn_bench.errors import UsageError
+    from linn_bench.core.errors import UsageError
 
     model_config = dict(model_config or {})
     name = model_config.get("config", "fair")

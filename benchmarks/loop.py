@@ -40,11 +40,12 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
-from linn_bench import config, experiment  # noqa: E402
-from linn_bench.errors import UsageError  # noqa: E402
-from linn_bench.methods import METHODS  # noqa: E402
-from linn_bench.recording import EpisodeRecorder  # noqa: E402
-from linn_bench.runner import run_tracking  # noqa: E402
+from linn_bench.experiment import config  # noqa: E402
+from linn_bench.experiment import run as experiment
+from linn_bench.core.errors import UsageError  # noqa: E402
+from linn_bench.methods.registry import METHODS  # noqa: E402
+from linn_bench.sim.recording import EpisodeRecorder  # noqa: E402
+from linn_bench.sim.runner import run_tracking  # noqa: E402
 
 # The stack the project needs: torch, mujoco, and dm-control's MuJoCo wrapper and RL environment
 # (not dm_control.suite, whose __init__ loads every suite domain and SciPy).
@@ -170,7 +171,7 @@ def trained(task: str, method: str, results_dir: Path, extra: dict) -> bool:
     spec = METHODS[method]
     if not spec.learned:
         return True
-    from linn_bench import training
+    from linn_bench.training import train as training
 
     cfg = config.resolve(task, method, _accepted(task, method, extra))
     try:

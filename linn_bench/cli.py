@@ -11,8 +11,8 @@ import json
 import sys
 from pathlib import Path
 
-from linn_bench.errors import UsageError
-from linn_bench.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
+from linn_bench.core.errors import UsageError
+from linn_bench.viewer.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
 IDENTIFY_DATASETS = ("delan_character",)
 
@@ -41,7 +41,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _seed(text: str) -> int:
-    from linn_bench.paths import SEED_LIMIT
+    from linn_bench.core.paths import SEED_LIMIT
 
     try:
         value = int(text)
@@ -84,7 +84,7 @@ def _port(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command."""
-    from linn_bench.methods import METHODS, dynamics_methods
+    from linn_bench.methods.registry import METHODS, dynamics_methods
 
     TASKS = _Arms()
 
@@ -185,7 +185,7 @@ def _workers(text: str) -> int:
 
 def _cmd_list(args: argparse.Namespace) -> None:
     import tasks
-    from linn_bench.methods import METHODS
+    from linn_bench.methods.registry import METHODS
 
     print("tasks:")
     for domain in tasks.DOMAINS:
@@ -199,7 +199,7 @@ def _cmd_list(args: argparse.Namespace) -> None:
 
 
 def _cmd_collect(args: argparse.Namespace) -> None:
-    from linn_bench import config
+    from linn_bench.experiment import config
     from linn_bench.data import get_dataset, resolve_data_config
     from linn_bench.data.collect import dataset_path
 
@@ -210,7 +210,7 @@ def _cmd_collect(args: argparse.Namespace) -> None:
             raise UsageError(f"collect takes only data.* keys in --set, got {key!r}")
         data[key[len("data."):]] = value
     from linn_bench.data.collect import load_cached
-    from linn_bench.experiment import check_writable_dir
+    from linn_bench.experiment.run import check_writable_dir
 
     cfg = resolve_data_config(args.task, data)
     check_writable_dir(args.results_dir)
@@ -227,17 +227,19 @@ def _cmd_collect(args: argparse.Namespace) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
-    from linn_bench import config, training
+    from linn_bench.experiment import config
+    from linn_bench.training import train as training
 
-    from linn_bench import experiment, paths
-    from linn_bench.methods import get_method
+    from linn_bench.experiment import run as experiment
+    from linn_bench.core import paths
+    from linn_bench.methods.registry import get_method
 
     cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
     if args.episodes_only and not args.episodes:
         raise UsageError("--episodes-only needs --episodes RUN_DIR_OR_MCAP ...")
     experiment.check_writable_dir(args.results_dir)
     if args.episodes:
-        from linn_bench import refit
+        from linn_bench.training import refit
 
         _, train_json, folder = refit.refit(args.task, args.method, args.seed, cfg, args.episodes, args.results_dir,
                                             episodes_only=args.episodes_only, out_dir=args.out)
@@ -252,16 +254,17 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_config(args: argparse.Namespace) -> None:
-    from linn_bench import config
+    from linn_bench.experiment import config
 
-    from linn_bench import paths
+    from linn_bench.core import paths
 
     cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
     print(paths.config_hash(cfg) if args.hash else json.dumps(cfg, indent=2))
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
-    from linn_bench import config, experiment
+    from linn_bench.experiment import config
+    from linn_bench.experiment import run as experiment
 
     result = experiment.run(args.task, args.method, args.seed, config.parse_set(args.set), args.duration,
                             args.results_dir, progress=not args.quiet, name=args.name)
@@ -274,9 +277,10 @@ def _cmd_run(args: argparse.Namespace) -> None:
 
 
 def _cmd_identify(args: argparse.Namespace) -> None:
-    from linn_bench import config, identify
+    from linn_bench.experiment import config
+    from linn_bench.experiment import identify
 
-    from linn_bench.experiment import check_writable_dir
+    from linn_bench.experiment.run import check_writable_dir
 
     overrides = config.parse_set(args.set)
     identify.resolve_identify_config(args.dataset, args.method, overrides)  # every option checked first
@@ -286,10 +290,10 @@ def _cmd_identify(args: argparse.Namespace) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
-    from linn_bench import reproduce
+    from linn_bench.reproduction import run as reproduce
 
     experiment_dir = args.results_dir if args.out_dir is None else args.out_dir
-    from linn_bench import experiment
+    from linn_bench.experiment import run as experiment
 
     experiment.check_writable_dir(args.results_dir)
     experiment.check_writable_dir(experiment_dir, "--out-dir")
@@ -301,7 +305,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
 
 
 def _cmd_replay(args: argparse.Namespace) -> None:
-    from linn_bench import replay
+    from linn_bench.viewer import replay
 
     given = [flag for flag, value, default in (("--port", args.port, DEFAULT_WEB_PORT),
                                                ("--grpc-port", args.grpc_port, DEFAULT_GRPC_PORT),
@@ -315,10 +319,10 @@ def _cmd_replay(args: argparse.Namespace) -> None:
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> None:
-    from linn_bench import leaderboard
+    from linn_bench.reports import leaderboard
 
     if args.sweep is not None:
-        from linn_bench import sweep_report
+        from linn_bench.sweeps import report as sweep_report
 
         print(f"wrote {sweep_report.write_leaderboard(args.results_dir, args.sweep, _command_line())}")
         return
@@ -331,12 +335,12 @@ def _command_line() -> str:
 
 
 def _cmd_plot(args: argparse.Namespace) -> None:
-    from linn_bench import plots
+    from linn_bench.reports import plots
 
     if (args.path is None) == (args.sweep is None):
         raise UsageError("plot takes a run (PATH) or --sweep NAME, one of the two")
     if args.sweep is not None:
-        from linn_bench import sweep_report
+        from linn_bench.sweeps import report as sweep_report
 
         written = sweep_report.plot_sweep(args.results_dir, args.sweep, args.out_dir)
     else:
@@ -347,8 +351,9 @@ def _cmd_plot(args: argparse.Namespace) -> None:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     """Exit code 1 when a job failed (the others ran; the table records why)."""
-    from linn_bench import executors, sweep
-    from linn_bench.experiment import check_writable_dir
+    from linn_bench.sweeps import executors
+    from linn_bench.sweeps import sweep
+    from linn_bench.experiment.run import check_writable_dir
 
     spec = sweep.load_spec(args.spec)
     check_writable_dir(args.results_dir)

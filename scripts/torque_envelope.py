@@ -28,11 +28,11 @@ def main() -> None:
     parser.add_argument("--presets", nargs="*", default=None)
     args = parser.parse_args()
 
-    from linn_bench import config as config_mod
+    from linn_bench.experiment import config as config_mod
     from linn_bench.data import presets as presets_mod
     from linn_bench.data.collect import collect
-    from linn_bench.experiment import build_controller
-    from linn_bench.runner import run_tracking
+    from linn_bench.experiment.run import build_controller
+    from linn_bench.sim.runner import run_tracking
 
     results_dir = Path(tempfile.mkdtemp(prefix="torque_envelope_"))
     names = args.presets if args.presets is not None else list(presets_mod.DEFAULTS[args.task])

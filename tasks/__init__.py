@@ -51,7 +51,7 @@ def get_arm(name: str) -> Arm:
     Raises:
         UsageError: naming the arms.
     """
-    from linn_bench.errors import UsageError
+    from linn_bench.core.errors import UsageError
 
     try:
         return ARMS[name]

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from dm_control.utils import containers
 
-from linn_bench.assets import mjcf_path
+from linn_bench.core.assets import mjcf_path
 from tasks import common
 
 #: Feature sets of LINN that are defined joint by joint (any serial arm).
@@ -57,7 +57,7 @@ class Arm:
         excite_q0: initial joint angles of the ``excite`` task.
         presets: the data presets by name; ``default_preset`` is the one a run uses unless told.
         feature_sets: the LINN feature maps allowed on this arm (:mod:`linn_bench.models.features`).
-        closed_form: closed-form reference dynamics (:class:`linn_bench.analytic.ClosedForm`) or
+        closed_form: closed-form reference dynamics (:class:`tasks.closed_form.ClosedForm`) or
             None (MuJoCo's are used then).
         metric_truth: what the identification metrics compare with: ``"closed_form"`` or
             ``"mujoco"`` (MuJoCo's ``mj_fullM`` / ``qfrc_bias``).
@@ -100,7 +100,7 @@ class Arm:
         its closed form where it has one, else MuJoCo's (:class:`MujocoDynamics`)."""
         if self.closed_form is not None:
             return self.closed_form
-        return _mujoco_dynamics(self.name)
+        return _mujoco_dynamics(self)
 
     def suite(self) -> containers.TaggedTasks:
         """The dm-control tasks of the arm: ``track`` (tag ``benchmarking``) and ``excite`` (``data``)."""
@@ -130,16 +130,14 @@ class Arm:
 _MUJOCO_DYNAMICS: dict[str, "MujocoDynamics"] = {}
 
 
-def _mujoco_dynamics(name: str) -> "MujocoDynamics":
-    if name not in _MUJOCO_DYNAMICS:
-        import tasks
-
-        _MUJOCO_DYNAMICS[name] = MujocoDynamics(tasks.get_arm(name))
-    return _MUJOCO_DYNAMICS[name]
+def _mujoco_dynamics(arm: "Arm") -> "MujocoDynamics":
+    if arm.name not in _MUJOCO_DYNAMICS:
+        _MUJOCO_DYNAMICS[arm.name] = MujocoDynamics(arm)
+    return _MUJOCO_DYNAMICS[arm.name]
 
 
 class MujocoDynamics:
-    """An arm's true dynamics from MuJoCo, with the interface of :class:`linn_bench.analytic.ClosedForm`.
+    """An arm's true dynamics from MuJoCo, with the interface of :class:`tasks.closed_form.ClosedForm`.
 
     ``H`` is ``mj_fullM`` (armature included), ``G`` the bias force at ``qd = 0``, ``C`` the Coriolis
     matrix (Christoffel form) from pinocchio on the same MJCF, friction MuJoCo's ``frictionloss``

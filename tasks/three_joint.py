@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from linn_bench import analytic
+from tasks import closed_form
 from tasks.arm import GENERIC_FEATURE_SETS, Arm, Preset
 
 N_JOINTS = 3
@@ -50,7 +50,7 @@ ARM = Arm(
     excite_q0=(0.0, 0.0, 0.0), presets=PRESETS, feature_sets=(*GENERIC_FEATURE_SETS, "dictionary"),
     # The identification metrics of this arm have always compared with MuJoCo's M and bias (equal to
     # the closed form to ~1e-12, tests/test_analytic.py); kept so that committed results do not move.
-    closed_form=analytic.THREE_JOINT, metric_truth="mujoco",
+    closed_form=closed_form.THREE_JOINT, metric_truth="mujoco",
 )
 SUITE = ARM.suite()
 xml_path = ARM.xml_path

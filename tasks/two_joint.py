@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from linn_bench import analytic
+from tasks import closed_form
 from tasks.arm import Arm, Preset
 
 N_JOINTS = 2
@@ -41,7 +41,7 @@ PRESETS = {
 
 ARM = Arm(
     name="two_joint", n_joints=N_JOINTS, mjcf="two_joint", q0=DEFAULT_Q0, reference=DEFAULT_REFERENCE,
-    excite_q0=(0.0, 0.0), presets=PRESETS, closed_form=analytic.TWO_JOINT, metric_truth="closed_form",
+    excite_q0=(0.0, 0.0), presets=PRESETS, closed_form=closed_form.TWO_JOINT, metric_truth="closed_form",
 )
 SUITE = ARM.suite()
 xml_path = ARM.xml_path

@@ -1,12 +1,13 @@
-"""The closed-form models of linn_bench.analytic against MuJoCo's mass matrix and bias forces."""
+"""The closed-form models of linn_bench.models.analytic against MuJoCo's mass matrix and bias forces."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from tasks import closed_form
 import tasks
-from linn_bench import analytic
+from linn_bench.models import analytic
 
 N_STATES = 120
 
@@ -33,10 +34,10 @@ def test_matches_mujoco(task: str) -> None:
 
 def test_three_joint_parameters_match_mjcf() -> None:
     physics = tasks.load("three_joint", "track").physics
-    p = analytic.THREE_JOINT_PARAMS
+    p = closed_form.THREE_JOINT_PARAMS
     np.testing.assert_allclose(physics.named.model.body_mass[["upper_arm", "forearm"]], [p["m2"], p["m3"]])
     np.testing.assert_allclose(physics.named.model.body_inertia["base"][2], p["I1"])
-    np.testing.assert_allclose(physics.named.model.dof_frictionloss, analytic.FRICTION)
+    np.testing.assert_allclose(physics.named.model.dof_frictionloss, closed_form.FRICTION)
     assert physics.model.opt.gravity[2] == pytest.approx(-p["g"])
 
 
@@ -64,8 +65,8 @@ def test_dH_matches_finite_differences(task: str) -> None:
 
 def test_two_joint_christoffel_equals_eq20() -> None:
     q, qd = _random_states(2, seed=4)
-    np.testing.assert_allclose(analytic.christoffel_C(analytic.two_joint_dH(q), qd),
-                               analytic.two_joint_C(q, qd), atol=1e-12)
+    np.testing.assert_allclose(closed_form.christoffel_C(closed_form.two_joint_dH(q), qd),
+                               closed_form.two_joint_C(q, qd), atol=1e-12)
 
 
 @pytest.mark.parametrize("task", ["two_joint", "three_joint"])

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 import tasks
-from linn_bench.assets import mjcf_path
+from linn_bench.core.assets import mjcf_path
 
 ARMS = ("panda", "ur5e", "iiwa14")
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench import config
+from linn_bench.experiment import config
 from linn_bench.data import get_dataset
 
 

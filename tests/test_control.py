@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench import config, experiment
+from linn_bench.experiment import config
+from linn_bench.experiment import run as experiment
 from linn_bench.cli import main
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.control.smc import sat
 from linn_bench.models.base import AdaptiveControlModel
-from linn_bench.runner import run_tracking
+from linn_bench.sim.runner import run_tracking
 
 
 class ToyAdaptive(AdaptiveControlModel):
@@ -191,7 +192,7 @@ def test_normalised_update_law_divides_the_gain_by_the_regressor_norm():
 def test_true_plant_forward_batch_is_the_one_state_path_and_the_closed_form(task):
     """The oracle's batched forward dynamics equals its one-state path bit for bit, and eq. (10) of the
     closed-form plant (``analytic.py``)."""
-    from linn_bench import analytic
+    from linn_bench.models import analytic
 
     plant = MujocoPlantModel(tasks.load(task, "track").physics.model.ptr)
     rng = np.random.default_rng(3)

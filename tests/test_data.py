@@ -8,7 +8,7 @@ import pytest
 import tasks
 from linn_bench.data import Dataset, get_dataset, resolve_data_config
 from linn_bench.data import collect as collect_mod
-from linn_bench.errors import UsageError
+from linn_bench.core.errors import UsageError
 
 A = np.array([2.9, 0.76, 0.87, 3.04, 0.87])
 G = 9.8
@@ -154,7 +154,7 @@ def test_bad_data_configuration_is_a_usage_error():
 
 
 def test_collection_episodes_are_recorded(tmp_path):
-    from linn_bench.recording import read_episode
+    from linn_bench.sim.recording import read_episode
 
     get_dataset("two_joint", {"n_samples": 120, "n_train": 100}, 0, tmp_path, progress=False)
     mcaps = list((tmp_path / "datasets" / "two_joint").glob("*/episode0.mcap"))

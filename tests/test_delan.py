@@ -12,8 +12,10 @@ from hypothesis import strategies as st
 from torch.func import grad, jacfwd, vmap
 
 from baselines.delan import DeLaN, build
-from linn_bench import analytic, checkpoint
-from linn_bench.errors import UsageError
+from tasks import closed_form
+from linn_bench.models import analytic
+from linn_bench.training import checkpoint
+from linn_bench.core.errors import UsageError
 
 torch.set_num_threads(1)
 F64 = torch.float64
@@ -62,7 +64,7 @@ def test_c_and_g_equal_euler_lagrange_of_its_lagrangian(n, transform):
     coriolis = (A @ qd.unsqueeze(-1)).squeeze(-1) - (dL_dq - V_only)
     torch.testing.assert_close(comp.c, coriolis, rtol=1e-10, atol=1e-10)
     torch.testing.assert_close(comp.G, V_grad, rtol=1e-10, atol=1e-10)
-    C_ref = analytic.christoffel_C(dH.detach().numpy(), qd.numpy())
+    C_ref = closed_form.christoffel_C(dH.detach().numpy(), qd.numpy())
     np.testing.assert_allclose(comp.C.detach().numpy(), C_ref, rtol=1e-10, atol=1e-10)
 
 

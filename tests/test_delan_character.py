@@ -7,7 +7,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from linn_bench.datasets import load_delan_character, load_delan_character_truth
+from linn_bench.data.external import load_delan_character, load_delan_character_truth
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +16,7 @@ def data():
 
 
 def test_license_travels_with_the_data():
-    text = resources.files("linn_bench.datasets").joinpath("LICENSE.delan").read_text()
+    text = resources.files("linn_bench.data.external").joinpath("LICENSE.delan").read_text()
     assert "MIT License" in text and "Michael Lutter" in text
 
 

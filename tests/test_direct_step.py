@@ -19,13 +19,13 @@ import torch
 from dm_control.rl.control import PhysicsError
 
 import tasks
-from linn_bench import config
+from linn_bench.experiment import config
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.control.smc import StepInfo
 from linn_bench.models.linn import build
-from linn_bench.recording import EpisodeRecorder, read_episode
-from linn_bench.runner import _check_control, _det, run_tracking
+from linn_bench.sim.recording import EpisodeRecorder, read_episode
+from linn_bench.sim.runner import _check_control, _det, run_tracking
 
 ARMS = ("two_joint", "three_joint")
 
@@ -260,11 +260,11 @@ def test_record_columns_writes_columnar_chunks_that_read_back_as_rows(tmp_path: 
 _KILLED_RUN = """
 import sys
 from pathlib import Path
-from linn_bench import config
+from linn_bench.experiment import config
 from linn_bench.control import SlidingModeController
-from linn_bench.probes import default_probes
-from linn_bench.recording import EpisodeRecorder
-from linn_bench.runner import run_tracking
+from linn_bench.sim.probes import default_probes
+from linn_bench.sim.recording import EpisodeRecorder
+from linn_bench.sim.runner import run_tracking
 cfg = config.resolve("two_joint", "pd", {"episode.duration": 600.0, "control.period": 0.001})
 controller = SlidingModeController(cfg["control"], None, 0.001)
 recorder = EpisodeRecorder(Path(sys.argv[1]), {"task": "two_joint"})

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench import analytic, config
+from linn_bench.models import analytic
+from linn_bench.experiment import config
 from linn_bench.control import SlidingModeController
 from linn_bench.models.linn import build
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from linn_bench.errors import UsageError
-from linn_bench.leaderboard import write_leaderboard
+from linn_bench.core.errors import UsageError
+from linn_bench.reports.leaderboard import write_leaderboard
 
 
 def _result(task: str, method: str, seed: int, status: str = "ok", rmse: list | None = None,
@@ -114,7 +114,8 @@ def _put_new(root: Path, result: dict, chash: str) -> None:
 
 
 def test_configurations_are_never_averaged_and_the_default_view_shows_the_defaults(tmp_path: Path) -> None:
-    from linn_bench import config, paths
+    from linn_bench.experiment import config
+    from linn_bench.core import paths
 
     default = paths.config_hash(config.resolve("two_joint", "linn"))
     for seed, rmse in enumerate((0.001, 0.003)):

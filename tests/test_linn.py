@@ -9,9 +9,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from linn_bench import analytic
-from linn_bench.errors import UsageError
-from linn_bench.methods import get_method
+from tasks import closed_form
+from linn_bench.models import analytic
+from linn_bench.core.errors import UsageError
+from linn_bench.methods.registry import get_method
 from linn_bench.models.base import AdaptiveControlModel, SingularModelError
 from linn_bench.models.linn import build
 
@@ -124,9 +125,9 @@ def test_linn_aug_recovers_eq20() -> None:
     test = analytic.random_dataset("two_joint", 300, seed=4)  # other states entirely
     with torch.no_grad():
         comp = model.components(torch.as_tensor(test.q), torch.as_tensor(test.qd))
-    H_true = analytic.two_joint_H(test.q)
-    Cqd_true = np.einsum("bij,bj->bi", analytic.two_joint_C(test.q, test.qd), test.qd)
-    G_true = analytic.two_joint_G(test.q)
+    H_true = closed_form.two_joint_H(test.q)
+    Cqd_true = np.einsum("bij,bj->bi", closed_form.two_joint_C(test.q, test.qd), test.qd)
+    G_true = closed_form.two_joint_G(test.q)
     for est, true in ((comp.H, H_true), (comp.c, Cqd_true), (comp.G, G_true)):
         rel = np.linalg.norm(est.numpy() - true) / np.linalg.norm(true)
         assert rel < 1e-3

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 import torch
 
+from tasks import closed_form
 import tasks
 from baselines.lnn import (DEFAULTS, LNN, REFERENCE, apply_inverse, build, euler_lagrange_terms,
                            euler_lagrange_terms_func, hessian_penalty, lagrangian_forward, lagrangian_inverse)
-from linn_bench import analytic
-from linn_bench.errors import UsageError
+from linn_bench.models import analytic
+from linn_bench.core.errors import UsageError
 
 torch.set_num_threads(1)
 F64 = torch.float64
@@ -99,10 +100,10 @@ def test_components_split_of_the_analytic_lagrangian():
     model.lagrangian = two_joint_lagrangian  # the machinery, fed the exact Lagrangian
     with torch.no_grad():  # the machinery turns autograd on inside
         comp = model.components(torch.as_tensor(q), torch.as_tensor(qd))
-    C = analytic.two_joint_C(q, qd)
-    np.testing.assert_allclose(comp.H.numpy(), analytic.two_joint_H(q), atol=1e-10)
+    C = closed_form.two_joint_C(q, qd)
+    np.testing.assert_allclose(comp.H.numpy(), closed_form.two_joint_H(q), atol=1e-10)
     np.testing.assert_allclose(comp.c.numpy(), np.einsum("bij,bj->bi", C, qd), atol=1e-10)
-    np.testing.assert_allclose(comp.G.numpy(), analytic.two_joint_G(q), atol=1e-10)
+    np.testing.assert_allclose(comp.G.numpy(), closed_form.two_joint_G(q), atol=1e-10)
 
 
 def test_pinv_and_damped_solve():
@@ -146,7 +147,7 @@ def test_numpy_fast_path_matches_torch(encoding):
     comp = model.components(q, qd)
     dH = torch.func.vmap(torch.func.jacfwd(
         lambda q1, qd1: torch.func.hessian(lambda x, y: model.lagrangian(x[None], y[None])[0], 1)(q1, qd1), 0))(q, qd)
-    C = analytic.christoffel_C(dH.detach().numpy(), qd.numpy())  # Christoffel symbols of H(·, qd)
+    C = closed_form.christoffel_C(dH.detach().numpy(), qd.numpy())  # Christoffel symbols of H(·, qd)
     r = comp.c.detach().numpy() - np.einsum("bij,bj->bi", C, qd.numpy())
     tau_ref = (np.einsum("bij,bj->bi", comp.H.detach().numpy(), a.numpy())
                + np.einsum("bij,bj->bi", C, v.numpy()) + r + comp.G.detach().numpy())
@@ -333,14 +334,15 @@ def test_build_configs_and_unknown_keys():
         build("two_joint", 2, {"config": "best"})
     with pytest.raises(ValueError, match="loss"):
         build("two_joint", 2, {"loss": "energy"})
-    from linn_bench import config
+    from linn_bench.experiment import config
 
     with pytest.raises(UsageError, match="model.loss"):
         config.check_learned("two_joint", "lnn", {"loss": "energy"}, {}, 2)
 
 
 def test_named_reference_configuration_resolves_for_runs_and_identify():
-    from linn_bench import config, identify
+    from linn_bench.experiment import config
+    from linn_bench.experiment import identify
 
     fair = config.resolve("two_joint", "lnn")
     ref = config.resolve("two_joint", "lnn", {"model.config": "reference", "train.epochs": 3})
@@ -356,8 +358,8 @@ def test_named_reference_configuration_resolves_for_runs_and_identify():
 @pytest.mark.slow
 def test_short_training_on_delan_character_beats_a_constant_predictor_by_100x(tmp_path):
     """The fair configuration, 40 epochs of the `identify` protocol (the full run has 400)."""
-    from linn_bench import identify
-    from linn_bench.datasets import load_delan_character
+    from linn_bench.experiment import identify
+    from linn_bench.data.external import load_delan_character
 
     data = load_delan_character()
     train, test = data.part("train"), data.part("test")

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench import analytic, metrics
-from linn_bench.leaderboard import write_leaderboard
+from tasks import closed_form
+from linn_bench.models import analytic
+from linn_bench.metrics import identification as metrics
+from linn_bench.reports.leaderboard import write_leaderboard
 from linn_bench.models.base import Components, DynamicsModel
 
 
@@ -22,8 +24,8 @@ class _Exact(DynamicsModel):
 
     def components(self, q, qd):
         qn, qdn = q.numpy(), qd.numpy()
-        c = np.einsum("bij,bj->bi", analytic.two_joint_C(qn, qdn), qdn)
-        return Components(*(torch.as_tensor(x) for x in (analytic.two_joint_H(qn), c, analytic.two_joint_G(qn),
+        c = np.einsum("bij,bj->bi", closed_form.two_joint_C(qn, qdn), qdn)
+        return Components(*(torch.as_tensor(x) for x in (closed_form.two_joint_H(qn), c, closed_form.two_joint_G(qn),
                                                             analytic.friction("two_joint", qdn))))
 
     def config(self):
@@ -99,7 +101,7 @@ def test_leaderboard_shows_nmse_beside_mse_and_explains_a_baseline_worse_than_pd
 def test_every_explanation_names_a_registered_method_and_task():
     import tasks
     from baselines.explanations import WORSE_THAN_PD
-    from linn_bench.methods import METHODS
+    from linn_bench.methods.registry import METHODS
 
     assert all(t in tasks.DOMAINS and m in METHODS and m not in ("pd", "oracle") and text.strip()
                for (t, m), text in WORSE_THAN_PD.items())

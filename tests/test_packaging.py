@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_editable_install_finds_the_assets():
-    from linn_bench.assets import mjcf_dir, mjcf_path
+    from linn_bench.core.assets import mjcf_dir, mjcf_path
 
     assert mjcf_path("two_joint").is_file() and mjcf_path("three_joint").is_file()
     assert mjcf_dir().name == "mjcf"
@@ -37,7 +37,7 @@ def test_built_wheel_carries_and_finds_the_assets(tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     # Run from an empty folder with only the unpacked wheel ahead of the installed packages.
-    code = ("import sys; sys.path.insert(0, sys.argv[1]); import linn_bench.assets as a, tasks; "
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import linn_bench.core.assets as a, tasks; "
             "print(a.mjcf_dir()); env = tasks.load('two_joint', 'track'); env.reset(); print('ok')")
     out = subprocess.run([sys.executable, "-c", code, str(site)], capture_output=True, text=True, cwd=tmp_path,
                          timeout=120)

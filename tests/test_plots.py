@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from linn_bench.errors import UsageError
-from linn_bench.plots import bfr, load_result, plot, simulation_figure, tracking_figure
-from linn_bench.recording import EpisodeRecorder, read_episode
+from linn_bench.core.errors import UsageError
+from linn_bench.reports.plots import bfr, load_result, plot, simulation_figure, tracking_figure
+from linn_bench.sim.recording import EpisodeRecorder, read_episode
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

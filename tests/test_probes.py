@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench import config
+from linn_bench.experiment import config
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
-from linn_bench.metrics import Simulation, episode_metrics, simulate, simulate_final, windowed_simulation
+from linn_bench.metrics.identification import Simulation, episode_metrics, simulate, simulate_final, windowed_simulation
 from linn_bench.models.base import SingularModelError
 from linn_bench.models.linn import build
-from linn_bench.probes import default_probes
-from linn_bench.recording import EpisodeRecorder, read_episode
-from linn_bench.runner import run_tracking
+from linn_bench.sim.probes import default_probes
+from linn_bench.sim.recording import EpisodeRecorder, read_episode
+from linn_bench.sim.runner import run_tracking
 
 
 def _reference_simulate(model, q0, qd0, taus, dt, substeps=10, bound=1e4) -> Simulation:

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from linn_bench.errors import UsageError
-from linn_bench.recording import find_episode, EpisodeRecorder, package_versions, read_episode
+from linn_bench.core.errors import UsageError
+from linn_bench.sim.recording import find_episode, EpisodeRecorder, package_versions, read_episode
 
 DT = 0.01
 
@@ -102,7 +102,7 @@ _KILLED_WRITER = """
 import sys, time
 import numpy as np
 from pathlib import Path
-from linn_bench.recording import EpisodeRecorder
+from linn_bench.sim.recording import EpisodeRecorder
 rec = EpisodeRecorder(Path(sys.argv[1]), {"task": "two_joint"}, flush_every=10)
 for k in range(95):
     rec.record("/joint_state", k * 0.01, {"q": np.array([k, -k], float), "qd": np.zeros(2)})

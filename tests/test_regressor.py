@@ -6,13 +6,14 @@ import mujoco
 import numpy as np
 import pytest
 
+from tasks import closed_form
 import tasks
-from linn_bench import analytic
+from linn_bench.models import analytic
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.control.regressor import ArmRegressor, true_parameters
 from linn_bench.control.slotine_li import SlotineLiController, build, guess_parameters
 from linn_bench.control.smc import SlidingModeController
-from linn_bench.runner import run_tracking
+from linn_bench.sim.runner import run_tracking
 
 ALL = tuple(tasks.ALL_DOMAINS)
 CONTROL = {"Lambda": 5.0, "Kv": 20.0, "robust": True, "eps_N": 0.01, "gamma": 0.05, "f": 1.0, "kappa": 0.0,
@@ -69,7 +70,7 @@ def test_two_joint_parameters_give_the_papers_a():
     m2, mc2, I2 = theta[10], theta[11], theta[16]
     l1 = 1.0
     a = [I1 + m2 * l1**2, I2, mc2 * l1, mc1 + m2 * l1, mc2]
-    np.testing.assert_allclose(a, analytic.TWO_JOINT_A, atol=1e-12)
+    np.testing.assert_allclose(a, closed_form.TWO_JOINT_A, atol=1e-12)
 
 
 def test_parameters_follow_a_payload_and_a_mass_scale():

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import rerun.chunk as rc
 
-from linn_bench.assets import mjcf_path
-from linn_bench.errors import UsageError
-from linn_bench.recording import EpisodeRecorder
-from linn_bench.replay import JOINT_COLORS, build_blueprint, camera_for, replay, tint
+from linn_bench.core.assets import mjcf_path
+from linn_bench.core.errors import UsageError
+from linn_bench.sim.recording import EpisodeRecorder
+from linn_bench.viewer.replay import JOINT_COLORS, build_blueprint, camera_for, replay, tint
 
 STEPS = 150
 DT = 0.01

@@ -10,11 +10,18 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench import analytic, checkpoint, config, experiment, metrics, refit, warmstart
+from tasks import closed_form
+from linn_bench.models import analytic
+from linn_bench.training import checkpoint
+from linn_bench.experiment import config
+from linn_bench.experiment import run as experiment
+from linn_bench.metrics import identification as metrics
+from linn_bench.training import refit
+from linn_bench.training import warmstart
 from linn_bench.cli import main
 from linn_bench.control import SlidingModeController
 from linn_bench.models.linn import build
-from linn_bench.recording import read_episode
+from linn_bench.sim.recording import read_episode
 
 HEADLINE = ("bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window")
 SMALL = {"base_hidden": [8, 8, 8], "cg_hidden": [8, 8], "hidden": [8, 8]}
@@ -38,7 +45,7 @@ def test_oracle_scores_at_least_99_on_every_headline_bfr(tmp_path: Path, task: s
 
 
 def test_leaderboard_shows_only_headline_bfrs() -> None:
-    from linn_bench.leaderboard import COLUMNS
+    from linn_bench.reports.leaderboard import COLUMNS
 
     shown = {c.name for c in COLUMNS if c.name.startswith("bfr")}
     assert shown and shown <= set(HEADLINE)
@@ -55,19 +62,19 @@ def test_headline_bfr_scores_a_wrong_model_low_and_counts_failures() -> None:
             self.scale = scale
 
         def torque(self, q, qd, a, v):
-            H = analytic.two_joint_H(q[None])[0] * self.scale
-            C = analytic.two_joint_C(q[None], qd[None])[0]
-            return H @ a + C @ v + analytic.two_joint_G(q[None])[0] + 0.02 * np.sign(qd)
+            H = closed_form.two_joint_H(q[None])[0] * self.scale
+            C = closed_form.two_joint_C(q[None], qd[None])[0]
+            return H @ a + C @ v + closed_form.two_joint_G(q[None])[0] + 0.02 * np.sign(qd)
 
         def mass_matrix(self, q, qd):
-            return analytic.two_joint_H(q[None])[0] * self.scale
+            return closed_form.two_joint_H(q[None])[0] * self.scale
 
     rng = np.random.default_rng(0)
     T, dt = 200, 0.01
     truth = Scaled(1.0)
     q, qd = np.zeros((T + 1, 2)), np.zeros((T + 1, 2))
     q[0] = [0.3, -0.2]
-    tau = rng.normal(0, 3, size=(T, 2)) + analytic.two_joint_G(np.tile(q[0], (T, 1)))
+    tau = rng.normal(0, 3, size=(T, 2)) + closed_form.two_joint_G(np.tile(q[0], (T, 1)))
     for k in range(T):
         sim = metrics.simulate(truth, q[k], qd[k], tau[k:k + 1], dt, 10)
         q[k + 1], qd[k + 1] = sim.q[0], sim.qd[0]
@@ -141,10 +148,10 @@ def test_refit_on_a_true_plant_episode_recovers_the_model_on_its_states(tmp_path
     t = {k: torch.as_tensor(getattr(data, k)) for k in ("q", "qd", "qdd")}
     with torch.no_grad():
         tau_hat = model.inverse_dynamics(t["q"], t["qd"], t["qdd"]).numpy()
-    H = analytic.two_joint_H(data.q)
-    C = analytic.two_joint_C(data.q, data.qd)
+    H = closed_form.two_joint_H(data.q)
+    C = closed_form.two_joint_C(data.q, data.qd)
     tau_true = (np.einsum("bij,bj->bi", H, data.qdd) + np.einsum("bij,bj->bi", C, data.qd)
-                + analytic.two_joint_G(data.q) + 0.02 * np.sign(data.qd))
+                + closed_form.two_joint_G(data.q) + 0.02 * np.sign(data.qd))
     rel = np.sqrt(np.mean((tau_hat - tau_true) ** 2, axis=0)) / np.sqrt(np.mean(tau_true ** 2, axis=0))
     assert np.all(rel < 0.01), rel
     train_json = json.loads((out / "train.json").read_text())
@@ -152,7 +159,7 @@ def test_refit_on_a_true_plant_episode_recovers_the_model_on_its_states(tmp_path
 
 
 def test_reproduce_plan_covers_every_claim() -> None:
-    from linn_bench import reproduce
+    from linn_bench.reproduction import run as reproduce
 
     plan = reproduce.make_plan(quick=False)
     assert plan.seeds == (0, 1, 2) and plan.duration == 20.0
@@ -174,9 +181,10 @@ def test_reproduce_plan_covers_every_claim() -> None:
 def test_paper_runs_are_the_benchmark_sweeps_runs(tmp_path: Path) -> None:
     """The paper group resolves to the run directories the benchmark sweep writes (same config hash),
     so after `linn-bench sweep benchmark` none of them runs again; the other groups' runs differ."""
-    from linn_bench import reproduce, sweep
+    from linn_bench.reproduction import run as reproduce
+    from linn_bench.sweeps import sweep
 
-    from linn_bench.methods import get_method
+    from linn_bench.methods.registry import get_method
 
     bench = {j.run_dir for j in sweep.expand(sweep.load_spec("benchmark"), tmp_path)}
     plan = reproduce.make_plan(quick=False)
@@ -211,8 +219,8 @@ def _row(rows: list[dict], start: str) -> dict:
 
 
 def _ctx(entries: dict) -> "object":
-    from linn_bench import reproduce
-    from linn_bench.reproduce_report import Ctx
+    from linn_bench.reproduction import run as reproduce
+    from linn_bench.reproduction.report import Ctx
 
     plan = reproduce.make_plan(quick=False)
     res = reproduce.Results()
@@ -225,7 +233,7 @@ def _ctx(entries: dict) -> "object":
 @pytest.mark.parametrize("bfrs, verdict", [((40, 45, 50, 60), "reproduced"), ((40, 55, 50, 60), "partly"),
                                            ((60, 50, 45, 40), "not reproduced")])
 def test_v_sweep_verdict_follows_the_numbers(bfrs, verdict) -> None:
-    from linn_bench.reproduce_report import claims
+    from linn_bench.reproduction.report import claims
 
     entries = {}
     for V, b in zip((1, 2, 4, 8), bfrs):
@@ -242,14 +250,14 @@ def test_v_sweep_verdict_follows_the_numbers(bfrs, verdict) -> None:
 
 @pytest.mark.parametrize("rmse, verdict", [(5e-4, "reproduced"), (5e-3, "partly"), (2e-2, "not reproduced")])
 def test_e1_tracking_verdict_threshold(rmse, verdict) -> None:
-    from linn_bench.reproduce_report import claims
+    from linn_bench.reproduction.report import claims
 
     entries = {("paper-10ms", "two_joint", "linn"): {s: _fake(tracking_rmse_final=(rmse, rmse / 2)) for s in (0, 1, 2)}}
     assert _row(claims(_ctx(entries)), "E1 (two_joint")["verdict"] == verdict
 
 
 def test_gain_study_best_point_skips_lost_and_diverged_points() -> None:
-    from linn_bench.reproduce_report import gain_best, gain_rows
+    from linn_bench.reproduction.report import gain_best, gain_rows
 
     def point(f, kappa, period, rmse, status="ok"):
         key = (f"gain-f{f:g}-k{kappa:g}-zero-{period * 1000:g}ms", "two_joint", "linn")
@@ -267,8 +275,8 @@ def test_gain_study_best_point_skips_lost_and_diverged_points() -> None:
 
 def test_report_renders_every_claim_without_runs(tmp_path: Path) -> None:
     """With no finished run (a budget that ran out at once) every claim still gets its row and a verdict."""
-    from linn_bench import reproduce
-    from linn_bench.reproduce_report import render_report
+    from linn_bench.reproduction import run as reproduce
+    from linn_bench.reproduction.report import render_report
 
     plan = reproduce.make_plan(quick=True)
     res = reproduce.Results()
@@ -285,7 +293,7 @@ def test_reproduce_quick_end_to_end_and_resume(tmp_path: Path) -> None:
     """`reproduce --quick` writes the report, its figures and the per-group timings; a run that an
     earlier command made (as the benchmark sweep would) is read back, not run again, and a second
     reproduce runs nothing."""
-    from linn_bench import paths
+    from linn_bench.core import paths
 
     results = tmp_path / "results"
     before = experiment.run("two_joint", "oracle", 0, {"control.period": 0.01}, duration=3.0, results_dir=results,

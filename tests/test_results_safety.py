@@ -15,11 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from linn_bench import config, experiment, paths, training
+from linn_bench.experiment import config
+from linn_bench.experiment import run as experiment
+from linn_bench.core import paths
+from linn_bench.training import train as training
 from linn_bench.cli import main
 from linn_bench.data import get_dataset
-from linn_bench.fileio import remove_stale_temps
-from linn_bench.recording import read_episode
+from linn_bench.core.fileio import remove_stale_temps
+from linn_bench.sim.recording import read_episode
 
 SMALL = {"data.n_samples": 300, "data.n_train": 250}
 SMALL_ARGS = ["--set", "data.n_samples=300", "--set", "data.n_train=250"]
@@ -136,7 +139,7 @@ def test_record_false_leaves_no_old_recording(tmp_path: Path):
 
 
 def test_plot_writes_all_figures_or_none_and_removes_stale_ones(tmp_path: Path, monkeypatch):
-    from linn_bench import plots
+    from linn_bench.reports import plots
 
     result = experiment.run("two_joint", "linn", 0, {**SMALL, "episode.duration": 0.5}, results_dir=tmp_path,
                             progress=False)

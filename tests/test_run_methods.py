@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench import config, experiment
-from linn_bench.methods import METHODS
-from linn_bench.recording import read_episode
+from linn_bench.experiment import config
+from linn_bench.experiment import run as experiment
+from linn_bench.methods.registry import METHODS
+from linn_bench.sim.recording import read_episode
 
 PER_JOINT = ("tracking_rmse", "tracking_rmse_final", "max_abs_error", "tau_rms", "chattering", "eps_max")
 BFRS = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window")
@@ -106,7 +107,7 @@ def test_torque_is_p_hat_plus_kv_s_plus_the_robust_term(method, extra, tmp_path)
 
 
 def test_linn_offline_keeps_its_weights_and_linn_adapts_them(tmp_path):
-    from linn_bench.runner import run_tracking
+    from linn_bench.sim.runner import run_tracking
 
     changed = {}
     for method in ("linn-offline", "linn"):

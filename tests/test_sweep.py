@@ -13,9 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from linn_bench import executors, sweep
+from linn_bench.sweeps import executors
+from linn_bench.sweeps import sweep
 from linn_bench.cli import main
-from linn_bench.errors import UsageError
+from linn_bench.core.errors import UsageError
 
 TINY = """
 name = "tiny"
@@ -151,7 +152,7 @@ def test_builtin_specs_expand(tmp_path):
     bench = sweep.load_spec("benchmark")
     jobs = sweep.expand(bench, tmp_path)
     # two arms; seven learned methods at seeds 0-2, the three seed-independent ones at seed 0
-    from linn_bench.methods import get_method
+    from linn_bench.methods.registry import get_method
 
     once = {m for m in bench.methods if get_method(m).seed_independent}
     assert once == {"pd", "oracle", "slotine-li"} and bench.seed_independent_once
@@ -190,7 +191,7 @@ def test_files_travel_back_atomically_and_stay_inside_the_results_dir(tmp_path):
 REFERENCE = """
 import json, sys
 from pathlib import Path
-from linn_bench import experiment
+from linn_bench.experiment import run as experiment
 jobs = json.loads(sys.argv[1])
 out = {}
 for job in jobs:
@@ -327,7 +328,8 @@ def test_ray_sweep_equals_one_by_one_and_brings_the_files_back(tiny, monkeypatch
 def test_fused_adam_is_the_same_training_up_to_round_off(model_cfg):
     import torch
 
-    from linn_bench import analytic, training
+    from linn_bench.models import analytic
+    from linn_bench.training import train as training
     from linn_bench.models.linn import build
 
     data = analytic.random_dataset("two_joint", 400, seed=3)
@@ -346,14 +348,14 @@ def test_fused_adam_is_the_same_training_up_to_round_off(model_cfg):
 
 
 def test_fused_must_be_a_boolean():
-    from linn_bench import training
+    from linn_bench.training import train as training
 
     with pytest.raises(UsageError, match="train.fused must be true or false"):
         training.resolve_train_config({"fused": "yes"})
 
 
 def test_plots_of_a_one_axis_at_a_time_sweep_hold_the_other_keys_at_the_default(tmp_path):
-    from linn_bench import sweep_report
+    from linn_bench.sweeps import report as sweep_report
 
     spec = sweep.parse_spec({"name": "axes", "tasks": ["two_joint"], "methods": ["pd"], "seeds": [0],
                              "grid": [{"plant.payload_kg": [0.0, 1.0]}, {"reference.omega": [0.5, 2.0]}]})
@@ -369,7 +371,8 @@ def test_plots_of_a_one_axis_at_a_time_sweep_hold_the_other_keys_at_the_default(
 
 
 def test_a_metric_that_could_not_be_computed_is_a_failure_column_not_a_number(tmp_path):
-    from linn_bench import paths, sweep_report
+    from linn_bench.core import paths
+    from linn_bench.sweeps import report as sweep_report
 
     spec = sweep.parse_spec({"name": "f", "tasks": ["two_joint"], "methods": ["linn"], "seeds": [0, 1]})
     jobs = sweep.expand(spec, tmp_path)

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench import analytic, training
-from linn_bench.errors import UsageError
+from tasks import closed_form
+from linn_bench.models import analytic
+from linn_bench.training import train as training
+from linn_bench.core.errors import UsageError
 from linn_bench.models.linn import build
 
 SMALL_MLP = {"variant": "mlp", "features": "eq21", "hidden": [16, 16]}
@@ -26,7 +28,7 @@ def test_lstsq_fit_recovers_eq20_through_fit() -> None:
     test = data.part("test")
     with torch.no_grad():
         G = model.components(torch.as_tensor(test.q), torch.as_tensor(test.qd)).G.numpy()
-    np.testing.assert_allclose(G, analytic.two_joint_G(test.q), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(G, closed_form.two_joint_G(test.q), rtol=1e-6, atol=1e-6)
 
 
 def test_lstsq_refuses_nonlinear_model() -> None:
@@ -87,7 +89,7 @@ def test_train_and_save_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     config = {"model": {"variant": "linear", "features": "augmented"}, "train": {"solver": "lstsq"},
               "data": {"preset": "paper"}, "control": {"ignored": 1}}
     model, info = training.train_and_save("two_joint", "linn-aug", 3, config, tmp_path, progress=False)
-    from linn_bench import paths
+    from linn_bench.core import paths
 
     folder = tmp_path / "models" / "two_joint" / "linn-aug" / paths.model_key(config) / "seed3"
     stored = json.loads((folder / "train.json").read_text())
@@ -249,7 +251,7 @@ def _reference_fit_adam(model, data, cfg: dict, seed: int) -> None:
 def test_fit_gives_the_reference_loops_weights(method: str, fused: bool) -> None:
     """The trainer's batches (slices of a once-per-epoch shuffled copy) and its gradient test give
     bit for bit the weights of the plain loop (a gather per batch, an element-wise test)."""
-    from linn_bench.methods import get_method
+    from linn_bench.methods.registry import get_method
     from tests.linn_variants import SMALL
 
     task = "three_joint"

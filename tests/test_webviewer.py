@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from linn_bench.errors import UsageError
-from linn_bench.recording import EpisodeRecorder
-from linn_bench.webviewer import claim_port, is_loopback
+from linn_bench.core.errors import UsageError
+from linn_bench.sim.recording import EpisodeRecorder
+from linn_bench.viewer.webviewer import claim_port, is_loopback
 
 LISTEN = "0A"  # TCP state LISTEN in /proc/net/tcp
 

@@ -154,7 +154,7 @@ class SlotineLiController:
         import json
         from pathlib import Path
 
-        from linn_bench.fileio import atomic_write
+        from linn_bench.core.fileio import atomic_write
 
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)

@@ -10,11 +10,13 @@ from pathlib import Path
 import numpy as np
 
 import tasks
-from linn_bench.data.dataset import Dataset
+from linn_bench.core.dataset import Dataset
 from linn_bench.data.presets import default_data_config, plan_episodes
-from linn_bench.errors import UsageError
-from linn_bench import paths
-from linn_bench.fileio import file_lock, lock_path, package_versions, remove_stale_temps
+from linn_bench.core.checks import check_joints, check_range
+from linn_bench.core.text import warn
+from linn_bench.core.errors import UsageError
+from linn_bench.core import paths
+from linn_bench.core.fileio import file_lock, lock_path, package_versions, remove_stale_temps
 
 FORMAT_VERSION = paths.DATASET_FORMAT
 
@@ -66,8 +68,6 @@ def check_data_config(task: str, cfg: dict) -> None:
     Raises:
         UsageError: naming the key and what is allowed.
     """
-    from linn_bench.config import check_joints, check_range
-
     n = tasks.get_arm(task).n_joints
     for key, value in cfg.items():
         if key in DATA_RANGES:
@@ -109,18 +109,13 @@ def check_data_config(task: str, cfg: dict) -> None:
 
 
 def config_hash(task: str, cfg: dict, seed: int) -> str:
-    """Short stable hash of what determines a dataset (:func:`linn_bench.paths.dataset_key`)."""
+    """Short stable hash of what determines a dataset (:func:`linn_bench.core.paths.dataset_key`)."""
     return paths.dataset_key(task, cfg, seed)
 
 
 def dataset_path(task: str, cfg: dict, seed: int, results_dir: Path) -> Path:
-    """Where the cached dataset of this configuration lives (:func:`linn_bench.paths.dataset_path`)."""
+    """Where the cached dataset of this configuration lives (:func:`linn_bench.core.paths.dataset_path`)."""
     return paths.dataset_path(results_dir, task, cfg, seed)
-
-
-def warn(message: str) -> None:
-    """One warning line on stderr."""
-    print(f"linn-bench: warning: {message}", file=sys.stderr, flush=True)
 
 
 def load_cached(task: str, cfg: dict, seed: int, path: Path, repair: bool = False) -> Dataset | None:
@@ -181,7 +176,7 @@ def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Pat
 
 def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Dataset:
     """Run the preset's episodes and assemble a dataset (not cached)."""
-    from linn_bench import runner
+    from linn_bench.sim import runner
 
     start = time.perf_counter()
     plans = plan_episodes(task, cfg, seed)
@@ -249,7 +244,7 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
 def _open_recorder(path: Path, task: str, seed: int, cfg: dict, label: str):
     """An MCAP recorder for a collection episode, or None while recording is unavailable."""
     try:
-        from linn_bench.recording import EpisodeRecorder
+        from linn_bench.sim.recording import EpisodeRecorder
     except ImportError:
         return None
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -12,8 +12,8 @@ from collections.abc import Callable
 import numpy as np
 
 import tasks
-from linn_bench.errors import UsageError
-from linn_bench.runner import EpisodePlan, Policy  # noqa: F401  (the plan type is the runner's)
+from linn_bench.core.errors import UsageError
+from linn_bench.sim.runner import EpisodePlan, Policy  # noqa: F401  (the plan type is the runner's)
 
 
 def default_data_config(task: str, preset: str | None = None) -> dict:

@@ -84,7 +84,7 @@ class DynamicsModel(nn.Module, abc.ABC):
         part of the ``state_dict`` and survive a checkpoint round trip.
 
         Args:
-            train: the training part, a :class:`linn_bench.data.dataset.Dataset` (arrays ``q``,
+            train: the training part, a :class:`linn_bench.core.dataset.Dataset` (arrays ``q``,
                 ``qd``, ``qdd``, ``tau`` of shape (N, n)).
         """
 

@@ -32,7 +32,7 @@ import math
 import numpy as np
 import torch
 
-from linn_bench.errors import UsageError
+from linn_bench.core.errors import UsageError
 
 PARTS = ("H", "C", "G", "F")
 FEATURE_SETS = ("eq21", "augmented", "dictionary")

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from linn_bench.errors import UsageError
+from linn_bench.core.errors import UsageError
 from linn_bench.models import features as feat
 from linn_bench.models.base import AdaptiveControlModel, Components, DynamicsModel
 

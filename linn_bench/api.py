@@ -1,0 +1,1 @@
+"""The Python API (built in a later step)."""

@@ -1,0 +1,1 @@
+"""Helpers every layer may use: errors, atomic files, run paths and hashes, failures, assets, the dataset container."""

@@ -1,0 +1,1 @@
+"""One run: its configuration, the method registry, the episode and its summary."""

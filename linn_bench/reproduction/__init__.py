@@ -1,0 +1,1 @@
+"""The paper's experiments, run and judged claim by claim."""

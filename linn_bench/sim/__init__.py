@@ -1,0 +1,1 @@
+"""The closed loop: the tracking episode, its probes and the MCAP recording."""

@@ -1,0 +1,132 @@
+"""Probes of a tracking episode: the work beside the control loop, vectorised over each simulated second.
+
+The runner (:func:`linn_bench.sim.runner.run_tracking`) calls ``probe.chunk(log, a, b)`` when the rows
+``a:b`` of its arrays are complete, in the order the probes are given; a probe with a ``step(k)``
+method is also called at every step, between the controller's ``compute`` and ``adapt``.
+
+* :class:`PlantTruth` — the true plant's ``p`` at the controller's ``ς1, ς2`` (the mismatch
+  ``ε = p − p̂``) and the Lyapunov value ``½ sᵀ H s``, from MuJoCo;
+* :class:`ModelProbe` — the weights of every step (one copy of the flat weights per step), from which
+  the weight norms and the model's one-step RK4 prediction with the weights of that moment follow;
+* :class:`RecordingProbe` — one columnar MCAP message per topic and second, then a flushed chunk, so
+  that a killed run leaves all but at most the last second readable.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from linn_bench.models.base import AdaptiveControlModel
+
+
+class PlantTruth:
+    """``p`` and the Lyapunov value from the true plant (perturbations included)."""
+
+    def begin(self, env, log, controller) -> None:
+        from linn_bench.control.plant import MujocoPlantModel
+
+        self.plant = MujocoPlantModel(env.physics.model.ptr)
+        self.Lambda = np.asarray(controller.Lambda, dtype=float)
+
+    def chunk(self, log, a: int, b: int) -> None:
+        q, qd = log.q[a:b], log.qd[a:b]
+        e, de = log.q_ref[a:b] - q, log.qd_ref[a:b] - qd
+        s1 = log.qdd_ref[a:b] + self.Lambda * de
+        s2 = log.qd_ref[a:b] + self.Lambda * e
+        p, H = self.plant.torque_batch(q, qd, s1, s2)
+        s = log.s[a:b]
+        log.p[a:b] = p
+        log.lyapunov[a:b] = 0.5 * np.einsum("ti,tij,tj->t", s, H, s)
+
+
+class ModelProbe:
+    """Weight norms and the one-step prediction of ``predictor`` (both optional).
+
+    For the adapted model, the prediction of step ``k`` uses the weights of step ``k`` (before that
+    step's update) and the norms of step ``k`` are those after it, as when they were computed in the loop.
+    """
+
+    def __init__(self, predictor=None) -> None:
+        self.predictor = predictor
+
+    def begin(self, env, log, controller) -> None:
+        model = getattr(controller, "model", None)
+        self.adapted = model if isinstance(model, AdaptiveControlModel) and getattr(controller, "adaptive", False) \
+            else None
+        self.norm_model = model if isinstance(model, AdaptiveControlModel) else None
+        self.period = log.period
+        self.offset = 0
+        if self.adapted is not None:
+            per_chunk = max(1, int(round(1.0 / log.period)))
+            self.theta = self.adapted.theta
+            self.history = np.empty((per_chunk + 1, self.theta.size))
+            self.step = self._step
+        if self.norm_model is not None:
+            names = [f"norm_{k}" for k in self.norm_model.weights]
+            log.weight_norms = {k: np.full(len(log.t), np.nan) for k in names}
+            if self.norm_model.convex:
+                log.weight_norms["alpha"] = np.full((len(log.t), self.norm_model.weights["w_H"].size), np.nan)
+
+    def _step(self, k: int) -> None:
+        self.history[k - self.offset] = self.theta
+
+    def chunk(self, log, a: int, b: int) -> None:
+        model = self.norm_model
+        if self.adapted is not None:
+            before = self.history[:b - a]
+            after = np.concatenate([self.history[1:b - a], self.theta[None, :]])
+        elif model is not None:
+            before = None
+            after = np.broadcast_to(model.theta, (b - a, model.theta.size))
+        if model is not None:
+            for key, part in model.weight_views(after).items():
+                flat = part.reshape(b - a, -1)
+                log.weight_norms[f"norm_{key}"][a:b] = np.sqrt(np.einsum("ij,ij->i", flat, flat))
+            if model.convex:
+                w = model.weight_views(after)["w_H"]
+                z = np.exp(w - w.max(axis=1, keepdims=True))
+                log.weight_norms["alpha"][a:b] = z / z.sum(axis=1, keepdims=True)
+        if self.predictor is not None:
+            from linn_bench.metrics.identification import simulate_batch
+
+            theta = before if self.predictor is self.adapted else None
+            q, qd, _ = simulate_batch(self.predictor, log.q[a:b], log.qd[a:b], log.tau[a:b, None, :], self.period,
+                                      substeps=1, theta=theta)
+            log.q_pred[a:b], log.qd_pred[a:b] = q[:, 0], qd[:, 0]
+        self.offset = b
+
+
+class RecordingProbe:
+    """Writes the rows of every simulated second as one columnar message per topic, then flushes."""
+
+    def __init__(self, recorder) -> None:
+        self.recorder = recorder
+
+    def begin(self, env, log, controller) -> None:
+        pass
+
+    def chunk(self, log, a: int, b: int) -> None:
+        rec, t = self.recorder, log.t[a:b]
+        p, p_hat = log.p[a:b], log.p_hat[a:b]
+        topics: list[tuple[str, dict[str, Any]]] = [
+            ("/joint_state", {"q": log.q[a:b], "qd": log.qd[a:b]}),
+            ("/reference", {"q": log.q_ref[a:b], "qd": log.qd_ref[a:b], "qdd": log.qdd_ref[a:b]}),
+            ("/command", {"tau": log.tau[a:b]}),
+            ("/sliding", {"e": log.e[a:b], "s": log.s[a:b]}),
+            ("/model", {"p_hat": p_hat, "p": p, "eps": p - p_hat}),
+        ]
+        if log.weight_norms:
+            topics.append(("/adaptation", {k: v[a:b] for k, v in log.weight_norms.items()}))
+        for topic, payload in topics:
+            rec.record_batch(topic, t, payload)
+        rec.flush()
+
+
+def default_probes(controller, recorder=None, predictor=None) -> list:
+    """Truth, model (norms and, with ``predictor``, one-step predictions) and, with ``recorder``, recording."""
+    probes: list = [PlantTruth(), ModelProbe(predictor)]
+    if recorder is not None:
+        probes.append(RecordingProbe(recorder))
+    return probes

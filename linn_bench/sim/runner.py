@@ -1,0 +1,316 @@
+"""The one place that steps an environment: data-collection episodes and tracking episodes.
+
+Recording is passed in (an object with ``record(topic, t, payload)`` for data collection, or a probe
+for tracking), never reached for from a model. A tracking episode steps the environment, calls the
+controller and the probes it is given, and keeps arrays; everything else (the true plant's ``p``, the
+Lyapunov value, one-step predictions, weight norms, the MCAP messages) is the probes' work, done
+vectorised on each simulated second of rows (:mod:`linn_bench.sim.probes`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+import numpy as np
+from dm_control.rl.control import PhysicsError
+
+import tasks
+
+isfinite = math.isfinite
+Policy = Callable[[float, dict[str, np.ndarray]], np.ndarray]
+
+
+@dataclasses.dataclass
+class EpisodePlan:
+    """One data-collecting episode.
+
+    Attributes:
+        task: the dm-control task name (``excite`` or ``track``).
+        task_kwargs: keyword arguments of ``tasks.load``.
+        policy: torque from (time, observation).
+        n_samples: samples to log (the episode runs until that many are kept).
+        label: a name for the metadata.
+    """
+
+    task: str
+    task_kwargs: dict
+    policy: Policy
+    n_samples: int
+    label: str
+
+
+class Recorder(Protocol):
+    """What the runner needs of a recorder."""
+
+    def record(self, topic: str, t: float, payload: dict) -> None: ...
+
+
+@dataclasses.dataclass
+class ExcitationLog:
+    """Kept samples of one data-collection episode (start state, held torque, end state)."""
+
+    t: np.ndarray
+    q0: np.ndarray
+    qd0: np.ndarray
+    tau: np.ndarray
+    q1: np.ndarray
+    qd1: np.ndarray
+    segment: np.ndarray
+    restarts: int
+
+
+def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder | None = None,
+                   max_steps_factor: int = 20) -> ExcitationLog:
+    """Run one data-collection episode until ``plan.n_samples`` samples are kept.
+
+    A sample whose step ended in a restart (the task reset the arm) is dropped and a new segment
+    begins; so is one whose physics went unstable, after which the arm is restarted at rest.
+    """
+    env = tasks.load(domain, plan.task, seed=seed, **{"control_period": tasks.DATA_PERIOD, **plan.task_kwargs})
+    obs = env.reset().observation
+    n = env.physics.n_joints
+    rows: dict[str, list] = {k: [] for k in ("t", "q0", "qd0", "tau", "q1", "qd1", "segment")}
+    segment, restarts, steps = 0, 0, 0
+    rng = np.random.default_rng(seed)
+    while len(rows["t"]) < plan.n_samples:
+        if steps >= max_steps_factor * plan.n_samples:
+            raise RuntimeError(f"data collection kept only {len(rows['t'])} of {plan.n_samples} samples")
+        steps += 1
+        t = float(env.physics.data.time)
+        q0, qd0 = obs["q"], obs["qd"]
+        tau = np.asarray(plan.policy(t, obs), dtype=float)
+        try:
+            obs = env.step(tau).observation
+            dropped = bool(obs.get("restarted", [0.0])[0])
+        except PhysicsError:
+            env.physics.set_state_qqd(rng.uniform(-np.pi, np.pi, n), np.zeros(n))
+            obs = env.task.get_observation(env.physics)
+            dropped = True
+        if recorder is not None:
+            recorder.record("/joint_state", t, {"q": q0, "qd": qd0})
+            recorder.record("/command", t, {"tau": tau})
+            recorder.record("/excitation", t, {"restarted": float(dropped)})
+        if dropped:
+            restarts += 1
+            segment += 1
+            continue
+        for key, value in (("t", t), ("q0", q0), ("qd0", qd0), ("tau", tau), ("q1", obs["q"]),
+                           ("qd1", obs["qd"]), ("segment", segment)):
+            rows[key].append(value)
+    return ExcitationLog(**{k: np.asarray(v) for k, v in rows.items()}, restarts=restarts)
+
+
+@dataclasses.dataclass
+class TrackingLog:
+    """Arrays of one tracking episode, one row per control step (only the steps that ran).
+
+    ``p``, ``lyapunov``, ``q_pred``, ``qd_pred`` and ``weight_norms`` are filled by probes (NaN or
+    empty when no probe computed them); ``q_next``, ``qd_next`` are the plant's state one period later.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    qdd_ref: np.ndarray
+    tau: np.ndarray
+    e: np.ndarray
+    s: np.ndarray
+    p_hat: np.ndarray
+    p: np.ndarray
+    q_next: np.ndarray
+    qd_next: np.ndarray
+    q_pred: np.ndarray
+    qd_pred: np.ndarray
+    step_ns: np.ndarray
+    lyapunov: np.ndarray
+    status: str = "ok"
+    diverged_at_s: float | None = None
+    reason: str | None = None
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    period: float = tasks.DEFAULT_CONTROL_PERIOD
+    weight_norms: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    ROWS = ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau", "e", "s", "p_hat", "p", "q_next", "qd_next", "q_pred",
+            "qd_pred")
+
+    @classmethod
+    def empty(cls, n_steps: int, n: int, period: float) -> "TrackingLog":
+        """NaN rows for ``n_steps`` control steps of an ``n``-joint arm."""
+        rows = {k: np.full((n_steps, n), np.nan) for k in cls.ROWS}
+        return cls(t=np.arange(n_steps) * period, **rows, step_ns=np.zeros(n_steps, dtype=np.int64),
+                   lyapunov=np.full(n_steps, np.nan), period=period)
+
+    def cut(self, ran: int) -> None:
+        """Keep only the first ``ran`` rows."""
+        for key in ("t", *self.ROWS, "step_ns", "lyapunov"):
+            setattr(self, key, getattr(self, key)[:ran])
+        self.weight_norms = {k: v[:ran] for k, v in self.weight_norms.items()}
+
+
+class Probe(Protocol):
+    """Work beside the loop, on the log's arrays.
+
+    ``begin`` is called once before the first step; ``chunk(log, a, b)`` once the rows ``a:b`` are
+    complete (every simulated second and at the end). A probe may also define ``step(k)``, called at
+    every step after the controller's ``compute`` and before its ``adapt`` (e.g. to keep the weights
+    of that moment); it must cost microseconds.
+    """
+
+    def begin(self, env, log: TrackingLog, controller) -> None: ...
+
+    def chunk(self, log: TrackingLog, a: int, b: int) -> None: ...
+
+
+def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, predictor=None,
+                 probes: Sequence[Probe] | None = None) -> TrackingLog:
+    """Run the tracking episode of ``cfg`` with ``controller`` in the dm-control task.
+
+    MuJoCo is the plant; the controller sees only q, qd and the reference. The episode ends early, with
+    status ``diverged``, at a non-finite or out-of-bound state, a non-finite torque, a singular ``Ĥ``,
+    or an unstable simulation.
+
+    Args:
+        domain: the arm.
+        cfg: the resolved run configuration (``episode``, ``control.period``, reference, plant, ...).
+        controller: an object with ``compute(q, qd, q_ref, qd_ref, qdd_ref) -> StepInfo`` and ``adapt()``.
+        seed: the task's seed.
+        recorder, predictor: shorthands used when ``probes`` is None: the default probes
+            (:func:`linn_bench.sim.probes.default_probes`) compute the true plant's ``p`` and the
+            Lyapunov value, the one-step prediction of ``predictor`` with the weights of each moment,
+            the weight norms, and write every simulated second to ``recorder``.
+        probes: the probes to call instead of the default ones.
+    """
+    episode = cfg["episode"]
+    dt = float(cfg["control"]["period"])
+    if abs(float(getattr(controller, "dt", dt)) - dt) > 1e-12:
+        raise ValueError(f"the controller integrates at {controller.dt} s but control.period is {dt} s")
+    if probes is None:
+        from linn_bench.sim.probes import default_probes
+
+        probes = default_probes(controller, recorder=recorder, predictor=predictor)
+    env = tasks.load(domain, "track", seed=seed, reference=cfg["reference"], q0=cfg["initial"]["q"],
+                     qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),
+                     duration=episode["duration"], control_period=dt)
+    n_steps = int(round(episode["duration"] / dt))
+    n = env.physics.n_joints
+    log = TrackingLog.empty(n_steps, n, dt)
+    # The state rows: q[k + 1] is q_next[k] (one copy per step); rows a step did not reach stay NaN.
+    Q, QD = np.full((n_steps + 1, n), np.nan), np.full((n_steps + 1, n), np.nan)
+    log.q, log.q_next, log.qd, log.qd_next = Q[:-1], Q[1:], QD[:-1], QD[1:]
+    for probe in probes:
+        probe.begin(env, log, controller)
+    step_hooks = [probe.step for probe in probes if hasattr(probe, "step")]
+    per_chunk = max(1, int(round(1.0 / dt)))
+    q_bound = float(episode["q_bound"])
+    status, diverged_at, reason = "ok", None, None
+    Q_ref, QD_ref, QDD_ref, TAU, E, S, P_HAT = log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat
+    step_ns = log.step_ns
+    compute, adapt, perf = controller.compute, controller.adapt, time.perf_counter_ns
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    ts = env.reset()
+    # The observation of every step, read directly: the state from mjData, the reference (a function
+    # of the time) for all steps at once; the physics is stepped without dm-control's Python layers.
+    data = env.physics.data.ptr
+    qpos, qvel = data.qpos, data.qvel
+    Q[0], QD[0] = ts.observation["q"], ts.observation["qd"]
+    Q_ref[...], QD_ref[...], QDD_ref[...] = env.task.reference.sample(tasks.common.observation_times(env, n_steps))
+    step = tasks.common.physics_stepper(env)
+    done, k = 0, 0
+    for k in range(n_steps):
+        t0 = perf()
+        info = compute(Q[k], QD[k], Q_ref[k], QD_ref[k], QDD_ref[k])
+        t1 = perf()
+        for hook in step_hooks:
+            hook(k)
+        t2 = perf()
+        adapt()
+        step_ns[k] = (t1 - t0) + (perf() - t2)
+        tau = info.tau
+        TAU[k], E[k], S[k], P_HAT[k] = tau, info.e, info.s, info.p_hat
+        reason = _check_control(info)
+        if reason is None:
+            try:
+                step(tau)
+            except PhysicsError as err:
+                reason = f"unstable simulation ({err})"
+            else:
+                Q[k + 1], QD[k + 1] = qpos, qvel
+                q1, qd1 = qpos.tolist(), qvel.tolist()
+                if not isfinite(sum(q1) + sum(qd1)) and not all(map(isfinite, q1 + qd1)):  # fast path first
+                    reason = "non-finite state"
+                elif max(map(abs, q1)) > q_bound:
+                    reason = f"|q| passed the bound {q_bound:.3g} rad"
+        if reason is not None:
+            status, diverged_at = "diverged", round(k * dt, 6)
+            break
+        if k + 1 - done == per_chunk:
+            for probe in probes:
+                probe.chunk(log, done, k + 1)
+            done = k + 1
+    ran = k + 1 if n_steps else 0
+    log.cut(ran)
+    if ran > done:
+        for probe in probes:
+            probe.chunk(log, done, ran)
+    log.status, log.diverged_at_s, log.reason = status, diverged_at, reason
+    log.wall_s, log.cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
+    return log
+
+
+def _check_control(info) -> str | None:
+    """Why the controller's output cannot be applied, or None (plain-float arithmetic: a few joints).
+
+    Fast paths, exact: a sum of floats is finite when every term is (a non-finite sum sends the row to
+    the term-by-term test), and for n ≤ 3 the closed-form determinant of ``Ĥ`` is non-finite when any
+    entry is (every entry multiplies a cofactor, and ``x · ±inf`` and ``x · nan`` are never finite).
+    """
+    tau = info.tau.tolist()
+    if not isfinite(sum(tau)) and not all(map(isfinite, tau)):
+        return "non-finite torque"
+    H_hat = info.H_hat
+    if H_hat is None:
+        return None
+    rows = H_hat.tolist()
+    n = len(rows)
+    if n == 2:
+        (a, b), (c, d) = rows
+        det = a * d - b * c
+        flat = rows[0] + rows[1]
+    elif n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = rows
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        flat = rows[0] + rows[1] + rows[2]
+    else:
+        flat = [x for row in rows for x in row]
+        if not all(map(isfinite, flat)):
+            return "non-finite H_hat"
+        det = _det(H_hat, rows)
+    if not isfinite(det) and not all(map(isfinite, flat)):
+        return "non-finite H_hat"
+    scale = max(map(abs, flat))
+    try:
+        bound = 1e-12 * scale ** n
+    except OverflowError:  # a float power raises where NumPy gives inf, which every |det| but NaN is below
+        bound = math.inf
+    if scale == 0.0 or abs(det) <= bound:
+        return "singular H_hat"
+    return None
+
+
+def _det(H: np.ndarray, rows: list | None = None) -> float:
+    """Determinant of a small matrix (closed form up to 3 x 3, LAPACK beyond)."""
+    n = H.shape[0]
+    if n == 2:
+        (a, b), (c, d) = rows or H.tolist()
+        return a * d - b * c
+    if n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = rows or H.tolist()
+        return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return float(np.linalg.det(H))

@@ -1,0 +1,1 @@
+"""Sweeps over arms, methods, seeds and overrides, on a process pool or Ray."""

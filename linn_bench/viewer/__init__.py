@@ -1,0 +1,1 @@
+"""Replaying recorded episodes in Rerun, locally or in the browser."""

@@ -39,6 +39,7 @@ import torch
 from torch import nn
 
 from baselines import _nets
+from linn_bench.core.errors import UsageError
 from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError, batch_solve
 
 DEFAULTS: dict[str, Any] = {
@@ -424,7 +425,5 @@ def build(task: str, n_joints: int, model_config: dict) -> DeLaN:
     cfg = {**DEFAULTS, **(model_config or {})}
     unknown = set(cfg) - set(DEFAULTS)
     if unknown:
-        from linn_bench.core.errors import UsageError
-
         raise UsageError(f"unknown delan model option(s) {sorted(unknown)}; valid: {', '.join(DEFAULTS)}")
     return DeLaN(n_joints, **cfg)

@@ -98,6 +98,7 @@ import torch
 from torch.func import grad, jacfwd, jacrev, vmap
 
 from baselines import _nets
+from linn_bench.core.errors import UsageError
 from linn_bench.models.base import Components, ControlModel, DynamicsModel, SingularModelError, batch_solve
 
 #: ``lagrangian(q, qd) -> (B,)`` for a batch of states (tensors (B, n)).
@@ -579,8 +580,6 @@ def build(task: str, n_joints: int, model_config: dict) -> LNN:
 
     Missing keys take the defaults of the named ``config`` (:data:`DEFAULTS` or :data:`REFERENCE`).
     """
-    from linn_bench.core.errors import UsageError
-
     model_config = dict(model_config or {})
     name = model_config.get("config", "fair")
     if name not in CONFIGS:

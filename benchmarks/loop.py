@@ -40,9 +40,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import tasks  # noqa: E402
+from linn_bench.core.errors import UsageError  # noqa: E402
 from linn_bench.experiment import config  # noqa: E402
 from linn_bench.experiment import run as experiment
-from linn_bench.core.errors import UsageError  # noqa: E402
 from linn_bench.methods.registry import METHODS  # noqa: E402
 from linn_bench.sim.recording import EpisodeRecorder  # noqa: E402
 from linn_bench.sim.runner import run_tracking  # noqa: E402

@@ -37,11 +37,11 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import tasks  # noqa: E402
-from linn_bench.experiment import config  # noqa: E402
 from linn_bench.control.plant import MujocoPlantModel  # noqa: E402
 from linn_bench.control.slotine_li import build as build_slotine_li  # noqa: E402
 from linn_bench.control.smc import SlidingModeController  # noqa: E402
 from linn_bench.core.dataset import Dataset  # noqa: E402
+from linn_bench.experiment import config  # noqa: E402
 from linn_bench.methods.registry import get_method  # noqa: E402
 from linn_bench.training.train import fit  # noqa: E402
 

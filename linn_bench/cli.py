@@ -11,7 +11,23 @@ import json
 import sys
 from pathlib import Path
 
+import tasks
+from linn_bench.core import paths
 from linn_bench.core.errors import UsageError
+from linn_bench.core.paths import SEED_LIMIT
+from linn_bench.data import get_dataset, resolve_data_config
+from linn_bench.data.collect import dataset_path, load_cached
+from linn_bench.experiment import config, identify
+from linn_bench.experiment import run as experiment
+from linn_bench.experiment.run import check_writable_dir
+from linn_bench.methods.registry import METHODS, dynamics_methods, get_method
+from linn_bench.reports import leaderboard, plots
+from linn_bench.reproduction import run as reproduce
+from linn_bench.sweeps import executors, sweep
+from linn_bench.sweeps import report as sweep_report
+from linn_bench.training import refit
+from linn_bench.training import train as training
+from linn_bench.viewer import replay
 from linn_bench.viewer.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
 IDENTIFY_DATASETS = ("delan_character",)
@@ -22,8 +38,6 @@ class _Arms:
     (importing the arm modules loads dm-control, which commands without a task do not need)."""
 
     def _names(self) -> tuple[str, ...]:
-        import tasks
-
         return tasks.domain_names()
 
     def __contains__(self, name: object) -> bool:
@@ -41,8 +55,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _seed(text: str) -> int:
-    from linn_bench.core.paths import SEED_LIMIT
-
     try:
         value = int(text)
     except ValueError:
@@ -84,8 +96,6 @@ def _port(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every sub-command."""
-    from linn_bench.methods.registry import METHODS, dynamics_methods
-
     TASKS = _Arms()
 
     parser = _Parser(prog="linn-bench", description=__doc__.splitlines()[0])
@@ -184,9 +194,6 @@ def _workers(text: str) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> None:
-    import tasks
-    from linn_bench.methods.registry import METHODS
-
     print("tasks:")
     for domain in tasks.DOMAINS:
         print(f"  {domain:<14} {', '.join(tasks.task_names(domain))}")
@@ -199,18 +206,12 @@ def _cmd_list(args: argparse.Namespace) -> None:
 
 
 def _cmd_collect(args: argparse.Namespace) -> None:
-    from linn_bench.experiment import config
-    from linn_bench.data import get_dataset, resolve_data_config
-    from linn_bench.data.collect import dataset_path
-
     overrides = config.parse_set(args.set)
     data = {}
     for key, value in overrides.items():
         if not key.startswith("data."):
             raise UsageError(f"collect takes only data.* keys in --set, got {key!r}")
         data[key[len("data."):]] = value
-    from linn_bench.data.collect import load_cached
-    from linn_bench.experiment.run import check_writable_dir
 
     cfg = resolve_data_config(args.task, data)
     check_writable_dir(args.results_dir)
@@ -227,20 +228,11 @@ def _cmd_collect(args: argparse.Namespace) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
-    from linn_bench.experiment import config
-    from linn_bench.training import train as training
-
-    from linn_bench.experiment import run as experiment
-    from linn_bench.core import paths
-    from linn_bench.methods.registry import get_method
-
     cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
     if args.episodes_only and not args.episodes:
         raise UsageError("--episodes-only needs --episodes RUN_DIR_OR_MCAP ...")
     experiment.check_writable_dir(args.results_dir)
     if args.episodes:
-        from linn_bench.training import refit
-
         _, train_json, folder = refit.refit(args.task, args.method, args.seed, cfg, args.episodes, args.results_dir,
                                             episodes_only=args.episodes_only, out_dir=args.out)
         print(training.format_train_table(train_json))
@@ -254,18 +246,11 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_config(args: argparse.Namespace) -> None:
-    from linn_bench.experiment import config
-
-    from linn_bench.core import paths
-
     cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
     print(paths.config_hash(cfg) if args.hash else json.dumps(cfg, indent=2))
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
-    from linn_bench.experiment import config
-    from linn_bench.experiment import run as experiment
-
     result = experiment.run(args.task, args.method, args.seed, config.parse_set(args.set), args.duration,
                             args.results_dir, progress=not args.quiet, name=args.name)
     print(experiment.format_summary(result))
@@ -277,11 +262,6 @@ def _cmd_run(args: argparse.Namespace) -> None:
 
 
 def _cmd_identify(args: argparse.Namespace) -> None:
-    from linn_bench.experiment import config
-    from linn_bench.experiment import identify
-
-    from linn_bench.experiment.run import check_writable_dir
-
     overrides = config.parse_set(args.set)
     identify.resolve_identify_config(args.dataset, args.method, overrides)  # every option checked first
     check_writable_dir(args.results_dir)
@@ -290,10 +270,7 @@ def _cmd_identify(args: argparse.Namespace) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> None:
-    from linn_bench.reproduction import run as reproduce
-
     experiment_dir = args.results_dir if args.out_dir is None else args.out_dir
-    from linn_bench.experiment import run as experiment
 
     experiment.check_writable_dir(args.results_dir)
     experiment.check_writable_dir(experiment_dir, "--out-dir")
@@ -305,8 +282,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
 
 
 def _cmd_replay(args: argparse.Namespace) -> None:
-    from linn_bench.viewer import replay
-
     given = [flag for flag, value, default in (("--port", args.port, DEFAULT_WEB_PORT),
                                                ("--grpc-port", args.grpc_port, DEFAULT_GRPC_PORT),
                                                ("--bind", args.bind, DEFAULT_BIND)) if value != default]
@@ -319,11 +294,7 @@ def _cmd_replay(args: argparse.Namespace) -> None:
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> None:
-    from linn_bench.reports import leaderboard
-
     if args.sweep is not None:
-        from linn_bench.sweeps import report as sweep_report
-
         print(f"wrote {sweep_report.write_leaderboard(args.results_dir, args.sweep, _command_line())}")
         return
     md, csv = leaderboard.write_leaderboard(args.results_dir, _command_line(), every=args.all, config=args.config)
@@ -335,13 +306,9 @@ def _command_line() -> str:
 
 
 def _cmd_plot(args: argparse.Namespace) -> None:
-    from linn_bench.reports import plots
-
     if (args.path is None) == (args.sweep is None):
         raise UsageError("plot takes a run (PATH) or --sweep NAME, one of the two")
     if args.sweep is not None:
-        from linn_bench.sweeps import report as sweep_report
-
         written = sweep_report.plot_sweep(args.results_dir, args.sweep, args.out_dir)
     else:
         written = plots.plot(args.path, args.out_dir)
@@ -351,9 +318,6 @@ def _cmd_plot(args: argparse.Namespace) -> None:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     """Exit code 1 when a job failed (the others ran; the table records why)."""
-    from linn_bench.sweeps import executors
-    from linn_bench.sweeps import sweep
-    from linn_bench.experiment.run import check_writable_dir
 
     spec = sweep.load_spec(args.spec)
     check_writable_dir(args.results_dir)

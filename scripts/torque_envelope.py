@@ -28,9 +28,9 @@ def main() -> None:
     parser.add_argument("--presets", nargs="*", default=None)
     args = parser.parse_args()
 
-    from linn_bench.experiment import config as config_mod
     from linn_bench.data import presets as presets_mod
     from linn_bench.data.collect import collect
+    from linn_bench.experiment import config as config_mod
     from linn_bench.experiment.run import build_controller
     from linn_bench.sim.runner import run_tracking
 

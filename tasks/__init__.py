@@ -15,7 +15,9 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before dm_control is imported: headless rendering only
 
+from linn_bench.core.errors import UsageError
 from tasks import iiwa14, panda, three_joint, two_joint, ur5e  # noqa: E402
+from tasks.arm import Arm, MujocoDynamics, Preset  # noqa: E402,F401
 from tasks.common import (  # noqa: E402,F401
     DATA_PERIOD,
     DEFAULT_CONTROL_PERIOD,
@@ -26,8 +28,6 @@ from tasks.common import (  # noqa: E402,F401
     SinusoidReference,
     control_substeps,
 )
-
-from tasks.arm import Arm, MujocoDynamics, Preset  # noqa: E402,F401
 
 #: Every arm domain, by name: its module (``SUITE``, ``ARM``, the module constants).
 DOMAINS = {module.ARM.name: module for module in (two_joint, three_joint, ur5e, panda, iiwa14)}
@@ -51,8 +51,6 @@ def get_arm(name: str) -> Arm:
     Raises:
         UsageError: naming the arms.
     """
-    from linn_bench.core.errors import UsageError
-
     try:
         return ARMS[name]
     except (KeyError, TypeError):

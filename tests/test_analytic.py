@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tasks import closed_form
 import tasks
 from linn_bench.models import analytic
+from tasks import closed_form
 
 N_STATES = 120
 

@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench.models import analytic
+from linn_bench.control.plant import MujocoPlantModel
+from linn_bench.core.errors import UsageError
+from linn_bench.data.collect import collect, resolve_data_config
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
-from linn_bench.control.plant import MujocoPlantModel
-from linn_bench.data.collect import collect, resolve_data_config
-from linn_bench.core.errors import UsageError
 from linn_bench.methods.registry import METHODS
-from linn_bench.models import features
+from linn_bench.models import analytic, features
 from tasks.arm import Arm, smc_gains
 
 ARMS = tasks.domain_names()

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from linn_bench.cli import main
 from linn_bench.experiment import run as experiment
 from linn_bench.reports import leaderboard
-from linn_bench.cli import main
 
 SMALL = ["--set", "data.n_samples=300", "--set", "data.n_train=250"]
 

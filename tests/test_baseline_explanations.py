@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench.experiment import config
 from linn_bench.data import get_dataset
+from linn_bench.experiment import config
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench.training import checkpoint
 from linn_bench.core.errors import UsageError
 from linn_bench.models.linn import build
+from linn_bench.training import checkpoint
 
 SMALL = {"base_hidden": [8, 8, 8], "cg_hidden": [8, 8], "hidden": [8, 8]}
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench.experiment import config
-from linn_bench.experiment import run as experiment
 from linn_bench.cli import main
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.control.smc import sat
+from linn_bench.experiment import config
+from linn_bench.experiment import run as experiment
 from linn_bench.models.base import AdaptiveControlModel
 from linn_bench.sim.runner import run_tracking
 

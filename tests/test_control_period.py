@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linn_bench.models import analytic
-from linn_bench.experiment import config
-from linn_bench.experiment import run as experiment
 from linn_bench.cli import main
 from linn_bench.core.errors import UsageError
+from linn_bench.experiment import config
+from linn_bench.experiment import run as experiment
+from linn_bench.models import analytic
 from linn_bench.sim.runner import run_tracking
 
 PERIODS = (0.001, 0.01)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import tasks
+from linn_bench.core.errors import UsageError
 from linn_bench.data import Dataset, get_dataset, resolve_data_config
 from linn_bench.data import collect as collect_mod
-from linn_bench.core.errors import UsageError
 
 A = np.array([2.9, 0.76, 0.87, 3.04, 0.87])
 G = 9.8

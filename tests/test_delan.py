@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 from torch.func import grad, jacfwd, vmap
 
 from baselines.delan import DeLaN, build
-from tasks import closed_form
+from linn_bench.core.errors import UsageError
 from linn_bench.models import analytic
 from linn_bench.training import checkpoint
-from linn_bench.core.errors import UsageError
+from tasks import closed_form
 
 torch.set_num_threads(1)
 F64 = torch.float64

@@ -19,10 +19,10 @@ import torch
 from dm_control.rl.control import PhysicsError
 
 import tasks
-from linn_bench.experiment import config
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.control.smc import StepInfo
+from linn_bench.experiment import config
 from linn_bench.models.linn import build
 from linn_bench.sim.recording import EpisodeRecorder, read_episode
 from linn_bench.sim.runner import _check_control, _det, run_tracking

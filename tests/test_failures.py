@@ -8,11 +8,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from linn_bench.experiment.run import episode_metrics
 from linn_bench.core.failures import Failure, describe, describe_many, first_failure, metric_failures, short_reason
+from linn_bench.experiment.run import episode_metrics
+from linn_bench.experiment.summary import format_summary
 from linn_bench.metrics.identification import simulate
 from linn_bench.models.base import SingularModelError
-from linn_bench.experiment.summary import format_summary
 
 DT = 0.01
 Q_LIMIT = 0.5  # the fake model's H is singular beyond this q

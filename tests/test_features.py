@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench.models import analytic
 from linn_bench.core.errors import UsageError
+from linn_bench.models import analytic
 from linn_bench.models import features as feat
 
 CASES = [("eq21", 2), ("augmented", 2), ("eq21", 3), ("augmented", 3), ("dictionary", 3)]

@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
-from linn_bench.models import analytic
-from linn_bench.experiment import config
-from linn_bench.control import SlidingModeController
-from linn_bench.models.linn import build
-
 from linn_variants import SMALL, ids
 from linn_variants import VARIANTS as _VARIANTS
+
+from linn_bench.control import SlidingModeController
+from linn_bench.experiment import config
+from linn_bench.models import analytic
+from linn_bench.models.linn import build
 
 VARIANTS = _VARIANTS + [("three_joint", {"variant": "linear", "features": "eq21"})]
 IDS = ids(VARIANTS)

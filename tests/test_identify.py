@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from linn_bench.experiment import identify
 from linn_bench.core.errors import UsageError
+from linn_bench.experiment import identify
 
 
 def test_unknown_dataset_lists_the_valid_ones(tmp_path):

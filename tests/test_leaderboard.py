@@ -114,8 +114,8 @@ def _put_new(root: Path, result: dict, chash: str) -> None:
 
 
 def test_configurations_are_never_averaged_and_the_default_view_shows_the_defaults(tmp_path: Path) -> None:
-    from linn_bench.experiment import config
     from linn_bench.core import paths
+    from linn_bench.experiment import config
 
     default = paths.config_hash(config.resolve("two_joint", "linn"))
     for seed, rmse in enumerate((0.001, 0.003)):

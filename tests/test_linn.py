@@ -8,15 +8,14 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from linn_variants import SMALL, VARIANTS, ids
 
-from tasks import closed_form
-from linn_bench.models import analytic
 from linn_bench.core.errors import UsageError
 from linn_bench.methods.registry import get_method
+from linn_bench.models import analytic
 from linn_bench.models.base import AdaptiveControlModel, SingularModelError
 from linn_bench.models.linn import build
-
-from linn_variants import SMALL, VARIANTS, ids
+from tasks import closed_form
 
 IDS = ids(VARIANTS)
 

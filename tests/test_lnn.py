@@ -7,12 +7,22 @@ import numpy as np
 import pytest
 import torch
 
-from tasks import closed_form
 import tasks
-from baselines.lnn import (DEFAULTS, LNN, REFERENCE, apply_inverse, build, euler_lagrange_terms,
-                           euler_lagrange_terms_func, hessian_penalty, lagrangian_forward, lagrangian_inverse)
-from linn_bench.models import analytic
+from baselines.lnn import (
+    DEFAULTS,
+    LNN,
+    REFERENCE,
+    apply_inverse,
+    build,
+    euler_lagrange_terms,
+    euler_lagrange_terms_func,
+    hessian_penalty,
+    lagrangian_forward,
+    lagrangian_inverse,
+)
 from linn_bench.core.errors import UsageError
+from linn_bench.models import analytic
+from tasks import closed_form
 
 torch.set_num_threads(1)
 F64 = torch.float64
@@ -341,8 +351,7 @@ def test_build_configs_and_unknown_keys():
 
 
 def test_named_reference_configuration_resolves_for_runs_and_identify():
-    from linn_bench.experiment import config
-    from linn_bench.experiment import identify
+    from linn_bench.experiment import config, identify
 
     fair = config.resolve("two_joint", "lnn")
     ref = config.resolve("two_joint", "lnn", {"model.config": "reference", "train.epochs": 3})
@@ -358,8 +367,8 @@ def test_named_reference_configuration_resolves_for_runs_and_identify():
 @pytest.mark.slow
 def test_short_training_on_delan_character_beats_a_constant_predictor_by_100x(tmp_path):
     """The fair configuration, 40 epochs of the `identify` protocol (the full run has 400)."""
-    from linn_bench.experiment import identify
     from linn_bench.data.external import load_delan_character
+    from linn_bench.experiment import identify
 
     data = load_delan_character()
     train, test = data.part("train"), data.part("test")

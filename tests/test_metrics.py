@@ -7,9 +7,9 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from linn_bench.models import analytic
-from linn_bench.metrics import identification as metrics
 from linn_bench.core.dataset import Dataset
+from linn_bench.metrics import identification as metrics
+from linn_bench.models import analytic
 from linn_bench.models.linn import build
 
 DT = 0.01
@@ -174,8 +174,8 @@ def _assert_same_metrics(new: dict, old: dict) -> None:
 
 def _trained_models(task: str) -> dict:
     """A LINN mlp and convex trained by Adam on the true arm's data, and DeLaN and LNN at their initial weights."""
-    from linn_bench.training import train as training
     from linn_bench.methods.registry import get_method
+    from linn_bench.training import train as training
     from tests.linn_variants import SMALL
 
     n = analytic.n_joints(task)

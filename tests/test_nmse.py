@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from tasks import closed_form
-from linn_bench.models import analytic
 from linn_bench.metrics import identification as metrics
-from linn_bench.reports.leaderboard import write_leaderboard
+from linn_bench.models import analytic
 from linn_bench.models.base import Components, DynamicsModel
+from linn_bench.reports.leaderboard import write_leaderboard
+from tasks import closed_form
 
 
 class _Exact(DynamicsModel):

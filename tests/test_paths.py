@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from linn_bench.core import paths
+from linn_bench.core.errors import UsageError
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
-from linn_bench.core import paths
 from linn_bench.training import train as training
-from linn_bench.core.errors import UsageError
 
 
 def test_config_hash_is_ten_hex_digits_of_the_canonical_json():

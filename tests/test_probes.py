@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from linn_bench.experiment import config
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
+from linn_bench.experiment import config
 from linn_bench.metrics.identification import Simulation, episode_metrics, simulate, simulate_final, windowed_simulation
 from linn_bench.models.base import SingularModelError
 from linn_bench.models.linn import build

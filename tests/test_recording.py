@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from linn_bench.core.errors import UsageError
-from linn_bench.sim.recording import find_episode, EpisodeRecorder, package_versions, read_episode
+from linn_bench.sim.recording import EpisodeRecorder, find_episode, package_versions, read_episode
 
 DT = 0.01
 

@@ -6,14 +6,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from tasks import closed_form
 import tasks
-from linn_bench.models import analytic
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.control.regressor import ArmRegressor, true_parameters
 from linn_bench.control.slotine_li import SlotineLiController, build, guess_parameters
 from linn_bench.control.smc import SlidingModeController
+from linn_bench.models import analytic
 from linn_bench.sim.runner import run_tracking
+from tasks import closed_form
 
 ALL = tuple(tasks.ALL_DOMAINS)
 CONTROL = {"Lambda": 5.0, "Kv": 20.0, "robust": True, "eps_N": 0.01, "gamma": 0.05, "f": 1.0, "kappa": 0.0,

@@ -10,18 +10,16 @@ import numpy as np
 import pytest
 import torch
 
-from tasks import closed_form
-from linn_bench.models import analytic
-from linn_bench.training import checkpoint
+from linn_bench.cli import main
+from linn_bench.control import SlidingModeController
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
 from linn_bench.metrics import identification as metrics
-from linn_bench.training import refit
-from linn_bench.training import warmstart
-from linn_bench.cli import main
-from linn_bench.control import SlidingModeController
+from linn_bench.models import analytic
 from linn_bench.models.linn import build
 from linn_bench.sim.recording import read_episode
+from linn_bench.training import checkpoint, refit, warmstart
+from tasks import closed_form
 
 HEADLINE = ("bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window")
 SMALL = {"base_hidden": [8, 8, 8], "cg_hidden": [8, 8], "hidden": [8, 8]}
@@ -181,10 +179,9 @@ def test_reproduce_plan_covers_every_claim() -> None:
 def test_paper_runs_are_the_benchmark_sweeps_runs(tmp_path: Path) -> None:
     """The paper group resolves to the run directories the benchmark sweep writes (same config hash),
     so after `linn-bench sweep benchmark` none of them runs again; the other groups' runs differ."""
+    from linn_bench.methods.registry import get_method
     from linn_bench.reproduction import run as reproduce
     from linn_bench.sweeps import sweep
-
-    from linn_bench.methods.registry import get_method
 
     bench = {j.run_dir for j in sweep.expand(sweep.load_spec("benchmark"), tmp_path)}
     plan = reproduce.make_plan(quick=False)

@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from linn_bench.cli import main
+from linn_bench.core import paths
+from linn_bench.core.fileio import remove_stale_temps
+from linn_bench.data import get_dataset
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
-from linn_bench.core import paths
-from linn_bench.training import train as training
-from linn_bench.cli import main
-from linn_bench.data import get_dataset
-from linn_bench.core.fileio import remove_stale_temps
 from linn_bench.sim.recording import read_episode
+from linn_bench.training import train as training
 
 SMALL = {"data.n_samples": 300, "data.n_train": 250}
 SMALL_ARGS = ["--set", "data.n_samples=300", "--set", "data.n_train=250"]

@@ -13,10 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from linn_bench.sweeps import executors
-from linn_bench.sweeps import sweep
 from linn_bench.cli import main
 from linn_bench.core.errors import UsageError
+from linn_bench.sweeps import executors, sweep
 
 TINY = """
 name = "tiny"
@@ -329,8 +328,8 @@ def test_fused_adam_is_the_same_training_up_to_round_off(model_cfg):
     import torch
 
     from linn_bench.models import analytic
-    from linn_bench.training import train as training
     from linn_bench.models.linn import build
+    from linn_bench.training import train as training
 
     data = analytic.random_dataset("two_joint", 400, seed=3)
     train = {"solver": "adam", "epochs": 12, "lr": 1e-2, "batch_size": 64, "patience": 4,

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from tasks import closed_form
-from linn_bench.models import analytic
-from linn_bench.training import train as training
 from linn_bench.core.errors import UsageError
+from linn_bench.models import analytic
 from linn_bench.models.linn import build
+from linn_bench.training import train as training
+from tasks import closed_form
 
 SMALL_MLP = {"variant": "mlp", "features": "eq21", "hidden": [16, 16]}
 FAST_ADAM = {"solver": "adam", "epochs": 15, "lr": 1e-2, "batch_size": 128, "patience": 5}

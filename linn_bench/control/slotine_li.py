@@ -20,8 +20,10 @@ import math
 
 import numpy as np
 
+import tasks
 from linn_bench.control.regressor import ArmRegressor, true_parameters
 from linn_bench.control.smc import StepInfo, sat
+from linn_bench.core.fileio import atomic_write
 from linn_bench.models.base import ControlModel, batch_solve, solve_forward
 
 #: The stated wrong initial guess: every link's mass (and inertia) times this factor.
@@ -154,8 +156,6 @@ class SlotineLiController:
         import json
         from pathlib import Path
 
-        from linn_bench.core.fileio import atomic_write
-
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         n = self.regressor.n_joints
@@ -190,8 +190,6 @@ def build(domain: str, control: dict, dt: float, mass_scale: float = GUESS_MASS_
     The guess is taken from the nominal MJCF (a perturbation of the plant, such as a payload, is
     unknown to the controller): ``theta0`` when given, else :func:`guess_parameters` of it.
     """
-    import tasks
-
     path = tasks.get_arm(domain).xml_path()
     regressor = ArmRegressor(path)
     if theta0 is None:

@@ -10,13 +10,15 @@ from pathlib import Path
 import numpy as np
 
 import tasks
-from linn_bench.core.dataset import Dataset
-from linn_bench.data.presets import default_data_config, plan_episodes
-from linn_bench.core.checks import check_joints, check_range
-from linn_bench.core.text import warn
-from linn_bench.core.errors import UsageError
 from linn_bench.core import paths
+from linn_bench.core.checks import check_joints, check_range
+from linn_bench.core.dataset import Dataset
+from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import file_lock, lock_path, package_versions, remove_stale_temps
+from linn_bench.core.text import warn
+from linn_bench.data.presets import default_data_config, plan_episodes
+from linn_bench.sim import runner
+from linn_bench.sim.recording import EpisodeRecorder
 
 FORMAT_VERSION = paths.DATASET_FORMAT
 
@@ -176,8 +178,6 @@ def get_dataset(task: str, data_config: dict | None, seed: int, results_dir: Pat
 
 def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Dataset:
     """Run the preset's episodes and assemble a dataset (not cached)."""
-    from linn_bench.sim import runner
-
     start = time.perf_counter()
     plans = plan_episodes(task, cfg, seed)
     test_labels = {f"T={p:g}s" for p in cfg.get("test_periods", [])}
@@ -242,10 +242,6 @@ def collect(task: str, cfg: dict, seed: int, mcap_dir: Path | None = None) -> Da
 
 
 def _open_recorder(path: Path, task: str, seed: int, cfg: dict, label: str):
-    """An MCAP recorder for a collection episode, or None while recording is unavailable."""
-    try:
-        from linn_bench.sim.recording import EpisodeRecorder
-    except ImportError:
-        return None
+    """An MCAP recorder for a collection episode."""
     path.parent.mkdir(parents=True, exist_ok=True)
     return EpisodeRecorder(path, {"task": task, "method": "collect", "seed": seed, "config": {"data": cfg, "episode": label}})

@@ -18,10 +18,15 @@ from typing import Any
 import numpy as np
 
 import tasks
-from linn_bench.data.collect import resolve_data_config
-from linn_bench.core.checks import check_joints, check_range, interval as _interval, is_num as _is_num, show as _show
+from linn_bench.core.checks import check_joints, check_range
+from linn_bench.core.checks import is_num as _is_num
+from linn_bench.core.checks import show as _show
 from linn_bench.core.errors import UsageError
-from linn_bench.methods.registry import get_method
+from linn_bench.data.collect import resolve_data_config
+from linn_bench.methods.registry import METHODS, get_method
+from linn_bench.models.base import AdaptiveControlModel
+from linn_bench.training import warmstart
+from linn_bench.training.train import resolve_train_config
 
 #: Keys whose value may be one number for all joints or a list with one number per joint.
 PER_JOINT = {"reference.offset", "reference.amplitude", "reference.omega", "reference.phase",
@@ -150,7 +155,6 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, bui
     cfg["data"] = resolve_data_config(task, cfg["data"])
     _check_period(cfg["control"])  # first: the duration check below is in control periods
     validate(task, method, cfg, build_model=build_model)
-    from linn_bench.training import warmstart
 
     warmstart.resolve_init(cfg)  # a warm start's checkpoint hash is part of the config (and its hash)
     return cfg
@@ -272,8 +276,6 @@ def _check_reference(cfg: dict) -> None:
 
 def _check_model(task: str, method: str, cfg: dict, n: int) -> None:
     """Build the model and resolve the train options, so that every option is checked up front."""
-    from linn_bench.models.base import AdaptiveControlModel
-
     spec = get_method(method)
     adapt = cfg["control"]["adapt"]
     if not spec.learned:
@@ -302,7 +304,6 @@ def check_learned(task: str, method: str, model_cfg: dict, train_cfg: dict, n: i
         raise UsageError(f"model.features {features!r} is not defined for {task}; choose from: "
                          f"{', '.join(arm.feature_sets)}")
     model = build_model_config(task, method, model_cfg, n)
-    from linn_bench.training.train import resolve_train_config
 
     train = resolve_train_config(train_cfg)
     if train["solver"] == "lstsq" and not getattr(model, "linear_in_weights", False):
@@ -312,8 +313,6 @@ def check_learned(task: str, method: str, model_cfg: dict, train_cfg: dict, n: i
 
 
 def _adaptive_methods() -> list[str]:
-    from linn_bench.methods.registry import METHODS
-
     return [m.name for m in METHODS.values() if m.adaptive]
 
 

@@ -20,9 +20,17 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from linn_bench.core.fileio import jsonable
+import tasks
 from linn_bench.core.dataset import Dataset
 from linn_bench.core.errors import UsageError
+from linn_bench.core.fileio import jsonable
+from linn_bench.data.external import load_delan_character, load_delan_character_truth
+from linn_bench.experiment import config
+from linn_bench.methods.registry import dynamics_methods, get_method
+from linn_bench.metrics import identification as metrics
+from linn_bench.metrics.identification import _inverse_no_grad
+from linn_bench.training import checkpoint
+from linn_bench.training import train as training
 
 #: The authors' result files (10 seeds, 5,000 epochs): mean, best and worst tau_sq_err_mean.
 REFERENCE_RESULTS = {
@@ -38,8 +46,6 @@ DATASET_ARM = {"delan_character": "two_joint"}
 
 
 def _loaders() -> dict[str, Callable[[], Dataset]]:
-    from linn_bench.data.external import load_delan_character
-
     return {"delan_character": load_delan_character}
 
 
@@ -59,8 +65,6 @@ def resolve_identify_config(dataset_name: str, method: str, overrides: dict | No
     Raises:
         UsageError: for an unknown dataset, a method without a model of its own, or a bad override key.
     """
-    from linn_bench.experiment import config
-    from linn_bench.methods.registry import dynamics_methods, get_method
 
     if dataset_name not in _loaders():
         raise UsageError(f"unknown dataset {dataset_name!r}; choose from: {', '.join(_loaders())}")
@@ -80,7 +84,6 @@ def resolve_identify_config(dataset_name: str, method: str, overrides: dict | No
         if section not in cfg or not name or "." in name:
             raise UsageError(f"identify accepts model.* and train.* overrides, not {key!r}")
         cfg[section][name] = value
-    import tasks
 
     config.check_learned(arm, method, cfg["model"], cfg["train"], tasks.DOMAINS[arm].N_JOINTS)
     return cfg
@@ -115,11 +118,6 @@ def identify(dataset_name: str, method: str, seed: int, results_dir: Path, overr
 
 
 def _identify(dataset_name: str, method: str, seed: int, results_dir: Path, cfg: dict, progress: bool) -> dict:
-    from linn_bench.training import checkpoint
-    from linn_bench.metrics import identification as metrics
-    from linn_bench.training import train as training
-    from linn_bench.methods.registry import get_method
-
     data = _loaders()[dataset_name]()
     arm = DATASET_ARM[dataset_name]
     model = get_method(method).build_model(arm, data.n_joints, cfg["model"])
@@ -149,8 +147,6 @@ def _identify(dataset_name: str, method: str, seed: int, results_dir: Path, cfg:
 
 def _delan_component_errors(model, data: Dataset) -> dict[str, float]:
     """RMS errors of H, C qd, G at the test states against the dataset's stored ground truth."""
-    from linn_bench.data.external import load_delan_character_truth
-
     truth = load_delan_character_truth()
     rows = slice(*data.split["test"])
     q = torch.as_tensor(data.q[rows], dtype=torch.float64)
@@ -178,8 +174,6 @@ def inference_timing(model, test: Dataset, repeats: int = 5) -> dict[str, float]
     size. ``us_per_inference_sample_numpy``: the control model's one-state ``inverse``.
     ``us_per_control_step``: one ``ControlModel.torque(q, qd, a, v)`` call, the controller's ``p_hat``.
     """
-    from linn_bench.metrics.identification import _inverse_no_grad
-
     n = test.n_samples
     t = {k: torch.as_tensor(getattr(test, k), dtype=torch.float64) for k in ("q", "qd", "qdd")}
     batched = []

@@ -11,17 +11,27 @@ from typing import Any
 import numpy as np
 
 import tasks
-from linn_bench.experiment import config as config_mod
-from linn_bench.core import paths
-from linn_bench.control import SlidingModeController
+from linn_bench.control import SlidingModeController, slotine_li
 from linn_bench.control.plant import MujocoPlantModel
+from linn_bench.core import paths
 from linn_bench.core.errors import UsageError
-from linn_bench.core.failures import FAILURES_KEY, first_failure
-from linn_bench.core.fileio import atomic_write, file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
-from linn_bench.methods.registry import get_method
-from linn_bench.metrics.identification import episode_metrics, simulate_final, windowed_simulation  # noqa: F401
-from linn_bench.sim.runner import TrackingLog, run_tracking
+from linn_bench.core.fileio import (
+    atomic_write,
+    file_lock,
+    jsonable,
+    lock_path,
+    remove_stale_temps,
+    replace_dir,
+    temp_path,
+)
+from linn_bench.experiment import config as config_mod
 from linn_bench.experiment.summary import format_summary  # noqa: F401  (the run summary lives there)
+from linn_bench.methods.registry import get_method
+from linn_bench.metrics.identification import episode_metrics, headline_bfr, simulate_final, windowed_simulation  # noqa: F401
+from linn_bench.sim.recording import EpisodeRecorder
+from linn_bench.sim.runner import TrackingLog, run_tracking
+from linn_bench.training import train as training
+from linn_bench.training import warmstart
 
 EPISODE_FILE = "episode.mcap"
 PARTIAL_EPISODE_FILE = "episode.partial.mcap"
@@ -38,8 +48,6 @@ def prepare_model(task: str, method: str, seed: int, cfg: dict, results_dir: Pat
 
     ``report``, when given, receives ``model_dir`` (relative to ``results_dir``) and ``model_reused``.
     """
-    from linn_bench.training import train as training
-
     spec = get_method(method)
     model, train_json, reused = training.ensure_trained(task, method, seed, cfg, results_dir, progress)
     if report is not None:
@@ -56,8 +64,6 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
     A learned method's model is trained now when the cache lacks it (``report`` receives whether it
     was reused, see :func:`prepare_model`); the oracle gets the true plant, perturbations included.
     """
-    from linn_bench.training import warmstart
-
     spec = get_method(method)
     train_s = None
     model = None
@@ -67,8 +73,6 @@ def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: 
         model = warmstart.load_initial(cfg, task, spec.model_method) or model
         control_model = model.control_model()
     elif spec.name == "slotine-li":
-        from linn_bench.control import slotine_li
-
         ctrl = slotine_li.build(task, cfg["control"], cfg["control"]["period"],
                                 mass_scale=cfg["control"]["guess_mass_scale"])
         ctrl.source_model = None
@@ -156,8 +160,6 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
     recorder = None
     try:
         if cfg["episode"]["record"]:
-            from linn_bench.sim.recording import EpisodeRecorder
-
             recorder = EpisodeRecorder(tmp / EPISODE_FILE, {"task": task, "method": method, "seed": seed,
                                                            "config_hash": config_hash, "name": name, "config": cfg})
         log = run_tracking(task, cfg, controller, seed, recorder=recorder, predictor=control_model)
@@ -233,8 +235,6 @@ def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: d
     ``bfr_*_sim`` (the final model simulated open loop over the whole episode) scores even the true
     model 0 on these open-loop-unstable arms, so it keeps its value under ``bfr_*_openloop_episode``.
     """
-    from linn_bench.metrics.identification import headline_bfr
-
     failures = metrics_out.get("failures") or {}
     for joint in ("q", "qd"):
         if f"bfr_{joint}_sim" in metrics_out:
@@ -267,8 +267,6 @@ def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: d
 def _save_final_model(controller, control_model, out_dir: Path, task: str, method: str, seed: int,
                       cfg: dict) -> str | None:
     """Checkpoint an adaptive run's final weights in ``final_model/``; its folder name, or None."""
-    from linn_bench.training import warmstart
-
     if hasattr(controller, "save_parameters"):  # slotine-li: its parameter estimate, not a torch model
         if not controller.adaptive:
             return None

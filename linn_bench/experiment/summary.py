@@ -9,10 +9,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from linn_bench.core.text import DASH
 from linn_bench.core.failures import FAILURES_KEY, describe, metric_failures
-
-
+from linn_bench.core.text import DASH
+from linn_bench.methods.registry import get_method
 
 # metric → (label, number format); metrics not listed here are shown after these, generically
 _KNOWN: tuple[tuple[str, str, str], ...] = (
@@ -70,8 +69,6 @@ def metric_cell(metrics: Mapping[str, Any], key: str, spec: str, failures: Mappi
 
 def _has_model(result: Mapping[str, Any]) -> bool:
     try:
-        from linn_bench.methods.registry import get_method
-
         spec = get_method(str(result.get("method")))
         return bool(spec.learned or spec.name == "oracle")
     except Exception:  # an unknown method in an old result file: judge by the values

@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
+from linn_bench.core.errors import UsageError
+
 
 @dataclasses.dataclass(frozen=True)
 class Method:
@@ -86,8 +88,6 @@ def get_method(name: str) -> Method:
     Raises:
         UsageError: naming the valid methods.
     """
-    from linn_bench.core.errors import UsageError
-
     try:
         return METHODS[name]
     except KeyError:

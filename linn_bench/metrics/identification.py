@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from linn_bench.models import analytic
+import tasks
 from linn_bench.core.dataset import Dataset
-from linn_bench.models.base import (AdaptiveControlModel, ControlModel, DynamicsModel, SingularModelError,
-                                    singular_rows)
+from linn_bench.core.failures import FAILURES_KEY, first_failure
+from linn_bench.models.base import AdaptiveControlModel, ControlModel, DynamicsModel, SingularModelError, singular_rows
 
 DEFAULT_SUBSTEPS = 10
 SIM_STEP = 0.001  # s, the RK4 step of a tracking episode's open-loop simulations (10 substeps at 10 ms)
@@ -324,8 +324,6 @@ def true_components(task: str, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarra
     (:mod:`linn_bench.models.analytic`; two_joint, eq. (20)) or MuJoCo's ``mj_fullM`` and ``qfrc_bias``
     (with qd = 0 for G).
     """
-    import tasks
-
     arm = tasks.get_arm(task)
     if arm.metric_truth == "closed_form":
         dyn = arm.closed_form
@@ -465,8 +463,6 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
     }
     keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
     if has_model:
-        from linn_bench.core.failures import FAILURES_KEY, first_failure
-
         pairs = [(log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd)]
         why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2
         if windows:

@@ -31,21 +31,22 @@ import io
 import json
 import os
 import platform
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from baselines.explanations import WORSE_THAN_PD
 from linn_bench.core import paths
 from linn_bench.core.checks import is_num as _is_num
-from linn_bench.core.text import DASH, fmt_number as _fmt, warn
 from linn_bench.core.errors import UsageError
 from linn_bench.core.failures import Failure, describe_many, metric_failures
 from linn_bench.core.fileio import package_versions, write_bytes_atomically
-
-
+from linn_bench.core.text import DASH, warn
+from linn_bench.core.text import fmt_number as _fmt
+from linn_bench.experiment import config
+from linn_bench.methods.registry import METHODS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,8 +181,6 @@ def _load(path: Path) -> dict[str, Any] | None:
 
 def default_hash(task: str, method: str) -> str | None:
     """The configuration hash of ``task`` × ``method`` with no overrides; None if they are not registered."""
-    from linn_bench.experiment import config
-
     try:
         return paths.config_hash(config.resolve(task, method, build_model=False))
     except (UsageError, KeyError):
@@ -190,8 +189,6 @@ def default_hash(task: str, method: str) -> str | None:
 
 def seed_independent(method: str) -> bool:
     """Whether the registry marks ``method`` as ignoring the seed."""
-    from linn_bench.methods.registry import METHODS
-
     spec = METHODS.get(method)
     return bool(spec is not None and spec.seed_independent)
 
@@ -242,8 +239,6 @@ def _stats(samples: list[list[float]]) -> list[tuple[float, float, int]]:
 
 def _method_order(method: str) -> tuple[int, str]:
     try:
-        from linn_bench.methods.registry import METHODS
-
         names = list(METHODS)
     except ImportError:
         names = []
@@ -432,8 +427,6 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, 
 def worse_than_pd_notes(rows: Sequence[Row]) -> list[str]:
     """Footnotes for every learned method that tracks some joint worse than ``pd`` on its task, with
     the explanation :data:`baselines.explanations.WORSE_THAN_PD` holds (or a note that there is none)."""
-    from baselines.explanations import WORSE_THAN_PD
-
     pd = {r.task: r.stats["tracking_rmse_final"] for r in rows if r.method == "pd"}
     notes = []
     for r in rows:

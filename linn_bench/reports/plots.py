@@ -33,8 +33,8 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from linn_bench.core.errors import UsageError  # noqa: E402
 from linn_bench.core.failures import Failure, describe, first_failure, metric_failures  # noqa: E402
-from linn_bench.metrics.identification import bfr  # noqa: E402
 from linn_bench.core.fileio import write_all_or_none  # noqa: E402
+from linn_bench.metrics.identification import bfr  # noqa: E402
 from linn_bench.sim.recording import Episode, find_episode, read_episode, write_bytes_atomically  # noqa: E402
 
 PLANT_STYLE = {"color": "tab:blue", "linewidth": 1.4}

@@ -235,10 +235,10 @@ def episode_jobs(plan: Plan) -> list[Job]:
 
 def _sweep_job(job: Job, results_dir: Path):
     """The :class:`linn_bench.sweeps.sweep.Job` of a reproduction run (its configuration resolved now)."""
-    from linn_bench.experiment import config
     from linn_bench.core import paths
-    from linn_bench.sweeps import sweep
+    from linn_bench.experiment import config
     from linn_bench.methods.registry import get_method
+    from linn_bench.sweeps import sweep
 
     overrides = job.run_overrides()
     cfg = config.resolve(job.task, job.method, overrides)
@@ -566,8 +566,8 @@ def _slim(result: dict) -> dict:
 
 def _refit_specs(plan: Plan, res: Results, results_dir: Path) -> list[dict]:
     """One refit per seed: three_joint linn on the preset data plus its adaptive run's episode."""
-    from linn_bench.training import refit
     from linn_bench.experiment.run import EPISODE_FILE
+    from linn_bench.training import refit
 
     period = default_period_of("three_joint", "linn", plan.periods)
     out = []
@@ -659,11 +659,10 @@ def _warm_jobs(plan: Plan, specs: list[dict], refits: list[dict]) -> list[Job]:
 
 def _heldout_scores(res: Results, results_dir: Path) -> dict:
     """Headline BFRs on the dataset's held-out closed-loop trajectory (three_joint: T = 12 s)."""
-    from linn_bench.training import checkpoint
-    from linn_bench.metrics import identification as metrics
-    from linn_bench.training import train as training
-    from linn_bench.training import warmstart
     from linn_bench.data import get_dataset
+    from linn_bench.metrics import identification as metrics
+    from linn_bench.training import checkpoint, warmstart
+    from linn_bench.training import train as training
 
     out: dict[str, dict[str, Any]] = {}
     for (variant, task, method), by_seed in res.by.items():

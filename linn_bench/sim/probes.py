@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from linn_bench.control.plant import MujocoPlantModel
+from linn_bench.metrics.identification import simulate_batch
 from linn_bench.models.base import AdaptiveControlModel
 
 
@@ -25,8 +27,6 @@ class PlantTruth:
     """``p`` and the Lyapunov value from the true plant (perturbations included)."""
 
     def begin(self, env, log, controller) -> None:
-        from linn_bench.control.plant import MujocoPlantModel
-
         self.plant = MujocoPlantModel(env.physics.model.ptr)
         self.Lambda = np.asarray(controller.Lambda, dtype=float)
 
@@ -89,8 +89,6 @@ class ModelProbe:
                 z = np.exp(w - w.max(axis=1, keepdims=True))
                 log.weight_norms["alpha"][a:b] = z / z.sum(axis=1, keepdims=True)
         if self.predictor is not None:
-            from linn_bench.metrics.identification import simulate_batch
-
             theta = before if self.predictor is self.adapted else None
             q, qd, _ = simulate_batch(self.predictor, log.q[a:b], log.qd[a:b], log.tau[a:b, None, :], self.period,
                                       substeps=1, theta=theta)

@@ -19,6 +19,7 @@ import numpy as np
 from dm_control.rl.control import PhysicsError
 
 import tasks
+from linn_bench.sim.probes import default_probes
 
 isfinite = math.isfinite
 Policy = Callable[[float, dict[str, np.ndarray]], np.ndarray]
@@ -192,8 +193,6 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
     if abs(float(getattr(controller, "dt", dt)) - dt) > 1e-12:
         raise ValueError(f"the controller integrates at {controller.dt} s but control.period is {dt} s")
     if probes is None:
-        from linn_bench.sim.probes import default_probes
-
         probes = default_probes(controller, recorder=recorder, predictor=predictor)
     env = tasks.load(domain, "track", seed=seed, reference=cfg["reference"], q0=cfg["initial"]["q"],
                      qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from linn_bench.core.errors import UsageError
+from linn_bench.core.fileio import write_bytes_atomically
 from linn_bench.sweeps.job import default_workers, execute
 
 #: Environment of every worker: one thread per BLAS / OpenMP runtime.
@@ -186,8 +187,6 @@ def write_outputs(results_dir: Path, files: dict[str, bytes]) -> list[Path]:
     Raises:
         ValueError: for a path that is absolute or leaves ``results_dir``.
     """
-    from linn_bench.core.fileio import write_bytes_atomically
-
     root = Path(results_dir).resolve()
     written = []
     for rel, data in sorted(files.items()):

@@ -19,7 +19,6 @@ from linn_bench.experiment import run as experiment
 from linn_bench.training import train as training
 
 
-
 def execute(kind: str, payload: dict[str, Any], results_dir: str) -> dict[str, Any]:
     """Run one dataset collection (``kind = "collect"``), training (``"train"``) or run (``"run"``).
 

@@ -25,9 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from linn_bench.core.text import DASH, fmt_number as _fmt
 from linn_bench.core.errors import UsageError
-
+from linn_bench.core.fileio import write_bytes_atomically
+from linn_bench.core.text import DASH
+from linn_bench.core.text import fmt_number as _fmt
+from linn_bench.reports.leaderboard import COLUMNS, machine_description
+from linn_bench.sweeps.sweep import load_table
 
 #: Metrics drawn against every grid key (result.json ``metrics`` keys; per joint).
 PLOT_METRICS = ("tracking_rmse_final", "eps_max", "bfr_qd_window", "tau_rms")
@@ -37,8 +40,6 @@ FINISHED = ("ok",)
 
 def _columns() -> list[tuple[str, str, bool]]:
     """The leaderboard's columns as (key, title, per joint)."""
-    from linn_bench.reports.leaderboard import COLUMNS
-
     return [(c.key, c.title, c.per_joint) for c in COLUMNS]
 
 
@@ -80,8 +81,6 @@ def groups(rows: list[dict[str, Any]], keys: list[str]) -> dict[tuple, list[dict
 
 def render_markdown(rows: list[dict[str, Any]], meta: dict[str, Any], command: str) -> str:
     """The sweep's ``LEADERBOARD.md``."""
-    from linn_bench.reports.leaderboard import machine_description
-
     spec = meta.get("spec", {})
     keys = list(meta.get("grid_keys", []))
     cols = _columns()
@@ -129,8 +128,6 @@ def write_leaderboard(results_dir: Path, name: str, command: str) -> Path:
     Raises:
         UsageError: when the sweep has no table under ``results_dir``.
     """
-    from linn_bench.core.fileio import write_bytes_atomically
-    from linn_bench.sweeps.sweep import load_table
 
     rows, meta = load_table(results_dir, name)
     path = Path(results_dir) / "sweeps" / name / "LEADERBOARD.md"
@@ -244,8 +241,6 @@ def plot_sweep(results_dir: Path, name: str, out_dir: Path | None = None,
     """
     import matplotlib.pyplot as plt
 
-    from linn_bench.core.fileio import write_bytes_atomically
-    from linn_bench.sweeps.sweep import load_table
 
     rows, meta = load_table(results_dir, name)
     keys = [k for k in meta.get("grid_keys", [])

@@ -45,12 +45,19 @@ import re
 import sys
 import time
 import tomllib
-import traceback
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import tasks as task_registry
+from linn_bench.core import paths
 from linn_bench.core.errors import UsageError
+from linn_bench.core.failures import metric_failures
+from linn_bench.core.fileio import write_bytes_atomically
+from linn_bench.experiment import config
+from linn_bench.methods.registry import METHODS, get_method
+from linn_bench.reports import leaderboard
+from linn_bench.sweeps import executors
 
 SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "set", "grid", "leaderboard", "seed_independent_once")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -172,8 +179,6 @@ def parse_spec(data: dict[str, Any], label: str = "sweep spec") -> SweepSpec:
     Raises:
         UsageError: naming the first thing wrong and what is allowed.
     """
-    import tasks as task_registry
-    from linn_bench.methods.registry import METHODS
 
     where = f"sweep spec {label}"
     unknown = sorted(set(data) - set(SPEC_KEYS))
@@ -302,9 +307,6 @@ def expand(spec: SweepSpec, results_dir: Path) -> list[Job]:
     Raises:
         UsageError: naming the first job whose configuration is invalid.
     """
-    from linn_bench.experiment import config
-    from linn_bench.core import paths
-    from linn_bench.methods.registry import get_method
 
     results_dir = Path(results_dir)
     jobs: list[Job] = []
@@ -347,8 +349,6 @@ def _rel(path: Path, root: Path) -> str:
 
 def is_complete(results_dir: Path, job: Job) -> bool:
     """True when the job's run directory holds a complete result.json of the same configuration."""
-    from linn_bench.core import paths
-
     result = read_result(Path(results_dir) / job.run_dir)
     if result is None or result.get("status") not in ("ok", "diverged"):
         return False
@@ -415,8 +415,6 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor=None, progress: bool 
     Returns:
         The counts, the failures and the table's paths.
     """
-    from linn_bench.sweeps import executors
-
     results_dir = Path(results_dir).resolve()
     t0 = time.perf_counter()
     jobs = expand(spec, results_dir) if jobs is None else jobs
@@ -434,8 +432,6 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor=None, progress: bool 
         table_csv, table_parquet, failures = write_table(spec, jobs, outcomes, results_dir,
                                                          wall_s=time.perf_counter() - t0, command=command)
     if spec.leaderboard:
-        from linn_bench.reports import leaderboard
-
         leaderboard.write_leaderboard(results_dir, command or f"linn-bench sweep {spec.name}")
     runs = [o for o in outcomes.values() if o["kind"] == "run"]
     return SweepReport(
@@ -448,8 +444,6 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor=None, progress: bool 
 def _plan(pending: list[Job], results_dir: Path) -> list[Task]:
     """The tasks of the pending jobs: one collection per missing dataset, one training per model cache
     entry (needing its dataset), and the runs (each needing its model)."""
-    from linn_bench.core import paths
-    from linn_bench.methods.registry import get_method
 
     collects: dict[str, Task] = {}
     trains: dict[str, Task] = {}
@@ -583,8 +577,6 @@ def table_rows(spec: SweepSpec, jobs: list[Job], outcomes: dict[str, dict[str, A
         row["config_hash"] = job.config_hash
         row["error"] = error
         if row["status"] in ("ok", "diverged") and result is not None:
-            from linn_bench.core.failures import metric_failures
-
             row["diverged_at_s"] = result.get("diverged_at_s")
             for section in ("metrics", "timing"):
                 for name, value in (result.get(section) or {}).items():
@@ -646,8 +638,6 @@ def write_table(spec: SweepSpec, jobs: list[Job], outcomes: dict[str, dict[str, 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from linn_bench.core.fileio import write_bytes_atomically
-
     folder = Path(results_dir) / "sweeps" / spec.name
     folder.mkdir(parents=True, exist_ok=True)
     rows = table_rows(spec, jobs, outcomes, Path(results_dir))
@@ -700,8 +690,6 @@ def base_values(spec: SweepSpec) -> dict[str, dict[str, Any]]:
 
     The plots of a one-axis-at-a-time sweep draw each axis with the other keys at these values.
     """
-    from linn_bench.experiment import config
-
     out: dict[str, dict[str, Any]] = {}
     for task in spec.tasks:
         cfg = config.resolve(task, spec.methods[0], spec.set)

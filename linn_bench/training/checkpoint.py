@@ -16,6 +16,7 @@ from typing import Any
 
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import package_versions, write_bytes_atomically
+from linn_bench.methods.registry import get_method
 from linn_bench.models.base import DynamicsModel
 
 FORMAT = "linn-bench-checkpoint/1"
@@ -72,8 +73,6 @@ def load(directory: str | Path, *, method: str | None = None, task: str | None =
     """
     from safetensors import SafetensorError
     from safetensors.torch import load_file
-
-    from linn_bench.methods.registry import get_method
 
     directory = Path(directory)
     meta_path, tensor_path = directory / CONFIG_FILE, directory / TENSOR_FILE

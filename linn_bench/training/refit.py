@@ -17,11 +17,16 @@ from typing import Any
 
 import numpy as np
 
-from linn_bench.training import checkpoint
 from linn_bench.core.dataset import ARRAY_FIELDS, Dataset
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import jsonable
 from linn_bench.core.paths import refit_dir
+from linn_bench.data import get_dataset
+from linn_bench.methods.registry import get_method
+from linn_bench.metrics import identification as metrics
+from linn_bench.sim.recording import find_episode, read_episode
+from linn_bench.training import checkpoint
+from linn_bench.training import train as training
 
 
 def _times_match(a: np.ndarray, b: np.ndarray) -> bool:
@@ -39,8 +44,6 @@ def episode_samples(path: Path, task: str | None = None, segment: int = 0) -> di
     Raises:
         UsageError: when the file lacks the channels or is of another task.
     """
-    from linn_bench.sim.recording import find_episode, read_episode
-
     episode = read_episode(find_episode(Path(path)))
     if task is not None and episode.metadata.get("task") not in (None, task):
         raise UsageError(f"{path} is an episode of {episode.metadata.get('task')!r}, not {task!r}")
@@ -109,8 +112,6 @@ def combine(train_parts: list[Dataset], test: Dataset, meta: dict[str, Any]) -> 
 def refit_key(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], episodes_only: bool = False) -> dict:
     """What a refit depends on: the run's data / model / train sections and the episodes' SHA-256
     (:func:`linn_bench.core.paths.refit_dir` hashes it)."""
-    from linn_bench.sim.recording import find_episode
-
     return {"task": task, "method": method, "seed": int(seed), "data": cfg["data"], "model": cfg["model"],
             "train": cfg["train"], "episodes_only": bool(episodes_only),
             "episodes_sha256": [checkpoint.file_sha256(find_episode(Path(p))) for p in episodes]}
@@ -131,10 +132,6 @@ def refit(task: str, method: str, seed: int, cfg: dict, episodes: list[Path], re
     Returns:
         The model, its train.json and the folder written.
     """
-    from linn_bench.metrics import identification as metrics
-    from linn_bench.training import train as training
-    from linn_bench.data import get_dataset
-    from linn_bench.methods.registry import get_method
 
     spec = get_method(method)
     if not spec.learned or spec.trained_as is not None:

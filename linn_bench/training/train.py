@@ -49,13 +49,16 @@ from typing import Any
 import numpy as np
 import torch
 
-from linn_bench.training import checkpoint
 from linn_bench.core import paths
-from linn_bench.core.fileio import file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
 from linn_bench.core.dataset import Dataset
-from linn_bench.core.text import warn
 from linn_bench.core.errors import UsageError
+from linn_bench.core.fileio import file_lock, jsonable, lock_path, remove_stale_temps, replace_dir, temp_path
+from linn_bench.core.text import warn
+from linn_bench.data import get_dataset
+from linn_bench.methods.registry import get_method
+from linn_bench.metrics import identification as metrics
 from linn_bench.models.base import DynamicsModel
+from linn_bench.training import checkpoint
 
 SOLVERS = ("lstsq", "adam")
 OPTIMIZERS = ("adam", "adamw")
@@ -319,8 +322,6 @@ def load_trained(task: str, method: str, seed: int, config: dict,
 
     ``method`` may be one that reuses another's model (``linn-offline`` -> ``linn``).
     """
-    from linn_bench.methods.registry import get_method
-
     model_method = get_method(method).model_method
     folder = model_dir(task, model_method, seed, results_dir, config)
     return _load_entry(folder, task, model_method, _sections(config), report=False)
@@ -359,8 +360,6 @@ def ensure_trained(task: str, method: str, seed: int, cfg: dict, results_dir: st
         ``method``, ``seed``, ``config`` (model / train / data), ``timing``, ``training``, ``metrics``)
         and whether it came from the cache.
     """
-    from linn_bench.methods.registry import get_method
-
     m = get_method(method)
     if not m.learned:
         raise UsageError(f"method {method!r} has no learned model to train")
@@ -399,8 +398,6 @@ def train_and_save(task: str, method: str, seed: int, config: dict, results_dir:
 def _train(task: str, m, seed: int, config: dict, sections: dict, results_dir: Path,
            progress: bool) -> tuple[DynamicsModel, dict]:
     """Collect (or reuse) the dataset, fit the model and score it; nothing is written but the dataset."""
-    from linn_bench.metrics import identification as metrics
-    from linn_bench.data import get_dataset
 
     dataset = get_dataset(task, config["data"], seed, results_dir, progress=progress)
     model = m.build_model(task, dataset.n_joints, config["model"])

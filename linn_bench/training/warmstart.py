@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from linn_bench.core.errors import UsageError
+from linn_bench.training import checkpoint
 
 FINAL_MODEL_DIR = "final_model"
 CONFIG_FILE = "model.json"  # linn_bench.training.checkpoint.CONFIG_FILE (not imported: config.resolve stays torch-free)
@@ -67,8 +68,6 @@ def load_initial(cfg: dict, task: str, model_method: str):
     Raises:
         UsageError: when the checkpoint is damaged, for another task or another model family.
     """
-    from linn_bench.training import checkpoint
-
     init = cfg.get("control", {}).get("init_from") or ""
     if not init:
         return None
@@ -110,7 +109,5 @@ def with_adapted_weights(model, control_model) -> Any:
 
 def save_final(model, control_model, run_dir: Path, task: str, method: str, extra: dict | None = None) -> Path:
     """Write the final weights of an adaptive run to ``<run_dir>/final_model/`` (atomically, file by file)."""
-    from linn_bench.training import checkpoint
-
     final = with_adapted_weights(model, control_model)
     return checkpoint.save(final, Path(run_dir) / FINAL_MODEL_DIR, method=method, task=task, extra=extra)

@@ -27,7 +27,6 @@ from linn_bench.sweeps import executors, sweep
 from linn_bench.sweeps import report as sweep_report
 from linn_bench.training import refit
 from linn_bench.training import train as training
-from linn_bench.viewer import replay
 from linn_bench.viewer.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 
 IDENTIFY_DATASETS = ("delan_character",)
@@ -287,6 +286,8 @@ def _cmd_replay(args: argparse.Namespace) -> None:
                                                ("--bind", args.bind, DEFAULT_BIND)) if value != default]
     if given and not args.web:
         raise UsageError(f"replay: {', '.join(given)} only apply to --web")
+    from linn_bench.viewer import replay  # deferred: Rerun costs about 0.4 s to import
+
     out = replay.replay(args.path, save=args.save, web=args.web, bind=args.bind, port=args.port,
                         grpc_port=args.grpc_port)
     if out is not None:

@@ -21,21 +21,29 @@ import io
 import json
 import textwrap
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from linn_bench.core.errors import UsageError
+from linn_bench.core.failures import Failure, describe, first_failure, metric_failures
+from linn_bench.core.fileio import write_all_or_none
+from linn_bench.metrics.identification import bfr
+from linn_bench.sim.recording import Episode, find_episode, read_episode, write_bytes_atomically
 
-from linn_bench.core.errors import UsageError  # noqa: E402
-from linn_bench.core.failures import Failure, describe, first_failure, metric_failures  # noqa: E402
-from linn_bench.core.fileio import write_all_or_none  # noqa: E402
-from linn_bench.metrics.identification import bfr  # noqa: E402
-from linn_bench.sim.recording import Episode, find_episode, read_episode, write_bytes_atomically  # noqa: E402
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend, imported on first use (it costs about 0.25 s)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 PLANT_STYLE = {"color": "tab:blue", "linewidth": 1.4}
 MODEL_STYLE = {"color": "tab:red", "linestyle": "--", "linewidth": 1.4}
@@ -59,7 +67,7 @@ def _title(episode: Episode) -> str:
 def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI)
-    plt.close(fig)
+    _pyplot().close(fig)
     return buf.getvalue()
 
 
@@ -160,7 +168,7 @@ def tracking_figure(episode: Episode, result: dict[str, Any] | None = None) -> F
     ref = episode.channels.get("/reference")
     cmd = episode.channels.get("/command")
     n = js["q"].shape[1]
-    fig, axes = plt.subplots(n, 2, figsize=(10, 2.3 * n + 1.0), sharex=True, squeeze=False, layout="constrained")
+    fig, axes = _pyplot().subplots(n, 2, figsize=(10, 2.3 * n + 1.0), sharex=True, squeeze=False, layout="constrained")
     diverged = None
     if result is not None and result.get("status") == "diverged" and result.get("diverged_at_s") is not None:
         diverged = float(result["diverged_at_s"])
@@ -218,7 +226,7 @@ def simulation_figure(episode: Episode, result: dict[str, Any] | None = None) ->
         recorded = metrics.get("bfr_qd_openloop_episode", metrics.get("bfr_qd_sim"))
         fits = np.asarray(recorded, dtype=float) if recorded is not None else bfr(qd, qd_hat)
     n = qd.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 1.1), sharex=True, squeeze=False, layout="constrained")
+    fig, axes = _pyplot().subplots(n, 1, figsize=(8, 2.3 * n + 1.1), sharex=True, squeeze=False, layout="constrained")
     t_end = float(t[-1])
     for j, ax in enumerate(axes[:, 0]):
         limits = _plant_limits(qd[:, j])

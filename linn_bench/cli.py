@@ -20,7 +20,8 @@ from linn_bench.data.collect import dataset_path, load_cached
 from linn_bench.experiment import config, identify
 from linn_bench.experiment import run as experiment
 from linn_bench.experiment.run import check_writable_dir
-from linn_bench.methods.registry import METHODS, dynamics_methods, get_method
+from linn_bench.experiment.spec import RunSpec
+from linn_bench.methods.registry import all_methods, dynamics_methods, get_method, plugin_errors
 from linn_bench.reports import leaderboard, plots
 from linn_bench.reproduction import run as reproduce
 from linn_bench.sweeps import executors, sweep
@@ -41,6 +42,30 @@ class _Arms:
 
     def __contains__(self, name: object) -> bool:
         return name in self._names()
+
+    def __iter__(self):
+        return iter(self._names())
+
+
+class _Methods:
+    """The methods a name finds, as argparse ``choices``: built-in, installed plugins, and any
+    ``package.module:attribute`` (loaded when it is parsed; a broken plugin is a one-line error)."""
+
+    def __init__(self, learned_only: bool = False) -> None:
+        self.learned_only = learned_only
+
+    def _names(self) -> list[str]:
+        return dynamics_methods() if self.learned_only else list(all_methods())
+
+    def __contains__(self, name: object) -> bool:
+        if not isinstance(name, str):
+            return False
+        if name in self._names():
+            return True
+        if ":" not in name and name not in plugin_errors():
+            return False
+        method = get_method(name)  # raises a one-line UsageError naming the plugin
+        return not self.learned_only or method.name in dynamics_methods()
 
     def __iter__(self):
         return iter(self._names())
@@ -112,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p = sub.add_parser("train", help="train (or reuse) a method's model on a task's dataset")
     p.add_argument("task", choices=TASKS)
-    p.add_argument("--method", required=True, choices=dynamics_methods())
+    p.add_argument("--method", required=True, choices=_Methods(learned_only=True))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--episodes", nargs="+", type=Path, default=None, metavar="RUN_DIR_OR_MCAP",
                    help="also fit on these recorded closed-loop episodes (/joint_state, /command)")
@@ -131,12 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     common(p, seed=False)
     p = sub.add_parser("config", help="print the resolved configuration as JSON")
     p.add_argument("task", choices=TASKS)
-    p.add_argument("--method", required=True, choices=list(METHODS))
+    p.add_argument("--method", required=True, choices=_Methods())
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--hash", action="store_true", help="print only the configuration hash (the run's folder name)")
     p = sub.add_parser("run", help="run a tracking episode (collects and trains when needed)")
     p.add_argument("task", choices=TASKS)
-    p.add_argument("--method", required=True, choices=list(METHODS))
+    p.add_argument("--method", required=True, choices=_Methods())
     p.add_argument("--duration", type=_seconds, default=None, help="episode length in seconds (default 20)")
     p.add_argument("--name", default=None, help="name the run's configuration folder instead of its hash")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -145,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p = sub.add_parser("identify", help="system identification on an external dataset")
     p.add_argument("dataset", choices=IDENTIFY_DATASETS)
-    p.add_argument("--method", required=True, choices=dynamics_methods())
+    p.add_argument("--method", required=True, choices=_Methods(learned_only=True))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     common(p)
     p = sub.add_parser("replay", help="build a Rerun recording of an episode")
@@ -197,8 +222,8 @@ def _cmd_list(args: argparse.Namespace) -> None:
     for domain in tasks.DOMAINS:
         print(f"  {domain:<14} {', '.join(tasks.task_names(domain))}")
     print("methods:")
-    for m in METHODS.values():
-        print(f"  {m.name:<14} {m.description}")
+    for m in all_methods().values():
+        print(f"  {m.name:<14} {m.description}" + ("" if m.source == "built-in" else f" [{m.source}]"))
     print("identification datasets:")
     for name in IDENTIFY_DATASETS:
         print(f"  {name}")
@@ -250,8 +275,8 @@ def _cmd_config(args: argparse.Namespace) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
-    result = experiment.run(args.task, args.method, args.seed, config.parse_set(args.set), args.duration,
-                            args.results_dir, progress=not args.quiet, name=args.name)
+    spec = RunSpec.build(args.task, args.method, args.seed, config.parse_set(args.set), args.duration, args.name)
+    result = experiment.run_spec(spec, args.results_dir, progress=not args.quiet)
     print(experiment.format_summary(result))
     cache = result.get("model_cache")
     if cache is not None:
@@ -358,6 +383,8 @@ def main(argv: list[str] | None = None) -> int:
         previous = None
     try:
         args = build_parser().parse_args(argv)
+        if getattr(args, "method", None) is not None:
+            args.method = get_method(args.method).name  # a plugin's package.module:attribute -> its name
         code = COMMANDS[args.command](args)
     except UsageError as err:
         message = " ".join(str(err).split())

@@ -13,6 +13,7 @@ import math
 import tomllib
 from functools import cache
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,10 +24,13 @@ from linn_bench.core.checks import is_num as _is_num
 from linn_bench.core.checks import show as _show
 from linn_bench.core.errors import UsageError
 from linn_bench.data.collect import resolve_data_config
-from linn_bench.methods.registry import METHODS, get_method
+from linn_bench.data.presets import default_data_config
+from linn_bench.methods.protocol import Method
+from linn_bench.methods.registry import all_methods, get_method
 from linn_bench.models.base import AdaptiveControlModel
 from linn_bench.training import warmstart
 from linn_bench.training.train import resolve_train_config
+from tasks.arm import Arm
 
 #: Keys whose value may be one number for all joints or a list with one number per joint.
 PER_JOINT = {"reference.offset", "reference.amplitude", "reference.omega", "reference.phase",
@@ -42,7 +46,26 @@ def _toml(name: str) -> dict:
     return tomllib.loads(path.read_text())
 
 
-def hyperparams(method: str, section: str, task: str, named: str | None = None) -> dict:
+@cache
+def _toml_file(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise UsageError(f"cannot read the hyperparams file {path} ({err})") from None
+
+
+def method_defaults(spec: Method) -> dict:
+    """The whole TOML document of a method's defaults: its own file (a plugin) or a built-in one."""
+    path = spec.hyperparams_path
+    return _toml_file(path) if path is not None else _toml(str(spec.hyperparams or spec.name))
+
+
+def hyperparams(method: str | Method, section: str, task: str, named: str | None = None) -> dict:
+    """The ``[task.section]`` table of a method's TOML file (empty if it has none); see :func:`_hyperparams`."""
+    return _hyperparams(get_method(method), section, task, named)
+
+
+def _hyperparams(spec: Method, section: str, task: str, named: str | None = None) -> dict:
     """The ``[task.section]`` table of a method's TOML file (empty if it has none).
 
     ``named``: a named configuration, the tables ``[<named>.<task>.<section>]`` of the same file
@@ -51,13 +74,12 @@ def hyperparams(method: str, section: str, task: str, named: str | None = None) 
     Raises:
         UsageError: for a name the file does not define.
     """
-    spec = get_method(method)
-    doc = _toml(spec.hyperparams or spec.name)
+    doc = method_defaults(spec)
     base = _base_arm(task)
     if named is not None and named != _table(doc, task, base).get("model", {}).get("config"):
         names = [k for k, v in doc.items() if isinstance(v, dict) and k not in tasks.DOMAINS and k not in DATASET_BASE]
         if named not in names:
-            raise UsageError(f"unknown model.config {named!r} for {method}; choose from: "
+            raise UsageError(f"unknown model.config {named!r} for {spec.name}; choose from: "
                              f"{', '.join(names) or 'none (it has no named configurations)'}")
         doc = doc[named]
     return copy.deepcopy(_table(doc, task, base).get(section, {}))
@@ -89,22 +111,19 @@ def _table(doc: dict, task: str, base: str | None) -> dict:
     return merged
 
 
-def control_defaults(task: str, method: str) -> dict:
-    """The controller defaults of this task and method: the arm's own (``tasks.arm.Arm.control``) or
-    its tables in ``control.toml`` (the paper's gains)."""
-    arm = tasks.get_arm(task)
-    table = arm.control if arm.control is not None else _toml("control")[task]
-    spec = get_method(method)
+def control_defaults(arm: Arm, spec: Method) -> dict:
+    """The controller defaults of this arm and method: the arm's own (``tasks.arm.Arm.control``) or
+    its tables in ``control.toml`` (the paper's gains), then the method's own ``control`` tables."""
+    table = arm.control if arm.control is not None else _toml("control")[arm.name]
     own = table.get(spec.name, table.get(spec.model_method, {}))
-    doc = _toml(spec.hyperparams or spec.name)  # a method's own controller settings, e.g. slotine-li's
-    method_own = {**doc.get("control", {}), **doc.get(task, {}).get("control", {})}
+    doc = method_defaults(spec)  # a method's own controller settings, e.g. slotine-li's
+    method_own = {**doc.get("control", {}), **doc.get(arm.name, {}).get("control", {})}
     return {**copy.deepcopy(table["default"]), **copy.deepcopy(own), **copy.deepcopy(method_own),
             "adapt": spec.adaptive}
 
 
-def task_defaults(task: str) -> dict:
-    """Reference, initial state, plant and episode defaults of a task (the paper's)."""
-    arm = tasks.get_arm(task)
+def task_defaults(arm: Arm) -> dict:
+    """Reference, initial state, plant and episode defaults of an arm (the paper's)."""
     n = arm.n_joints
     ref = tasks.SinusoidReference.build(n, **arm.reference)
     return {
@@ -116,12 +135,16 @@ def task_defaults(task: str) -> dict:
     }
 
 
-def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, build_model: bool = True) -> dict:
+def resolve(task: str | Arm, method: str | Method, overrides: dict[str, Any] | None = None,
+            build_model: bool = True) -> dict:
     """The full configuration of a run of ``method`` on ``task``, checked whole (see :func:`validate`).
 
+    Every ``--set`` key that is unknown or of the wrong type is reported, all of them in one line,
+    before the whole configuration is checked.
+
     Args:
-        task: a registered arm.
-        method: a registered method.
+        task: an arm, or the name of a registered one.
+        method: a method, or the name of a registered one (or of a plugin).
         overrides: dotted keys to values, as given by ``--set``.
         build_model: also build the (untrained) model from the ``model`` section, so that every
             model option is checked by the builder that will use it. Only the leaderboard, which
@@ -131,30 +154,34 @@ def resolve(task: str, method: str, overrides: dict[str, Any] | None = None, bui
         UsageError: for an unknown task, method or key, or a value of the wrong type or out of range,
             naming the key and what is allowed.
     """
-    arm = tasks.get_arm(task)
+    arm = task if isinstance(task, Arm) else tasks.get_arm(task)
     spec = get_method(method)
+    task = arm.name
+    model_spec = get_method(spec.model_method) if spec.learned and spec.trained_as else spec
     n = arm.n_joints
-    cfg = task_defaults(task)
-    cfg["data"] = resolve_data_config(task, {"preset": arm.default_preset})
-    cfg["model"] = hyperparams(spec.model_method, "model", task) if spec.learned else {}
-    cfg["train"] = hyperparams(spec.model_method, "train", task) if spec.learned else {}
-    cfg["control"] = control_defaults(task, method)
+    cfg = task_defaults(arm)
     overrides = dict(overrides or {})
     named = overrides.pop("model.config", None)
-    if named is not None and spec.learned:  # a named configuration replaces the model and train tables
-        cfg["model"] = hyperparams(spec.model_method, "model", task, str(named))
-        cfg["train"] = hyperparams(spec.model_method, "train", task, str(named))
+    named = None if named is None or not spec.learned else str(named)
+    cfg["model"] = _hyperparams(model_spec, "model", task, named) if spec.learned else {}
+    cfg["train"] = _hyperparams(model_spec, "train", task, named) if spec.learned else {}
+    cfg["control"] = control_defaults(arm, spec)
     preset = overrides.pop("data.preset", None)
-    if preset is not None:
-        cfg["data"] = resolve_data_config(task, {"preset": preset})
-        if spec.learned:  # a method's per-preset table, e.g. [three_joint.preset.identifiable.train]
-            for section, table in hyperparams(spec.model_method, "preset", task).get(preset, {}).items():
-                cfg[section] = {**cfg[section], **table}
+    cfg["data"] = default_data_config(task, None if preset is None else str(preset))
+    if preset is not None and spec.learned:  # a method's per-preset table, e.g. [three_joint.preset.identifiable.train]
+        for section, table in _hyperparams(model_spec, "preset", task).get(preset, {}).items():
+            cfg[section] = {**cfg[section], **table}
+    errors = []
     for key, value in overrides.items():
-        _set(cfg, key, value, n)
+        try:
+            _set(cfg, key, value, n)
+        except UsageError as err:
+            errors.append(str(err))
+    if errors:
+        raise UsageError(errors[0] if len(errors) == 1 else f"{len(errors)} bad --set keys: " + "; ".join(errors))
     cfg["data"] = resolve_data_config(task, cfg["data"])
     _check_period(cfg["control"])  # first: the duration check below is in control periods
-    validate(task, method, cfg, build_model=build_model)
+    validate(arm, spec, cfg, build_model=build_model)
 
     warmstart.resolve_init(cfg)  # a warm start's checkpoint hash is part of the config (and its hash)
     return cfg
@@ -211,7 +238,7 @@ def control_period(cfg: dict) -> float:
     return float(cfg.get("control", {}).get("period", default))
 
 
-def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> None:
+def validate(task: str | Arm, method: str | Method, cfg: dict, build_model: bool = True) -> None:
     """Check a resolved configuration whole, before any data is collected or any model trained.
 
     Every number must be finite; per-joint values have one entry per joint; ranges: see
@@ -223,7 +250,9 @@ def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> Non
     Raises:
         UsageError: one line naming the key and what is allowed.
     """
-    n = tasks.get_arm(task).n_joints
+    arm = task if isinstance(task, Arm) else tasks.get_arm(task)
+    spec = get_method(method)
+    n = arm.n_joints
     _check_episode(cfg["episode"], control_period(cfg))
     _check_finite(cfg, "")
     for key in sorted(PER_JOINT):
@@ -234,7 +263,7 @@ def validate(task: str, method: str, cfg: dict, build_model: bool = True) -> Non
     _check_plant(cfg["plant"])
     _check_reference(cfg)
     if build_model:
-        _check_model(task, method, cfg, n)
+        _check_model(arm.name, spec, cfg, n)
 
 
 def _check_episode(episode: dict, period: float) -> None:
@@ -274,9 +303,9 @@ def _check_reference(cfg: dict) -> None:
     check_joints("reference.omega", cfg["reference"]["omega"], len(cfg["reference"]["omega"]), 0.0, 1e3)
 
 
-def _check_model(task: str, method: str, cfg: dict, n: int) -> None:
+def _check_model(task: str, spec: Method, cfg: dict, n: int) -> None:
     """Build the model and resolve the train options, so that every option is checked up front."""
-    spec = get_method(method)
+    method = spec.name
     adapt = cfg["control"]["adapt"]
     if not spec.learned:
         if cfg["model"] or cfg["train"]:
@@ -285,13 +314,13 @@ def _check_model(task: str, method: str, cfg: dict, n: int) -> None:
             raise UsageError(f"control.adapt = true needs a model that adapts online; {method!r} has none "
                              f"(adaptive methods: {', '.join(m for m in _adaptive_methods())})")
         return
-    model = check_learned(task, method, cfg["model"], cfg["train"], n)
+    model = check_learned(task, spec, cfg["model"], cfg["train"], n)
     if adapt and not isinstance(model.control_model(), AdaptiveControlModel):
         raise UsageError(f"control.adapt = true needs a model that adapts online; {method!r} does not "
                          f"(adaptive methods: {', '.join(_adaptive_methods())})")
 
 
-def check_learned(task: str, method: str, model_cfg: dict, train_cfg: dict, n: int):
+def check_learned(task: str, method: str | Method, model_cfg: dict, train_cfg: dict, n: int):
     """Check a learned method's ``model`` and ``train`` options; return the (untrained) model built from them.
 
     Raises:
@@ -307,16 +336,16 @@ def check_learned(task: str, method: str, model_cfg: dict, train_cfg: dict, n: i
 
     train = resolve_train_config(train_cfg)
     if train["solver"] == "lstsq" and not getattr(model, "linear_in_weights", False):
-        raise UsageError(f"train.solver 'lstsq' needs a model linear in its weights; {method} with these "
+        raise UsageError(f"train.solver 'lstsq' needs a model linear in its weights; {get_method(method).name} with these "
                          f"model options is not (use train.solver = \"adam\")")
     return model
 
 
 def _adaptive_methods() -> list[str]:
-    return [m.name for m in METHODS.values() if m.adaptive]
+    return [m.name for m in all_methods().values() if m.adaptive]
 
 
-def build_model_config(task: str, method: str, model_cfg: dict, n: int):
+def build_model_config(task: str, method: str | Method, model_cfg: dict, n: int):
     """Build ``method``'s untrained model from ``model_cfg``: the check of every model option.
 
     Raises:
@@ -334,13 +363,13 @@ def build_model_config(task: str, method: str, model_cfg: dict, n: int):
         elif key in MODEL_RANGES:
             check_range(f"model.{key}", value, *MODEL_RANGES[key])
     try:
-        return spec.build_model(task, n, model_cfg)
+        return spec.make_model(task, n, model_cfg)
     except UsageError:
         raise
     except (ValueError, TypeError, KeyError, RuntimeError, ArithmeticError) as err:
         message = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         key = next((k for k in sorted(model_cfg, key=len, reverse=True) if k in message), None)
-        where = f"model.{key}" if key else f"the model options of {method}"
+        where = f"model.{key}" if key else f"the model options of {spec.name}"
         raise UsageError(f"{where}: {message}") from None
 
 

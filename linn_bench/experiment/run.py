@@ -10,9 +10,6 @@ from typing import Any
 
 import numpy as np
 
-import tasks
-from linn_bench.control import SlidingModeController, slotine_li
-from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.core import paths
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import (
@@ -24,9 +21,10 @@ from linn_bench.core.fileio import (
     replace_dir,
     temp_path,
 )
-from linn_bench.experiment import config as config_mod
+from linn_bench.experiment.spec import RunSpec
 from linn_bench.experiment.summary import format_summary  # noqa: F401  (the run summary lives there)
-from linn_bench.methods.registry import get_method
+from linn_bench.methods import builtin
+from linn_bench.methods.protocol import ControllerContext
 from linn_bench.metrics.identification import episode_metrics, headline_bfr, simulate_final, windowed_simulation  # noqa: F401
 from linn_bench.sim.recording import EpisodeRecorder
 from linn_bench.sim.runner import TrackingLog, run_tracking
@@ -37,52 +35,44 @@ EPISODE_FILE = "episode.mcap"
 PARTIAL_EPISODE_FILE = "episode.partial.mcap"
 
 
-def run_dir(results_dir: Path, task: str, method: str, seed: int, cfg: dict, name: str | None = None) -> Path:
-    """``results/runs/<task>/<method>/<name or config hash>/seed<k>/`` (:func:`linn_bench.core.paths.run_dir`)."""
-    return paths.run_dir(results_dir, task, method, seed, cfg, name)
-
-
-def prepare_model(task: str, method: str, seed: int, cfg: dict, results_dir: Path, progress: bool = True,
+def prepare_model(spec: RunSpec, cfg: dict, results_dir: Path, progress: bool = True,
                   report: dict | None = None):
     """The trained model of a learned method (trained now when the cache lacks it), and its train.json.
 
     ``report``, when given, receives ``model_dir`` (relative to ``results_dir``) and ``model_reused``.
     """
-    spec = get_method(method)
-    model, train_json, reused = training.ensure_trained(task, method, seed, cfg, results_dir, progress)
+    method = spec.method
+    model, train_json, reused = training.ensure_trained(spec.task, method.name, spec.seed, cfg, results_dir, progress)
     if report is not None:
-        folder = paths.model_dir(results_dir, task, spec.model_method, seed, cfg)
+        folder = paths.model_dir(results_dir, spec.task, method.model_method, spec.seed, cfg)
         report.update(model_dir=paths.relative(folder, results_dir), model_reused=reused,
                       identification=training.offline_identification(train_json))
     return model, train_json
 
 
-def build_controller(task: str, method: str, seed: int, cfg: dict, results_dir: Path, progress: bool = True,
+def build_controller(spec: RunSpec, cfg: dict, results_dir: Path, progress: bool = True,
                      report: dict | None = None):
-    """The sliding-mode controller of a method, its control model (None for pd) and the training time.
+    """A method's controller, the control model its identification is scored on, and the training time.
 
     A learned method's model is trained now when the cache lacks it (``report`` receives whether it
-    was reused, see :func:`prepare_model`); the oracle gets the true plant, perturbations included.
+    was reused, see :func:`prepare_model`); a warm start (``control.init_from``) replaces it. The
+    controller is the method's own (``build_controller``) or the sliding-mode controller of eq. (15)
+    around the model's control model (PD without a model).
     """
-    spec = get_method(method)
+    method = spec.method
     train_s = None
-    model = None
-    if spec.learned:
-        model, train_json = prepare_model(task, method, seed, cfg, results_dir, progress, report)
+    model = control_model = None
+    if method.learned:
+        model, train_json = prepare_model(spec, cfg, results_dir, progress, report)
         train_s = train_json.get("timing", {}).get("train_s")
-        model = warmstart.load_initial(cfg, task, spec.model_method) or model
+        model = warmstart.load_initial(cfg, spec.task, method.model_method) or model
         control_model = model.control_model()
-    elif spec.name == "slotine-li":
-        ctrl = slotine_li.build(task, cfg["control"], cfg["control"]["period"],
-                                mass_scale=cfg["control"]["guess_mass_scale"])
-        ctrl.source_model = None
-        return ctrl, ctrl.model, None
-    elif spec.name == "oracle":
-        env = tasks.load(task, "track", perturbation=tasks.PlantPerturbation(**cfg["plant"]))
-        control_model = MujocoPlantModel(env.physics.model.ptr)
+    context = ControllerContext(spec.task, cfg, model, control_model)
+    if method.build_controller is not None:
+        controller = method.make_controller(context)
+        control_model = getattr(controller, "model", control_model)
     else:
-        control_model = None
-    controller = SlidingModeController(cfg["control"], control_model, cfg["control"]["period"])
+        controller = builtin.sliding_mode(context)
     controller.source_model = model  # the torch model behind control_model (None without one)
     return controller, control_model, train_s
 
@@ -137,13 +127,14 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         ``run_dir`` (relative to ``results_dir``), ``name`` and ``model_cache`` (learned methods:
         the model's cache folder and whether it was reused).
     """
-    seed = paths.check_seed(seed)
-    if name is not None:
-        paths.check_name(name)
-    overrides = dict(overrides or {})
-    if duration is not None:
-        overrides["episode.duration"] = duration
-    cfg = config_mod.resolve(task, method, overrides)
+    spec = RunSpec.build(task, method, seed, overrides, duration, name)
+    return run_spec(spec, results_dir, progress)
+
+
+def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool = True) -> dict:
+    """Run one tracking episode of a checked :class:`~linn_bench.experiment.spec.RunSpec` (see :func:`run`)."""
+    task, method, seed, name = spec.task, spec.method.name, spec.seed, spec.name
+    cfg = spec.config_dict()
     results_dir = Path(results_dir)
     final = paths.run_dir(results_dir, task, method, seed, cfg, name)
     check_writable_dir(results_dir)
@@ -151,7 +142,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         raise UsageError(f"{final} is a file, but the run needs a directory there")
     check_writable_dir(final.parent)
     report: dict[str, Any] = {}
-    controller, control_model, train_s = build_controller(task, method, seed, cfg, results_dir, progress, report)
+    controller, control_model, train_s = build_controller(spec, cfg, results_dir, progress, report)
 
     remove_stale_temps(final.parent)
     tmp = temp_path(final)
@@ -195,7 +186,7 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
             result["metrics"]["sim_failed_at_s"] = round(float(log.t[sim.failed_at]), 6)
             result["metrics"]["sim_failure"] = sim.reason
         _headline_metrics(result["metrics"], control_model, log, cfg)
-        result["files"]["final_model"] = _save_final_model(controller, control_model, tmp, task, method, seed, cfg)
+        result["files"]["final_model"] = _save_final_model(controller, control_model, tmp, spec, cfg)
         atomic_write(tmp / "result.json", lambda fh: fh.write(json.dumps(jsonable(result), indent=2).encode()))
         with file_lock(lock_path(final)):
             replace_dir(tmp, final)
@@ -264,9 +255,9 @@ def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: d
         metrics_out.pop("failures", None)
 
 
-def _save_final_model(controller, control_model, out_dir: Path, task: str, method: str, seed: int,
-                      cfg: dict) -> str | None:
+def _save_final_model(controller, control_model, out_dir: Path, spec: RunSpec, cfg: dict) -> str | None:
     """Checkpoint an adaptive run's final weights in ``final_model/``; its folder name, or None."""
+    task, method, seed, model_method = spec.task, spec.method.name, spec.seed, spec.method.model_method
     if hasattr(controller, "save_parameters"):  # slotine-li: its parameter estimate, not a torch model
         if not controller.adaptive:
             return None
@@ -276,7 +267,7 @@ def _save_final_model(controller, control_model, out_dir: Path, task: str, metho
     model = getattr(controller, "source_model", None)
     if model is None or not getattr(controller, "adaptive", False) or not hasattr(model, "_set_out"):
         return None
-    warmstart.save_final(model, control_model, out_dir, task, get_method(method).model_method,
+    warmstart.save_final(model, control_model, out_dir, task, model_method,
                          extra={"seed": int(seed), "run_method": method, "init_from": cfg["control"].get("init_from", ""),
                                 "kind": "final weights of an adaptive run"})
     return warmstart.FINAL_MODEL_DIR

@@ -135,10 +135,12 @@ def get_method(name: str | Method) -> Method:
         if not _REF.match(name):
             raise UsageError(f"--method {name!r}: a plugin reference is package.module:attribute")
         method = _coerce(_load_ref(name), name)
-        method = dataclasses.replace(method, source=name, ref=name)
         known = all_methods().get(method.name)
-        if known is not None and known.ref != name and known.source != name:
+        if known is not None:
+            if (known.build_model, known.build_controller) == (method.build_model, method.build_controller):
+                return known  # the installed plugin itself, named by reference
             raise UsageError(f"method plugin {name}: name {method.name!r} is already taken by {known.source}")
+        method = dataclasses.replace(method, source=name, ref=name)
         _loaded[method.name] = method
         return method
     raise UsageError(f"unknown method {name!r}; choose from: {', '.join(all_methods())} "

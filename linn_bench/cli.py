@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import tasks
+from linn_bench import api
 from linn_bench.core import paths
 from linn_bench.core.errors import UsageError
 from linn_bench.core.paths import SEED_LIMIT
@@ -20,7 +21,6 @@ from linn_bench.data.collect import dataset_path, load_cached
 from linn_bench.experiment import config, identify
 from linn_bench.experiment import run as experiment
 from linn_bench.experiment.run import check_writable_dir
-from linn_bench.experiment.spec import RunSpec
 from linn_bench.methods.registry import all_methods, dynamics_methods, get_method, plugin_errors
 from linn_bench.reports import leaderboard, plots
 from linn_bench.reproduction import run as reproduce
@@ -275,8 +275,8 @@ def _cmd_config(args: argparse.Namespace) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
-    spec = RunSpec.build(args.task, args.method, args.seed, config.parse_set(args.set), args.duration, args.name)
-    result = experiment.run_spec(spec, args.results_dir, progress=not args.quiet)
+    spec = api.spec(args.task, args.method, args.seed, config.parse_set(args.set), args.duration, args.name)
+    result = api.run(spec, args.results_dir, progress=not args.quiet).raw
     print(experiment.format_summary(result))
     cache = result.get("model_cache")
     if cache is not None:

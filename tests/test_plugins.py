@@ -181,7 +181,7 @@ def test_the_example_plugin_works_in_every_command(tmp_path):
     again = _cli("run", "two_joint", "--method", "ffnn", "--duration", "1", "--quiet", *QUICK,
                  "--results-dir", str(results))
     assert again.returncode == 0 and "model reused from the cache" in again.stdout
-    cfg_hash = _cli("config", "two_joint", "--method", "ffnn", *QUICK, "--hash")
+    cfg_hash = _cli("config", "two_joint", "--method", "ffnn", *QUICK, "--set", "episode.duration=1.0", "--hash")
     assert cfg_hash.returncode == 0 and cfg_hash.stdout.strip() == result["config_hash"]
 
     train = _cli("train", "three_joint", "--method", "ffnn", *QUICK, "--results-dir", str(results))

@@ -83,9 +83,9 @@ def test_train_and_save_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
         calls.append(seed)
         return analytic.random_dataset(task, 200, seed=seed)
 
-    import linn_bench.data
+    from linn_bench.training import train as train_mod
 
-    monkeypatch.setattr(linn_bench.data, "get_dataset", fake_get_dataset)
+    monkeypatch.setattr(train_mod, "get_dataset", fake_get_dataset)
     config = {"model": {"variant": "linear", "features": "augmented"}, "train": {"solver": "lstsq"},
               "data": {"preset": "paper"}, "control": {"ignored": 1}}
     model, info = training.train_and_save("two_joint", "linn-aug", 3, config, tmp_path, progress=False)
@@ -112,9 +112,9 @@ def test_train_and_save_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_linn_offline_reuses_linn(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import linn_bench.data
+    from linn_bench.training import train as train_mod
 
-    monkeypatch.setattr(linn_bench.data, "get_dataset", lambda task, cfg, seed, rd, progress=True:
+    monkeypatch.setattr(train_mod, "get_dataset", lambda task, cfg, seed, rd, progress=True:
                         analytic.random_dataset(task, 100, seed=seed))
     config = {"model": {"variant": "linear", "features": "eq21"}, "train": {"solver": "lstsq"}, "data": {}}
     training.train_and_save("two_joint", "linn", 0, config, tmp_path, progress=False)

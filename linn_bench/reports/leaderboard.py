@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.explanations import WORSE_THAN_PD
+from baselines import explanations
 from linn_bench.core import paths
 from linn_bench.core.checks import is_num as _is_num
 from linn_bench.core.errors import UsageError
@@ -435,7 +435,7 @@ def worse_than_pd_notes(rows: Sequence[Row]) -> list[str]:
         worse = [j + 1 for j, ((m, _, n), (p, _, k)) in enumerate(zip(r.stats["tracking_rmse_final"], pd[r.task]))
                  if n and k and m > p]
         if worse:
-            why = WORSE_THAN_PD.get((r.task, r.method), "not explained yet.")
+            why = explanations.WORSE_THAN_PD.get((r.task, r.method), "not explained yet.")
             joints = ", ".join(map(str, worse))
             notes.append(f"- **{r.method} on {r.task} tracks joint {joints} worse than pd** (final RMSE): {why}")
     return ["", "Baselines worse than no model:", ""] + notes if notes else []

@@ -23,8 +23,11 @@ from linn_bench.experiment.run import check_writable_dir
 from linn_bench.methods.registry import METHODS, dynamics_methods, get_method
 from linn_bench.reports import leaderboard, plots
 from linn_bench.reproduction import run as reproduce
-from linn_bench.sweeps import executors, sweep
+from linn_bench.sweeps import executors
 from linn_bench.sweeps import report as sweep_report
+from linn_bench.sweeps.jobs import expand
+from linn_bench.sweeps.schedule import format_report, run_sweep
+from linn_bench.sweeps.spec import load_spec
 from linn_bench.training import refit
 from linn_bench.training import train as training
 from linn_bench.viewer.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
@@ -320,16 +323,16 @@ def _cmd_plot(args: argparse.Namespace) -> None:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     """Exit code 1 when a job failed (the others ran; the table records why)."""
 
-    spec = sweep.load_spec(args.spec)
+    spec = load_spec(args.spec)
     check_writable_dir(args.results_dir)
-    jobs = sweep.expand(spec, args.results_dir)  # every job's configuration checked before a worker starts
+    jobs = expand(spec, args.results_dir)  # every job's configuration checked before a worker starts
     executor = executors.make_executor(args.executor, args.workers, args.address, args.storage)
     try:
-        report = sweep.run_sweep(spec, args.results_dir, executor, progress=not args.quiet, command=_command_line(),
+        report = run_sweep(spec, args.results_dir, executor, progress=not args.quiet, command=_command_line(),
                                  jobs=jobs)
     finally:
         executor.close()
-    print(sweep.format_report(report))
+    print(format_report(report))
     return 1 if report.failed else 0
 
 

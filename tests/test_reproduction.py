@@ -181,9 +181,10 @@ def test_paper_runs_are_the_benchmark_sweeps_runs(tmp_path: Path) -> None:
     so after `linn-bench sweep benchmark` none of them runs again; the other groups' runs differ."""
     from linn_bench.methods.registry import get_method
     from linn_bench.reproduction import run as reproduce
-    from linn_bench.sweeps import sweep
+    from linn_bench.sweeps.jobs import expand
+    from linn_bench.sweeps.spec import load_spec
 
-    bench = {j.run_dir for j in sweep.expand(sweep.load_spec("benchmark"), tmp_path)}
+    bench = {j.run_dir for j in expand(load_spec("benchmark"), tmp_path)}
     plan = reproduce.make_plan(quick=False)
     paper = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("paper")}
     assert len(paper) == len(plan.group("paper")) == 39

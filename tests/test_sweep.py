@@ -15,7 +15,9 @@ import pytest
 
 from linn_bench.cli import main
 from linn_bench.core.errors import UsageError
-from linn_bench.sweeps import executors, sweep
+from linn_bench.sweeps import cost, executors, schedule, table
+from linn_bench.sweeps.jobs import expand
+from linn_bench.sweeps.spec import builtin_specs, load_spec, parse_spec
 
 TINY = """
 name = "tiny"
@@ -40,7 +42,7 @@ def write_spec(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
 
 
 def test_jobs_are_tasks_by_methods_by_seeds_by_the_grid_product(tmp_path):
-    spec = sweep.load_spec(write_spec(tmp_path, """
+    spec = load_spec(write_spec(tmp_path, """
         name = "product"
         tasks = ["two_joint", "three_joint"]
         methods = ["pd", "oracle"]
@@ -51,7 +53,7 @@ def test_jobs_are_tasks_by_methods_by_seeds_by_the_grid_product(tmp_path):
         "plant.payload_kg" = [0.0, 0.5]
         "plant.friction_scale" = [1.0, 2.0, 3.0]
     """))
-    jobs = sweep.expand(spec, tmp_path)
+    jobs = expand(spec, tmp_path)
     assert len(jobs) == 2 * 2 * 3 * 2 * 3
     assert len({(j.task, j.method, j.seed, j.config_hash) for j in jobs}) == len(jobs)
     for job in jobs:
@@ -63,7 +65,7 @@ def test_jobs_are_tasks_by_methods_by_seeds_by_the_grid_product(tmp_path):
 
 
 def test_grid_blocks_are_a_union_and_repeated_configurations_are_one_job(tmp_path):
-    spec = sweep.load_spec(write_spec(tmp_path, """
+    spec = load_spec(write_spec(tmp_path, """
         name = "axes"
         tasks = ["two_joint", "three_joint"]
         methods = ["pd"]
@@ -75,7 +77,7 @@ def test_grid_blocks_are_a_union_and_repeated_configurations_are_one_job(tmp_pat
         tasks = ["two_joint"]
         "reference.omega" = [1.0, 2.0]
     """))
-    jobs = sweep.expand(spec, tmp_path)
+    jobs = expand(spec, tmp_path)
     # per task: payload {0 (= default), 1} + friction {1 (= default, repeated), 2}; two_joint also omega {1 (default), 2}
     assert sorted((j.task, json.dumps(j.point)) for j in jobs) == sorted([
         ("two_joint", '{"plant.payload_kg": 0.0}'), ("two_joint", '{"plant.payload_kg": 1.0}'),
@@ -87,9 +89,9 @@ def test_grid_blocks_are_a_union_and_repeated_configurations_are_one_job(tmp_pat
 
 
 def test_learned_methods_sharing_a_model_share_its_cache_entry(tmp_path):
-    spec = sweep.parse_spec({"name": "m", "tasks": ["two_joint"], "methods": ["linn", "linn-offline"], "seeds": [0, 1],
-                             "grid": {"plant.payload_kg": [0.0, 0.5]}})
-    jobs = sweep.expand(spec, tmp_path)
+    spec = parse_spec({"name": "m", "tasks": ["two_joint"], "methods": ["linn", "linn-offline"], "seeds": [0, 1],
+                       "grid": {"plant.payload_kg": [0.0, 0.5]}})
+    jobs = expand(spec, tmp_path)
     assert len(jobs) == 8
     assert len({j.train_key for j in jobs}) == 2  # one per seed: the grid and linn-offline reuse linn's model
 
@@ -110,15 +112,15 @@ def test_learned_methods_sharing_a_model_share_its_cache_entry(tmp_path):
 ])
 def test_bad_specs_are_usage_errors(data, needle):
     with pytest.raises(UsageError) as err:
-        sweep.parse_spec(data, "t")
+        parse_spec(data, "t")
     assert needle in str(err.value)
 
 
 def test_a_bad_job_configuration_names_the_job_before_anything_runs(tmp_path):
-    spec = sweep.parse_spec({"name": "x", "tasks": ["two_joint"], "methods": ["pd", "linn"],
-                             "grid": {"plant.payload_kg": [0.0, -1.0]}})
+    spec = parse_spec({"name": "x", "tasks": ["two_joint"], "methods": ["pd", "linn"],
+                       "grid": {"plant.payload_kg": [0.0, -1.0]}})
     with pytest.raises(UsageError) as err:
-        sweep.expand(spec, tmp_path)
+        expand(spec, tmp_path)
     assert "job two_joint/pd" in str(err.value) and "payload_kg" in str(err.value)
     assert not (tmp_path / "runs").exists()
 
@@ -147,9 +149,9 @@ def test_a_spec_with_an_unknown_config_key_is_one_line_and_exit_code_2(tmp_path,
 
 
 def test_builtin_specs_expand(tmp_path):
-    assert set(sweep.builtin_specs()) >= {"benchmark", "robustness"}
-    bench = sweep.load_spec("benchmark")
-    jobs = sweep.expand(bench, tmp_path)
+    assert set(builtin_specs()) >= {"benchmark", "robustness"}
+    bench = load_spec("benchmark")
+    jobs = expand(bench, tmp_path)
     # two arms; seven learned methods at seeds 0-2, the three seed-independent ones at seed 0
     from linn_bench.methods.registry import get_method
 
@@ -158,19 +160,19 @@ def test_builtin_specs_expand(tmp_path):
     assert len(jobs) == 2 * (7 * 3 + 3 * 1) and bench.leaderboard
     assert {j.seed for j in jobs if j.method in once} == {0}
     assert {j.seed for j in jobs if j.method not in once} == {0, 1, 2}
-    robust = sweep.load_spec("robustness")
+    robust = load_spec("robustness")
     keys = set(robust.grid_keys)
     assert {"plant.payload_kg", "plant.friction_scale", "reference.omega"} <= keys
-    assert len(sweep.expand(robust, tmp_path)) > 0
+    assert len(expand(robust, tmp_path)) > 0
 
 
 def test_seed_independent_once_is_a_boolean_and_off_by_default(tmp_path):
     base = {"name": "x", "tasks": ["two_joint"], "methods": ["pd", "linn"], "seeds": [0, 1]}
-    assert len(sweep.expand(sweep.parse_spec(base), tmp_path)) == 4
-    once = sweep.expand(sweep.parse_spec({**base, "seed_independent_once": True}), tmp_path)
+    assert len(expand(parse_spec(base), tmp_path)) == 4
+    once = expand(parse_spec({**base, "seed_independent_once": True}), tmp_path)
     assert sorted((j.method, j.seed) for j in once) == [("linn", 0), ("linn", 1), ("pd", 0)]
     with pytest.raises(UsageError, match="seed_independent_once must be true or false"):
-        sweep.parse_spec({**base, "seed_independent_once": "yes"})
+        parse_spec({**base, "seed_independent_once": "yes"})
 
 
 def test_files_travel_back_atomically_and_stay_inside_the_results_dir(tmp_path):
@@ -205,9 +207,9 @@ print(json.dumps(out))
 def tiny(tmp_path_factory):
     """The tiny spec, its jobs, and their metrics run one by one in a fresh process (one thread)."""
     root = tmp_path_factory.mktemp("sweep")
-    spec = sweep.load_spec(write_spec(root, TINY))
+    spec = load_spec(write_spec(root, TINY))
     ref_dir = root / "one-by-one"
-    jobs = sweep.expand(spec, ref_dir)
+    jobs = expand(spec, ref_dir)
     proc = subprocess.run([sys.executable, "-c", REFERENCE, json.dumps([j.payload() for j in jobs]), str(ref_dir)],
                           capture_output=True, text=True, timeout=900, env={**os.environ, **executors.THREAD_ENV})
     assert proc.returncode == 0, proc.stderr
@@ -224,7 +226,7 @@ def test_pool_sweep_equals_one_by_one_then_resumes_and_writes_its_table(tiny, ca
     out = tiny["root"] / "pool"
     pool = executors.PoolExecutor(2)
     try:
-        report = sweep.run_sweep(tiny["spec"], out, pool, progress=False)
+        report = schedule.run_sweep(tiny["spec"], out, pool, progress=False)
     finally:
         pool.close()
     assert (report.jobs, report.skipped, report.done, report.failed) == (6, 0, 6, 0)
@@ -244,7 +246,7 @@ def test_pool_sweep_equals_one_by_one_then_resumes_and_writes_its_table(tiny, ca
         assert row["status"] == result["status"] == "ok"
         assert float(row["plant.payload_kg"]) == result["config"]["plant"]["payload_kg"]
         assert float(row["tracking_rmse_final_j2"]) == result["metrics"]["tracking_rmse_final"][1]
-    parquet_rows, _ = sweep.load_table(out, "tiny")
+    parquet_rows, _ = table.load_table(out, "tiny")
     assert [r["run_dir"] for r in parquet_rows] == [r["run_dir"] for r in rows]
     assert all(isinstance(r["plant.payload_kg"], float) and isinstance(r["seed"], int) for r in parquet_rows)
 
@@ -252,7 +254,7 @@ def test_pool_sweep_equals_one_by_one_then_resumes_and_writes_its_table(tiny, ca
     stamps = {j.run_dir: (out / j.run_dir / "result.json").stat().st_mtime_ns for j in tiny["jobs"]}
     pool = executors.PoolExecutor(2)
     try:
-        again = sweep.run_sweep(tiny["spec"], out, pool, progress=False)
+        again = schedule.run_sweep(tiny["spec"], out, pool, progress=False)
     finally:
         pool.close()
     assert (again.skipped, again.done, again.failed, again.trained) == (6, 0, 0, 0)
@@ -301,7 +303,7 @@ def test_ray_sweep_equals_one_by_one_and_brings_the_files_back(tiny, monkeypatch
     executor = executors.RayExecutor(workers=2)  # starts a local instance: ray.init(num_cpus=2)
     try:
         assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2
-        report = sweep.run_sweep(tiny["spec"], out, executor, progress=False)
+        report = schedule.run_sweep(tiny["spec"], out, executor, progress=False)
     finally:
         executor.close()
     assert not ray.is_initialized()
@@ -356,11 +358,11 @@ def test_fused_must_be_a_boolean():
 def test_plots_of_a_one_axis_at_a_time_sweep_hold_the_other_keys_at_the_default(tmp_path):
     from linn_bench.sweeps import report as sweep_report
 
-    spec = sweep.parse_spec({"name": "axes", "tasks": ["two_joint"], "methods": ["pd"], "seeds": [0],
-                             "grid": [{"plant.payload_kg": [0.0, 1.0]}, {"reference.omega": [0.5, 2.0]}]})
-    jobs = sweep.expand(spec, tmp_path)
-    rows = sweep.table_rows(spec, jobs, {}, tmp_path)
-    meta = {"spec": spec.to_json(), "grid_keys": spec.grid_keys, "base": sweep.base_values(spec)}
+    spec = parse_spec({"name": "axes", "tasks": ["two_joint"], "methods": ["pd"], "seeds": [0],
+                       "grid": [{"plant.payload_kg": [0.0, 1.0]}, {"reference.omega": [0.5, 2.0]}]})
+    jobs = expand(spec, tmp_path)
+    rows = table.table_rows(spec, jobs, {}, tmp_path)
+    meta = {"spec": spec.to_json(), "grid_keys": spec.grid_keys, "base": table.base_values(spec)}
     assert meta["base"]["two_joint"] == {"plant.payload_kg": 0.0, "reference.omega": 1.0}
     along_payload = sweep_report.axis_rows(rows, meta, "two_joint", "plant.payload_kg")
     assert sorted(r["plant.payload_kg"] for r in along_payload) == [0.0, 1.0]
@@ -373,8 +375,8 @@ def test_a_metric_that_could_not_be_computed_is_a_failure_column_not_a_number(tm
     from linn_bench.core import paths
     from linn_bench.sweeps import report as sweep_report
 
-    spec = sweep.parse_spec({"name": "f", "tasks": ["two_joint"], "methods": ["linn"], "seeds": [0, 1]})
-    jobs = sweep.expand(spec, tmp_path)
+    spec = parse_spec({"name": "f", "tasks": ["two_joint"], "methods": ["linn"], "seeds": [0, 1]})
+    jobs = expand(spec, tmp_path)
     for job, (value, failures) in zip(jobs, [([90.0, 80.0], {}),
                                              (None, {"bfr_qd_window": {"at_s": 3.58, "reason": "learned H is singular"}})]):
         folder = tmp_path / job.run_dir
@@ -384,7 +386,7 @@ def test_a_metric_that_could_not_be_computed_is_a_failure_column_not_a_number(tm
                   "metrics": {"bfr_qd_window": value, "tracking_rmse_final": [0.1, 0.2], "failures": failures},
                   "timing": {"train_s": 1.0}}
         (folder / "result.json").write_text(json.dumps(result))
-    rows = sweep.table_rows(spec, jobs, {}, tmp_path)
+    rows = table.table_rows(spec, jobs, {}, tmp_path)
     assert rows[0]["bfr_qd_window_j1"] == 90.0 and rows[0].get("bfr_qd_window_failure") is None
     assert rows[1].get("bfr_qd_window_j1") is None and rows[1]["bfr_qd_window_failure"].startswith("failed at 3.58")
     meta = {"spec": spec.to_json(), "grid_keys": [], "statuses": {"ok": 2}}
@@ -418,22 +420,22 @@ class _Recorder:
 def test_ready_tasks_start_longest_chain_first_and_runs_follow_their_model(tmp_path):
     """A long run without a model goes before a short training whose run is short; a model's run starts
     as soon as the model is done when its chain is the longest left."""
-    T = sweep.Task
+    T = schedule.Task
     tasks_ = [T("train", "A", {"name": "A"}, 100.0), T("run", "a", {"name": "a"}, 5.0, needs="A"),
               T("train", "B", {"name": "B"}, 20.0), T("run", "b", {"name": "b"}, 10.0, needs="B"),
               T("run", "p", {"name": "p"}, 80.0), T("run", "c", {"name": "c"}, 60.0, needs="A")]
-    sweep._set_chain_costs(tasks_)
+    schedule._set_chain_costs(tasks_)
     assert {t.key: t.chain for t in tasks_} == {"A": 160.0, "a": 5.0, "B": 30.0, "b": 10.0, "p": 80.0, "c": 60.0}
     rec, outcomes = _Recorder(), {}
-    sweep._schedule(tasks_, rec, outcomes, tmp_path, False, "order", 0)
+    schedule._schedule(tasks_, rec, outcomes, tmp_path, False, "order", 0)
     assert rec.started == ["A", "p", "c", "B", "b", "a"]
     assert set(outcomes) == {"A", "a", "B", "b", "p", "c"}
 
 
 def test_benchmark_plan_starts_the_costliest_trainings_and_estimates_from_the_config(tmp_path):
-    jobs = sweep.expand(sweep.load_spec("benchmark"), tmp_path)
-    tasks_ = sweep._plan(jobs, tmp_path)
-    first = min(tasks_, key=sweep._priority)
+    jobs = expand(load_spec("benchmark"), tmp_path)
+    tasks_ = schedule._plan(jobs, tmp_path)
+    first = min(tasks_, key=schedule._priority)
     assert first.kind == "collect"  # nothing is collected yet: a dataset gates everything after it
     trains = {t.key: t for t in tasks_ if t.kind == "train"}
     by_method: dict[str, float] = {}
@@ -444,5 +446,5 @@ def test_benchmark_plan_starts_the_costliest_trainings_and_estimates_from_the_co
     three = next(j for j in jobs if j.task == "three_joint" and j.method == "pd")
     two = next(j for j in jobs if j.task == "two_joint" and j.method == "pd")
     # three_joint runs at 1 ms, two_joint pd at 10 ms: ten times the control steps
-    assert sweep.run_cost(three.cfg, "pd") - sweep.RUN_FIXED_S == pytest.approx(
-        10 * (sweep.run_cost(two.cfg, "pd") - sweep.RUN_FIXED_S))
+    assert cost.run_cost(three.cfg, "pd") - cost.RUN_FIXED_S == pytest.approx(
+        10 * (cost.run_cost(two.cfg, "pd") - cost.RUN_FIXED_S))

@@ -238,7 +238,7 @@ def _sweep_job(job: Job, results_dir: Path):
     from linn_bench.core import paths
     from linn_bench.experiment import config
     from linn_bench.methods.registry import get_method
-    from linn_bench.sweeps import sweep
+    from linn_bench.sweeps import jobs as sweep_jobs
 
     overrides = job.run_overrides()
     cfg = config.resolve(job.task, job.method, overrides)
@@ -248,12 +248,12 @@ def _sweep_job(job: Job, results_dir: Path):
     if spec.learned:
         train_key = paths.model_dir(results_dir, job.task, spec.model_method, job.seed, cfg).relative_to(results_dir).as_posix()
     run = paths.run_dir(results_dir, job.task, job.method, job.seed, cfg).relative_to(results_dir).as_posix()
-    return sweep.Job(job.task, job.method, job.seed, overrides, overrides, cfg, chash, run, train_key)
+    return sweep_jobs.Job(job.task, job.method, job.seed, overrides, overrides, cfg, chash, run, train_key)
 
 
 def _group_spec(name: str, sjobs: list):
     """A sweep spec naming the group (its table goes to ``sweeps/reproduction-<group>/``)."""
-    from linn_bench.sweeps import sweep
+    from linn_bench.sweeps.spec import GridBlock, SweepSpec
 
     keys: dict[str, list] = {}
     for j in sjobs:
@@ -264,8 +264,8 @@ def _group_spec(name: str, sjobs: list):
     tasks = tuple(dict.fromkeys(j.task for j in sjobs))
     methods = tuple(dict.fromkeys(j.method for j in sjobs))
     seeds = tuple(sorted({j.seed for j in sjobs}))
-    return sweep.SweepSpec(name=f"reproduction-{name}", tasks=tasks, methods=methods, seeds=seeds, set={},
-                           grid=(sweep.GridBlock(keys),), description=GROUPS.get(name, name))
+    return SweepSpec(name=f"reproduction-{name}", tasks=tasks, methods=methods, seeds=seeds, set={},
+                           grid=(GridBlock(keys),), description=GROUPS.get(name, name))
 
 
 def load_average() -> list[float] | None:
@@ -329,19 +329,20 @@ class Runner:
 
         ``entry``: the group's timing entry when :meth:`start_group` was called already.
         """
-        from linn_bench.sweeps import sweep
+        from linn_bench.sweeps.jobs import is_complete, read_result
+        from linn_bench.sweeps.schedule import run_sweep
 
         entry = self.start_group(name) if entry is None else entry
         sjobs = {job: _sweep_job(job, self.results_dir) for job in jobs}
         unique: dict[str, Any] = {}
         for sj in sjobs.values():
             unique.setdefault(sj.run_dir, sj)
-        complete = {rd for rd, sj in unique.items() if sweep.is_complete(self.results_dir, sj)}
+        complete = {rd for rd, sj in unique.items() if is_complete(self.results_dir, sj)}
         within = complete & self.seen
         entry.update(runs=len(unique), reused_before=len(complete - within), reused_within=len(within),
                      run_now=0, failed=0, models_trained=0, rerecorded=0)
         if not entry["skipped_budget"] and len(complete) < len(unique):
-            report = sweep.run_sweep(_group_spec(name, list(unique.values())), self.results_dir, self._executor(),
+            report = run_sweep(_group_spec(name, list(unique.values())), self.results_dir, self._executor(),
                                      progress=self.progress, command=f"linn-bench reproduce (group {name})",
                                      jobs=list(unique.values()))
             entry.update(run_now=report.done, failed=report.failed, models_trained=report.trained)
@@ -351,7 +352,7 @@ class Runner:
             entry["rerecorded"] = self._rerecord([sjobs[j] for j in needs_episode])
         self.seen |= set(unique)
         for job, sj in sjobs.items():
-            result = sweep.read_result(self.results_dir / sj.run_dir)
+            result = read_result(self.results_dir / sj.run_dir)
             if result is None:
                 continue
             result["_run_dir"] = str(self.results_dir / sj.run_dir)

@@ -1,6 +1,7 @@
 """Where a sweep's tasks run: a local process pool (the default) or Ray.
 
-Both executors have the same small interface, which is all :func:`linn_bench.sweeps.sweep.run_sweep` uses:
+Both executors have the same small interface (:class:`Executor`), which is all
+:func:`linn_bench.sweeps.schedule.run_sweep` uses:
 
 * ``slots`` — how many tasks may run at once;
 * ``submit(kind, payload, inputs, results_dir) -> handle`` — start
@@ -32,7 +33,7 @@ import secrets
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import write_bytes_atomically
@@ -44,6 +45,29 @@ THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
 EXECUTORS = ("pool", "ray")
 #: Files a task leaves that are not results (locks, temporary files of atomic writes).
 _SKIP_SUFFIXES = (".lock", ".tmp")
+
+
+class Executor(Protocol):
+    """What the scheduler needs of an executor (see the module docstring); both executors have it."""
+
+    #: How many tasks may run at once.
+    slots: int
+
+    def submit(self, kind: str, payload: dict[str, Any], inputs: list[str], results_dir: str | Path) -> Any:
+        """Start ``execute(kind, payload, results_dir)`` somewhere; a handle for :meth:`wait`."""
+        ...
+
+    def wait(self, handles: list) -> list[tuple[Any, dict[str, Any]]]:
+        """Block until at least one task has finished; every finished one with its outcome."""
+        ...
+
+    def abort(self) -> None:
+        """Stop at once (the driver was interrupted)."""
+        ...
+
+    def close(self) -> None:
+        """Stop when idle."""
+        ...
 
 
 def make_executor(name: str, workers: int | None = None, address: str | None = None,

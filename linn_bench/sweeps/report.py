@@ -1,7 +1,7 @@
 """A sweep's table for people: a Markdown leaderboard and one figure per metric and grid key.
 
 Both read ``<results>/sweeps/<name>/runs.parquet`` and ``sweep.json`` (written by
-:func:`linn_bench.sweeps.sweep.write_table`), never the run directories, so they render any sweep, finished
+:func:`linn_bench.sweeps.table.write_table`), never the run directories, so they render any sweep, finished
 or not.
 
 * ``linn-bench leaderboard --sweep NAME`` → ``sweeps/<name>/LEADERBOARD.md``: one row per task ×
@@ -30,7 +30,7 @@ from linn_bench.core.fileio import write_bytes_atomically
 from linn_bench.core.text import DASH
 from linn_bench.core.text import fmt_number as _fmt
 from linn_bench.reports.leaderboard import COLUMNS, machine_description
-from linn_bench.sweeps.sweep import load_table
+from linn_bench.sweeps.table import load_table
 
 #: Metrics drawn against every grid key (result.json ``metrics`` keys; per joint).
 PLOT_METRICS = ("tracking_rmse_final", "eps_max", "bfr_qd_window", "tau_rms")

@@ -5,7 +5,7 @@ Both executors have the same small interface (:class:`Executor`), which is all
 
 * ``slots`` — how many tasks may run at once;
 * ``submit(kind, payload, inputs, results_dir) -> handle`` — start
-  :func:`linn_bench.sweeps.job.execute` ``(kind, payload, results_dir)`` somewhere;
+  :func:`linn_bench.sweeps.worker.execute` ``(kind, payload, results_dir)`` somewhere;
 * ``wait(handles) -> [(handle, outcome), ...]`` — block until at least one has finished and return
   every finished one (a worker that died is a failed outcome, not an exception);
 * ``abort()`` — stop at once (the driver was interrupted); ``close()`` — stop when idle.
@@ -37,7 +37,7 @@ from typing import Any, Protocol
 
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import write_bytes_atomically
-from linn_bench.sweeps.job import default_workers, execute
+from linn_bench.sweeps.worker import default_workers, execute
 
 #: Environment of every worker: one thread per BLAS / OpenMP runtime.
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",

@@ -7,6 +7,7 @@ of a user's; the broken plugins below are modules written into a temporary folde
 from __future__ import annotations
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -215,3 +216,26 @@ def test_the_example_plugin_works_in_every_command(tmp_path):
     assert sweep.returncode == 0, sweep.stdout + sweep.stderr
     rows = (tmp_path / "sw" / "sweeps" / "plug" / "runs.csv").read_text().splitlines()
     assert any(",ffnn," in r and ",ok," in r for r in rows), rows
+
+
+@pytest.mark.slow
+def test_the_documented_controller_plugin_runs_and_sweeps_by_reference(tmp_path, monkeypatch):
+    """The controller example of docs/plugins.md, given as module:attribute to run and to a sweep's workers."""
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "plugins.md").read_text()
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", doc, re.S) if "class MyController" in b]
+    (tmp_path / "doc_controller.py").write_text(block)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
+    results = tmp_path / "results"
+    run = _cli("run", "two_joint", "--method", "doc_controller:METHOD", "--duration", "1", "--quiet",
+               "--results-dir", str(results))
+    assert run.returncode == 0, run.stderr
+    (result_file,) = results.glob("runs/two_joint/mypd/*/seed0/result.json")
+    result = json.loads(result_file.read_text())
+    assert result["status"] == "ok" and np.all(np.isfinite(result["metrics"]["tracking_rmse_final"]))
+    spec = tmp_path / "ref.toml"
+    spec.write_text('name = "ref"\ntasks = ["two_joint"]\nmethods = ["doc_controller:METHOD"]\nseeds = [0, 1]\n'
+                    '[set]\n"episode.duration" = 1.0\n')
+    sweep = _cli("sweep", str(spec), "--workers", "2", "--quiet", "--results-dir", str(tmp_path / "sw"))
+    assert sweep.returncode == 0, sweep.stdout + sweep.stderr
+    rows = (tmp_path / "sw" / "sweeps" / "ref" / "runs.csv").read_text().splitlines()
+    assert sum(",mypd," in r and ",ok," in r for r in rows) == 2, rows

@@ -52,7 +52,8 @@ class Job:
 
     def payload(self) -> dict[str, Any]:
         """What a worker needs to run it."""
-        return {"task": self.task, "method": self.method, "seed": self.seed, "overrides": self.overrides}
+        # the method's ref, not its name: a worker finds a plugin given as package.module:attribute by it
+        return {"task": self.task, "method": get_method(self.method).ref, "seed": self.seed, "overrides": self.overrides}
 
 
 def expand(spec: SweepSpec, results_dir: Path) -> list[Job]:

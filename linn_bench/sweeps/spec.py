@@ -33,7 +33,7 @@ from typing import Any
 
 import tasks as task_registry
 from linn_bench.core.errors import UsageError
-from linn_bench.methods.registry import METHODS
+from linn_bench.methods.registry import all_methods, get_method
 
 #: The keys a spec may have.
 SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "set", "grid", "leaderboard", "seed_independent_once")
@@ -152,7 +152,9 @@ def parse_spec(data: dict[str, Any], label: str = "sweep spec") -> SweepSpec:
         raise UsageError(f"{where}: name must be a string of letters, digits, '_', '.', '-' (a folder name), "
                          f"got {name!r}")
     names_tasks = _str_list(data, "tasks", where, list(task_registry.DOMAINS))
-    names_methods = _str_list(data, "methods", where, list(METHODS))
+    refs = [v for v in data.get("methods") or [] if isinstance(v, str) and ":" in v]
+    names_methods = _str_list(data, "methods", where, [*all_methods(), *refs])
+    names_methods = [get_method(m).name for m in names_methods]  # a plugin's module:attribute -> its name
     seeds = data.get("seeds", [0])
     if (not isinstance(seeds, list) or not seeds
             or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):

@@ -16,6 +16,7 @@ from typing import Any
 from linn_bench.data import get_dataset
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
+from linn_bench.methods.registry import get_method
 from linn_bench.training import train as training
 
 
@@ -31,6 +32,7 @@ def execute(kind: str, payload: dict[str, Any], results_dir: str) -> dict[str, A
     t0, c0 = time.perf_counter(), time.process_time()
     out: dict[str, Any] = {"kind": kind, "host": socket.gethostname(), "pid": os.getpid()}
     try:
+        payload = {**payload, "method": get_method(payload["method"]).name}  # loads a plugin given by reference
         if kind == "collect":
             cfg = config.resolve(payload["task"], payload["method"], payload["overrides"])
             dataset = get_dataset(payload["task"], cfg["data"], payload["seed"], Path(results_dir), progress=False)

@@ -206,8 +206,8 @@ def test_the_example_plugin_works_in_every_command(tmp_path):
     spec.write_text(textwrap.dedent('''
         name = "plug"
         tasks = ["two_joint"]
-        methods = ["ffnn", "pd"]
-        seeds = [0]
+        methods = ["ffnn"]
+        seeds = [0, 1]
         [set]
         "episode.duration" = 1.0
         "train.epochs" = 3
@@ -215,7 +215,7 @@ def test_the_example_plugin_works_in_every_command(tmp_path):
     sweep = _cli("sweep", str(spec), "--workers", "2", "--quiet", "--results-dir", str(tmp_path / "sw"))
     assert sweep.returncode == 0, sweep.stdout + sweep.stderr
     rows = (tmp_path / "sw" / "sweeps" / "plug" / "runs.csv").read_text().splitlines()
-    assert any(",ffnn," in r and ",ok," in r for r in rows), rows
+    assert sum(",ffnn," in r and ",ok," in r for r in rows) == 2, rows
 
 
 @pytest.mark.slow

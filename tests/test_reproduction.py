@@ -157,9 +157,9 @@ def test_refit_on_a_true_plant_episode_recovers_the_model_on_its_states(tmp_path
 
 
 def test_reproduce_plan_covers_every_claim() -> None:
-    from linn_bench.reproduction import run as reproduce
+    from linn_bench.reproduction.plan import make_plan
 
-    plan = reproduce.make_plan(quick=False)
+    plan = make_plan(quick=False)
     assert plan.seeds == (0, 1, 2) and plan.duration == 20.0
     have = {(j.task, j.method) for j in plan.jobs}
     for need in [("two_joint", m) for m in ("linn", "linn-offline", "linn-mlp", "linn-aug", "linn-convex", "oracle",
@@ -180,24 +180,25 @@ def test_paper_runs_are_the_benchmark_sweeps_runs(tmp_path: Path) -> None:
     """The paper group resolves to the run directories the benchmark sweep writes (same config hash),
     so after `linn-bench sweep benchmark` none of them runs again; the other groups' runs differ."""
     from linn_bench.methods.registry import get_method
-    from linn_bench.reproduction import run as reproduce
+    from linn_bench.reproduction.plan import make_plan
+    from linn_bench.reproduction.runner import _sweep_job
     from linn_bench.sweeps import sweep
 
     bench = {j.run_dir for j in sweep.expand(sweep.load_spec("benchmark"), tmp_path)}
-    plan = reproduce.make_plan(quick=False)
-    paper = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("paper")}
+    plan = make_plan(quick=False)
+    paper = {_sweep_job(j, tmp_path).run_dir for j in plan.group("paper")}
     assert len(paper) == len(plan.group("paper")) == 39
     # the benchmark runs a seed-independent method (oracle) at seed 0 only: its seeds 1-2 (4 runs) are
     # the only paper runs that reproduce makes after the benchmark
-    extra = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("paper")
+    extra = {_sweep_job(j, tmp_path).run_dir for j in plan.group("paper")
              if get_method(j.method).seed_independent and j.seed > 0}
     assert len(extra) == 4 and not extra & bench
     assert paper - extra <= bench
-    others = {reproduce._sweep_job(j, tmp_path).run_dir for g in ("period", "presets", "vsweep")
+    others = {_sweep_job(j, tmp_path).run_dir for g in ("period", "presets", "vsweep")
               for j in plan.group(g)}
     assert not others & bench
     # the paper-gain point of the gain study at E1's default period is the benchmark's E1 run (record is cosmetic)
-    gains = {reproduce._sweep_job(j, tmp_path).run_dir for j in plan.group("gains")}
+    gains = {_sweep_job(j, tmp_path).run_dir for j in plan.group("gains")}
     assert len(gains & bench) == 3
 
 
@@ -216,21 +217,22 @@ def _row(rows: list[dict], start: str) -> dict:
 
 
 def _ctx(entries: dict) -> "object":
-    from linn_bench.reproduction import run as reproduce
-    from linn_bench.reproduction.report import Ctx
+    from linn_bench.reproduction.context import Ctx
+    from linn_bench.reproduction.plan import Job, make_plan
+    from linn_bench.reproduction.results import Results
 
-    plan = reproduce.make_plan(quick=False)
-    res = reproduce.Results()
+    plan = make_plan(quick=False)
+    res = Results()
     for (variant, task, method), by_seed in entries.items():
         for seed, result in by_seed.items():
-            res.add(reproduce.Job("x", variant, task, method, seed), result)
+            res.add(Job("x", variant, task, method, seed), result)
     return Ctx(plan, res, [], {})
 
 
 @pytest.mark.parametrize("bfrs, verdict", [((40, 45, 50, 60), "reproduced"), ((40, 55, 50, 60), "partly"),
                                            ((60, 50, 45, 40), "not reproduced")])
 def test_v_sweep_verdict_follows_the_numbers(bfrs, verdict) -> None:
-    from linn_bench.reproduction.report import claims
+    from linn_bench.reproduction.claims import claims
 
     entries = {}
     for V, b in zip((1, 2, 4, 8), bfrs):
@@ -247,14 +249,14 @@ def test_v_sweep_verdict_follows_the_numbers(bfrs, verdict) -> None:
 
 @pytest.mark.parametrize("rmse, verdict", [(5e-4, "reproduced"), (5e-3, "partly"), (2e-2, "not reproduced")])
 def test_e1_tracking_verdict_threshold(rmse, verdict) -> None:
-    from linn_bench.reproduction.report import claims
+    from linn_bench.reproduction.claims import claims
 
     entries = {("paper-10ms", "two_joint", "linn"): {s: _fake(tracking_rmse_final=(rmse, rmse / 2)) for s in (0, 1, 2)}}
     assert _row(claims(_ctx(entries)), "E1 (two_joint")["verdict"] == verdict
 
 
 def test_gain_study_best_point_skips_lost_and_diverged_points() -> None:
-    from linn_bench.reproduction.report import gain_best, gain_rows
+    from linn_bench.reproduction.studies import gain_best, gain_rows
 
     def point(f, kappa, period, rmse, status="ok"):
         key = (f"gain-f{f:g}-k{kappa:g}-zero-{period * 1000:g}ms", "two_joint", "linn")
@@ -272,11 +274,12 @@ def test_gain_study_best_point_skips_lost_and_diverged_points() -> None:
 
 def test_report_renders_every_claim_without_runs(tmp_path: Path) -> None:
     """With no finished run (a budget that ran out at once) every claim still gets its row and a verdict."""
-    from linn_bench.reproduction import run as reproduce
-    from linn_bench.reproduction.report import render_report
+    from linn_bench.reproduction.plan import make_plan
+    from linn_bench.reproduction.render import render_report
+    from linn_bench.reproduction.results import Results
 
-    plan = reproduce.make_plan(quick=True)
-    res = reproduce.Results()
+    plan = make_plan(quick=True)
+    res = Results()
     res.planned = len(plan.jobs)
     text = render_report(plan, res, [], {}, [], 1.0, [])
     rows = _claim_rows(text)

@@ -11,7 +11,7 @@ import pytest
 from linn_bench.core.failures import Failure, describe, describe_many, first_failure, metric_failures, short_reason
 from linn_bench.experiment.run import episode_metrics
 from linn_bench.experiment.summary import format_summary
-from linn_bench.metrics.identification import simulate
+from linn_bench.metrics.simulation import simulate
 from linn_bench.models.base import SingularModelError
 
 DT = 0.01

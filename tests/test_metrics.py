@@ -9,6 +9,7 @@ from scipy.integrate import solve_ivp
 
 from linn_bench.core.dataset import Dataset
 from linn_bench.metrics import identification as metrics
+from linn_bench.metrics import scores, simulation
 from linn_bench.models import analytic
 from linn_bench.models.linn import build
 
@@ -17,13 +18,13 @@ DT = 0.01
 
 def test_bfr_by_hand() -> None:
     x = np.array([1.0, -1.0, 1.0, -1.0])
-    assert metrics.bfr(x, x) == pytest.approx(100.0)
-    assert metrics.bfr(x, x + np.array([0.5, 0, 0, 0])) == pytest.approx(75.0)
-    assert metrics.bfr(x, np.zeros(4)) == pytest.approx(0.0)  # the mean is worth 0 %
-    assert metrics.bfr(x, -3 * x) == 0.0  # clipped at 0
-    two = metrics.bfr(np.stack([x, 2 * x], 1), np.stack([x, np.zeros(4)], 1))
+    assert scores.bfr(x, x) == pytest.approx(100.0)
+    assert scores.bfr(x, x + np.array([0.5, 0, 0, 0])) == pytest.approx(75.0)
+    assert scores.bfr(x, np.zeros(4)) == pytest.approx(0.0)  # the mean is worth 0 %
+    assert scores.bfr(x, -3 * x) == 0.0  # clipped at 0
+    two = scores.bfr(np.stack([x, 2 * x], 1), np.stack([x, np.zeros(4)], 1))
     np.testing.assert_allclose(two, [100.0, 0.0])
-    assert metrics.bfr(x, np.full(4, np.nan)) == 0.0
+    assert scores.bfr(x, np.full(4, np.nan)) == 0.0
 
 
 def _reference_dataset(task: str, seed: int, steps: int = 150, segments: int = 2) -> Dataset:
@@ -88,7 +89,7 @@ def test_singular_model_is_recorded_not_raised() -> None:
 def test_blow_up_is_recorded() -> None:
     model = analytic.AnalyticControlModel("two_joint", with_friction=False)
     taus = np.full((50, 2), 500.0)
-    sim = metrics.simulate(model, np.zeros(2), np.zeros(2), taus, DT, bound=20.0)
+    sim = simulation.simulate(model, np.zeros(2), np.zeros(2), taus, DT, bound=20.0)
     assert not sim.ok and sim.failed_at is not None and 0 < sim.failed_at < 50
     assert np.isnan(sim.q[sim.failed_at:]).all() and np.isfinite(sim.q[:sim.failed_at]).all()
 
@@ -131,27 +132,27 @@ def test_identification_metrics_keys() -> None:
 
 
 def _sequential_simulation_metrics(model, test: Dataset, substeps: int, bound: float) -> dict:
-    """The simulation metrics as one :func:`metrics.simulate` per segment, stopping at the first failure."""
+    """The simulation metrics as one :func:`simulation.simulate` per segment, stopping at the first failure."""
     n = test.n_joints
     q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
     for k, rows in enumerate(test.segments()):
-        sim = metrics.simulate(model, test.q0[rows.start], test.qd0[rows.start], test.tau[rows], test.dt, substeps,
+        sim = simulation.simulate(model, test.q0[rows.start], test.qd0[rows.start], test.tau[rows], test.dt, substeps,
                                bound)
         q_hat[rows], qd_hat[rows] = sim.q, sim.qd
         if not sim.ok:
             return {"bfr_q_sim": [0.0] * n, "bfr_qd_sim": [0.0] * n, "sim_failed_at_s": round(sim.failed_at * test.dt, 6),
                     "sim_failed_segment": k, "sim_failure": sim.reason}
-    return {"bfr_q_sim": metrics.bfr(test.q1, q_hat).tolist(), "bfr_qd_sim": metrics.bfr(test.qd1, qd_hat).tolist(),
+    return {"bfr_q_sim": scores.bfr(test.q1, q_hat).tolist(), "bfr_qd_sim": scores.bfr(test.qd1, qd_hat).tolist(),
             "sim_failed_at_s": None, "sim_failed_segment": None, "sim_failure": None}
 
 
 def _sequential_onestep_metrics(model, test: Dataset, substeps: int, bound: float) -> dict:
-    """The one-step metrics as one :func:`metrics.simulate` per sample."""
+    """The one-step metrics as one :func:`simulation.simulate` per sample."""
     n = test.n_joints
     q_hat, qd_hat = np.full((test.n_samples, n), np.nan), np.full((test.n_samples, n), np.nan)
     failed = 0
     for i in range(test.n_samples):
-        sim = metrics.simulate(model, test.q0[i], test.qd0[i], test.tau[i:i + 1], test.dt, substeps, bound)
+        sim = simulation.simulate(model, test.q0[i], test.qd0[i], test.tau[i:i + 1], test.dt, substeps, bound)
         if sim.ok:
             q_hat[i], qd_hat[i] = sim.q[0], sim.qd[0]
         else:
@@ -159,8 +160,8 @@ def _sequential_onestep_metrics(model, test: Dataset, substeps: int, bound: floa
     ok = ~np.isnan(q_hat[:, 0])
     if not ok.any():
         return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": failed}
-    return {"bfr_q_onestep": metrics.bfr(test.q1[ok], q_hat[ok]).tolist(),
-            "bfr_qd_onestep": metrics.bfr(test.qd1[ok], qd_hat[ok]).tolist(), "onestep_failed": failed}
+    return {"bfr_q_onestep": scores.bfr(test.q1[ok], q_hat[ok]).tolist(),
+            "bfr_qd_onestep": scores.bfr(test.qd1[ok], qd_hat[ok]).tolist(), "onestep_failed": failed}
 
 
 def _assert_same_metrics(new: dict, old: dict) -> None:
@@ -207,7 +208,7 @@ def test_batched_simulation_and_onestep_equal_the_loops(task: str) -> None:
     models = {"true": analytic.AnalyticControlModel(task, with_friction=False), **_trained_models(task)}
     failures = 0
     for name, model in models.items():
-        for bound in (metrics.DEFAULT_BOUND, 3.0):  # 3.0: some segments or steps blow up
+        for bound in (simulation.DEFAULT_BOUND, 3.0):  # 3.0: some segments or steps blow up
             old_sim = _sequential_simulation_metrics(model, test, 4, bound)
             _assert_same_metrics(metrics.simulation_metrics(model, test, 4, bound), old_sim)
             failures += old_sim["sim_failed_at_s"] is not None

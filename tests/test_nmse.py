@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from linn_bench.metrics import identification as metrics
+from linn_bench.metrics import scores
 from linn_bench.models import analytic
 from linn_bench.models.base import Components, DynamicsModel
 from linn_bench.reports.leaderboard import write_leaderboard
@@ -63,7 +64,7 @@ def test_nmse_of_a_constant_predictor_is_one_and_of_the_exact_model_zero(test_pa
 
 
 def test_nmse_of_a_constant_joint_is_nan():
-    out = metrics.nmse(np.array([1.0, 2.0]), np.array([[1.0, 0.0], [1.0, 2.0]]))
+    out = scores.nmse(np.array([1.0, 2.0]), np.array([[1.0, 0.0], [1.0, 2.0]]))
     assert np.isnan(out[0]) and out[1] == pytest.approx(2.0)
 
 

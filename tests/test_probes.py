@@ -12,7 +12,8 @@ import torch
 from linn_bench.control import SlidingModeController
 from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.experiment import config
-from linn_bench.metrics.identification import Simulation, episode_metrics, simulate, simulate_final, windowed_simulation
+from linn_bench.metrics.episode import episode_metrics, simulate_final, windowed_simulation
+from linn_bench.metrics.simulation import Simulation, simulate
 from linn_bench.models.base import SingularModelError
 from linn_bench.models.linn import build
 from linn_bench.sim.probes import default_probes

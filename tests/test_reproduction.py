@@ -14,7 +14,7 @@ from linn_bench.cli import main
 from linn_bench.control import SlidingModeController
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
-from linn_bench.metrics import identification as metrics
+from linn_bench.metrics import episode, simulation
 from linn_bench.models import analytic
 from linn_bench.models.linn import build
 from linn_bench.sim.recording import read_episode
@@ -74,13 +74,13 @@ def test_headline_bfr_scores_a_wrong_model_low_and_counts_failures() -> None:
     q[0] = [0.3, -0.2]
     tau = rng.normal(0, 3, size=(T, 2)) + closed_form.two_joint_G(np.tile(q[0], (T, 1)))
     for k in range(T):
-        sim = metrics.simulate(truth, q[k], qd[k], tau[k:k + 1], dt, 10)
+        sim = simulation.simulate(truth, q[k], qd[k], tau[k:k + 1], dt, 10)
         q[k + 1], qd[k + 1] = sim.q[0], sim.qd[0]
-    good = metrics.headline_bfr(truth, q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
-    bad = metrics.headline_bfr(Scaled(2.0), q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
+    good = episode.headline_bfr(truth, q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
+    bad = episode.headline_bfr(Scaled(2.0), q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
     assert min(good["bfr_qd_onestep_final"] + good["bfr_qd_window"]) > 99.9
     assert max(bad["bfr_qd_window"]) < 90.0 and max(bad["bfr_qd_onestep_final"]) < 99.0
-    singular = metrics.headline_bfr(Scaled(0.0), q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
+    singular = episode.headline_bfr(Scaled(0.0), q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, 0.25)
     assert singular["onestep_final_failed"] == 1.0 and singular["bfr_qd_window"] == [0.0, 0.0]
 
 

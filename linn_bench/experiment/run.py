@@ -27,7 +27,7 @@ from linn_bench.core.fileio import (
 from linn_bench.experiment import config as config_mod
 from linn_bench.experiment.summary import format_summary  # noqa: F401  (the run summary lives there)
 from linn_bench.methods.registry import get_method
-from linn_bench.metrics.identification import episode_metrics, headline_bfr, simulate_final, windowed_simulation  # noqa: F401
+from linn_bench.metrics.episode import episode_metrics, headline_bfr, simulate_final, windowed_simulation  # noqa: F401
 from linn_bench.sim.recording import EpisodeRecorder
 from linn_bench.sim.runner import TrackingLog, run_tracking
 from linn_bench.training import train as training

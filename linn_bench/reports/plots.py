@@ -28,7 +28,7 @@ import numpy as np
 from linn_bench.core.errors import UsageError
 from linn_bench.core.failures import Failure, describe, first_failure, metric_failures
 from linn_bench.core.fileio import write_all_or_none
-from linn_bench.metrics.identification import bfr
+from linn_bench.metrics.scores import bfr
 from linn_bench.sim.recording import Episode, find_episode, read_episode, write_bytes_atomically
 
 if TYPE_CHECKING:

@@ -506,7 +506,8 @@ def figures(c: Ctx, fig_dir: Path, gains: list[dict[str, Any]]) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from linn_bench.metrics import identification as metrics
+    from linn_bench.metrics import episode as metrics
+    from linn_bench.metrics import scores
 
     written = []
     # Fig. 3 / Fig. 5 analogues: tracking and control inputs, seed 0
@@ -545,7 +546,7 @@ def figures(c: Ctx, fig_dir: Path, gains: list[dict[str, Any]]) -> list[str]:
         q, qd, tau, t = js["q"], js["qd"], cmd["tau"], js["t"]
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
         q1, qd1 = metrics.onestep_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt)
-        score = metrics.bfr(qd[1:], np.where(np.isfinite(qd1), qd1, qd[1:].mean(axis=0)))
+        score = scores.bfr(qd[1:], np.where(np.isfinite(qd1), qd1, qd[1:].mean(axis=0)))
         for j in range(2):
             ax = axes[j, col]
             ax.plot(t[1:], qd[1:, j], label="plant q̇")
@@ -569,7 +570,7 @@ def figures(c: Ctx, fig_dir: Path, gains: list[dict[str, Any]]) -> list[str]:
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
         window = (r.get("config") or {}).get("episode", {}).get("sim_window_s", 0.25)
         qw, qdw = metrics.windowed_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt, window)
-        score = metrics.bfr(qd[1:], np.where(np.isfinite(qdw), qdw, qd[1:].mean(axis=0)))
+        score = scores.bfr(qd[1:], np.where(np.isfinite(qdw), qdw, qd[1:].mean(axis=0)))
         fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
         for ax, j in zip(axes, (1, 2)):
             ax.plot(t[1:], qd[1:, j], label=f"plant q̇{j + 1}")

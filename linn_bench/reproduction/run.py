@@ -660,7 +660,7 @@ def _warm_jobs(plan: Plan, specs: list[dict], refits: list[dict]) -> list[Job]:
 def _heldout_scores(res: Results, results_dir: Path) -> dict:
     """Headline BFRs on the dataset's held-out closed-loop trajectory (three_joint: T = 12 s)."""
     from linn_bench.data import get_dataset
-    from linn_bench.metrics import identification as metrics
+    from linn_bench.metrics import episode as metrics
     from linn_bench.training import checkpoint, warmstart
     from linn_bench.training import train as training
 

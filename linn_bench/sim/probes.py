@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from linn_bench.control.plant import MujocoPlantModel
-from linn_bench.metrics.identification import simulate_batch
+from linn_bench.metrics.simulation import simulate_batch
 from linn_bench.models.base import AdaptiveControlModel
 
 

@@ -1,0 +1,216 @@
+"""Metrics of a model along a recorded closed-loop episode, and the headline BFRs of the final model.
+
+* :func:`episode_metrics` — the per-joint tracking and prediction metrics of a tracking episode's
+  ``result.json`` (tracking RMSE, ε, torque use, and the BFRs of the one-step predictions logged in
+  the loop, of the final model's open-loop simulation and of its windowed simulation);
+* :func:`headline_bfr`, :func:`dataset_headline_bfr` — the headline identification metrics (issue 9):
+  the final (fine-tuned) model's one-step and windowed predictions along a recorded trajectory. The
+  true model scores >= 99 % on every one of them on both arms.
+
+Every simulation here integrates with RK4 at :data:`linn_bench.metrics.simulation.SIM_STEP`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from linn_bench.core.dataset import Dataset
+from linn_bench.core.failures import FAILURES_KEY, first_failure
+from linn_bench.metrics.scores import bfr
+from linn_bench.metrics.simulation import Simulation, sim_substeps, simulate, simulate_batch
+from linn_bench.models.base import ControlModel
+
+
+def _period(log: Any) -> float:
+    """A tracking log's control period (a stand-in without one: the default 10 ms)."""
+    return float(getattr(log, "period", 0.01))
+
+
+def simulate_final(control_model: ControlModel | None, q0: np.ndarray, qd0: np.ndarray, log: Any) -> Simulation | None:
+    """The final (fine-tuned) model simulated open loop from ``(q0, qd0)`` under the episode's torques."""
+    if control_model is None:
+        return None
+    return simulate(control_model, np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float), log.tau, _period(log),
+                    sim_substeps(_period(log)))
+
+
+def windowed_simulation(control_model: ControlModel, log: Any, window_s: float,
+                        reasons: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The model simulated under the episode's torques, restarted from the plant's state every window.
+
+    An open-loop simulation of an unstable plant (the three_joint arm balances its links above the
+    shoulder) drifts away for any model, even the true one; re-initialising every ``window_s``
+    seconds gives a multi-step prediction score that still separates good models from bad ones. All
+    windows are integrated at once (:func:`simulate_batch`). The reason of each window that failed
+    is appended to ``reasons`` when it is given (the failing window re-run alone says why).
+    """
+    dt = _period(log)
+    T, n = log.tau.shape
+    step = max(1, int(round(window_s / dt)))
+    starts = np.arange(0, T, step)
+    taus = np.zeros((len(starts), step, n))
+    lengths = np.minimum(step, T - starts)
+    for w, (a, length) in enumerate(zip(starts, lengths)):
+        taus[w, :length] = log.tau[a:a + length]
+    q, qd, failed = simulate_batch(control_model, log.q[starts], log.qd[starts], taus, dt, sim_substeps(dt))
+    if reasons is not None:
+        for w in np.flatnonzero((failed >= 0) & (failed < lengths)):
+            a, length = starts[w], lengths[w]
+            one = simulate(control_model, log.q[a], log.qd[a], log.tau[a:a + length], dt, sim_substeps(dt))
+            reasons.append(one.reason or "windowed simulation failed")
+    keep = np.arange(step)[None, :] < lengths[:, None]
+    return q[keep].reshape(T, n), qd[keep].reshape(T, n)
+
+
+def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlModel | None,
+                    window_s: float, windows: bool = True) -> dict[str, Any]:
+    """The per-joint metrics of ``result.json`` for a tracking episode (:class:`linn_bench.sim.runner.TrackingLog`).
+
+    ``windows=False`` leaves out the windowed simulation (``bfr_*_window``), for a caller that scores
+    the windows itself (a run's headline BFRs, :func:`headline_bfr`).
+    """
+    has_model = control_model is not None
+    e, tau = log.e, log.tau
+    half = len(e) // 2
+    valid = np.all(np.isfinite(log.q_next), axis=1)
+
+    def per_joint(x: np.ndarray) -> list[float]:
+        return [float(v) for v in x]
+
+    out: dict[str, Any] = {
+        "tracking_rmse": per_joint(np.sqrt(np.mean(e ** 2, axis=0))),
+        "tracking_rmse_final": per_joint(np.sqrt(np.mean(e[half:] ** 2, axis=0))),
+        "max_abs_error": per_joint(np.max(np.abs(e), axis=0)),
+        "tau_rms": per_joint(np.sqrt(np.mean(tau ** 2, axis=0))),
+        "chattering": per_joint(np.mean(np.abs(np.diff(tau, axis=0)), axis=0)) if len(tau) > 1 else [0.0] * e.shape[1],
+        "eps_max": per_joint(np.max(np.abs(log.p - log.p_hat), axis=0)),
+    }
+    keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")
+    if has_model:
+        pairs = [(log.q_next, log.q_pred), (log.qd_next, log.qd_pred), (log.q_next, sim.q), (log.qd_next, sim.qd)]
+        why = ["one-step prediction failed"] * 2 + [sim.reason or "simulation failed"] * 2
+        if windows:
+            window_reasons: list[str] = []
+            q_win, qd_win = windowed_simulation(control_model, log, window_s, window_reasons)
+            pairs += [(log.q_next, q_win), (log.qd_next, qd_win)]
+            why += [window_reasons[0] if window_reasons else "windowed simulation failed"] * 2
+        failures: dict[str, Any] = {}
+        for key, (x, x_hat), reason in zip(keys, pairs, why):
+            failure = first_failure(log.t[valid], x_hat[valid], reason)
+            if failure is not None:  # a metric that could not be computed has no value, not a 0
+                out[key] = None
+                failures[key] = failure.as_json()
+            else:
+                out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
+        out["sim_window_s"] = window_s
+        out[FAILURES_KEY] = failures
+    else:
+        for key in keys:
+            out[key] = None
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The headline identification metrics: the final (fine-tuned) model along a recorded trajectory.
+
+
+def onestep_predictions(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
+                        dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-sample predictions ``(q̂[k+1], q̂d[k+1])`` from every true state ``(q[k], qd[k])``, batched.
+
+    Rows whose step failed (singular H, non-finite, blow-up) are NaN.
+    """
+    tau = np.asarray(tau, dtype=float)
+    if not len(tau):
+        return np.zeros_like(tau), np.zeros_like(tau)
+    q_hat, qd_hat, _ = simulate_batch(control_model, q, qd, tau[:, None, :], dt, sim_substeps(dt))
+    return q_hat[:, 0], qd_hat[:, 0]
+
+
+def windowed_predictions(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float,
+                         window_s: float, segment: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop simulation under the logged torques, restarted from the true state every ``window_s``.
+
+    A window also restarts where ``segment`` changes (a new episode or a restart in a dataset). A
+    window whose simulation fails leaves NaN from the failing sample to its end. All windows are
+    integrated at once (:func:`simulate_batch`).
+    """
+    tau = np.asarray(tau, dtype=float)
+    T, n = tau.shape
+    step = max(1, int(round(window_s / dt)))
+    starts = set(range(0, T, step))
+    if segment is not None and T:
+        starts |= set((np.flatnonzero(np.diff(np.asarray(segment)) != 0) + 1).tolist())
+    edges = np.array(sorted(starts) + [T])
+    a, lengths = edges[:-1], np.diff(edges)
+    q_hat, qd_hat = np.full((T, n), np.nan), np.full((T, n), np.nan)
+    if not len(a):
+        return q_hat, qd_hat
+    width = int(lengths.max())
+    taus = np.zeros((len(a), width, n))
+    for w, (start, length) in enumerate(zip(a, lengths)):
+        taus[w, :length] = tau[start:start + length]
+    qw, qdw, _ = simulate_batch(control_model, np.asarray(q, dtype=float)[a], np.asarray(qd, dtype=float)[a], taus, dt,
+                                sim_substeps(dt))
+    keep = np.arange(width)[None, :] < lengths[:, None]
+    return qw[keep].reshape(T, n), qdw[keep].reshape(T, n)
+
+
+def _scored_bfr(x: np.ndarray, x_hat: np.ndarray) -> tuple[list[float], float]:
+    """BFR per joint over the rows where the truth is finite; a failed prediction scores as the mean.
+
+    A failed (NaN) prediction is replaced by the truth's mean, the worst fit that still gives a
+    finite score (it adds the sample's whole variance to the error). Returns the BFR and the
+    fraction of failed rows.
+    """
+    valid = np.all(np.isfinite(x), axis=1)
+    x, x_hat = x[valid], x_hat[valid].copy()
+    if not len(x):
+        return [0.0] * x.shape[1], 1.0
+    failed = ~np.all(np.isfinite(x_hat), axis=1)
+    x_hat[failed] = x.mean(axis=0)
+    return bfr(x, x_hat).tolist(), float(failed.mean())
+
+
+def headline_bfr(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, q_next: np.ndarray,
+                 qd_next: np.ndarray, dt: float, window_s: float, segment: np.ndarray | None = None,
+                 suffix: str = "") -> dict[str, Any]:
+    """The headline BFRs of a (fine-tuned) model along a recorded trajectory.
+
+    Args:
+        control_model: the model as it is now (after an adaptive episode: its final weights).
+        q, qd: the true state at the start of every sample (T, n).
+        tau: the held torque of every sample (T, n).
+        q_next, qd_next: the true state at its end (T, n); NaN rows are left out.
+        dt: sample period (s); RK4 integrates at :data:`linn_bench.metrics.simulation.SIM_STEP`.
+        window_s: length of the restarted open-loop windows (s).
+        segment: optional segment ids; windows also restart where it changes.
+        suffix: appended to every key (e.g. ``"_heldout"``).
+
+    Returns:
+        ``bfr_q_onestep_final``, ``bfr_qd_onestep_final`` (one-sample predictions of the final model
+        from every true state), ``bfr_q_window``, ``bfr_qd_window`` (``window_s`` open-loop windows),
+        ``onestep_final_failed``, ``window_failed`` (fractions of samples whose prediction failed) and
+        ``window_s``; all keys with ``suffix``.
+    """
+    q, qd, tau = (np.asarray(a, dtype=float) for a in (q, qd, tau))
+    q_next, qd_next = np.asarray(q_next, dtype=float), np.asarray(qd_next, dtype=float)
+    out: dict[str, Any] = {}
+    with np.errstate(over="ignore", invalid="ignore"):
+        q1, qd1 = onestep_predictions(control_model, q, qd, tau, dt)
+        qw, qdw = windowed_predictions(control_model, q, qd, tau, dt, window_s, segment)
+    out["bfr_q_onestep_final"], _ = _scored_bfr(q_next, q1)
+    out["bfr_qd_onestep_final"], out["onestep_final_failed"] = _scored_bfr(qd_next, qd1)
+    out["bfr_q_window"], _ = _scored_bfr(q_next, qw)
+    out["bfr_qd_window"], out["window_failed"] = _scored_bfr(qd_next, qdw)
+    out["window_s"] = float(window_s)
+    return {f"{k}{suffix}": v for k, v in out.items()}
+
+
+def dataset_headline_bfr(control_model: ControlModel, data: Dataset, window_s: float,
+                         suffix: str = "_heldout") -> dict[str, Any]:
+    """:func:`headline_bfr` along a dataset's logged trajectories (e.g. a held-out closed-loop one)."""
+    return headline_bfr(control_model, data.q0, data.qd0, data.tau, data.q1, data.qd1, data.dt, window_s,
+                        data.segment, suffix)

@@ -20,7 +20,7 @@ import pytest
 
 from linn_bench.cli import main
 from linn_bench.experiment import run as experiment
-from linn_bench.reports import leaderboard
+from linn_bench.reports.board import collect
 
 SMALL = ["--set", "data.n_samples=300", "--set", "data.n_train=250"]
 
@@ -291,7 +291,7 @@ def test_leaderboard_reads_the_seeded_runs_and_names_their_hashes(seeded: Path, 
 
     results = tmp_path / "results"
     shutil.copytree(seeded / "results", results)
-    board = leaderboard.collect(results, every=True)
+    board = collect(results, every=True)
     pd = [r for r in board.rows if r.method == "pd"]
     hashes = {json.loads(p.read_text())["config_hash"] for p in results.glob("runs/two_joint/pd/*/seed0/result.json")}
     assert {r.config_hash for r in pd} == hashes and all(r.seed_independent for r in pd)

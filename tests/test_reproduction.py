@@ -43,7 +43,7 @@ def test_oracle_scores_at_least_99_on_every_headline_bfr(tmp_path: Path, task: s
 
 
 def test_leaderboard_shows_only_headline_bfrs() -> None:
-    from linn_bench.reports.leaderboard import COLUMNS
+    from linn_bench.reports.board import COLUMNS
 
     shown = {c.name for c in COLUMNS if c.name.startswith("bfr")}
     assert shown and shown <= set(HEADLINE)

@@ -718,7 +718,7 @@ def render_report(plan, res, refits, heldout, groups: list[dict[str, Any]], elap
     rows = claims(c)
     gains = gain_rows(c)
     when = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-    from linn_bench.reports.leaderboard import machine_description
+    from linn_bench.reports.render import machine_description
 
     n_runs = res.n_runs()
     rel = lambda name: f"{FIG}/{name}"  # noqa: E731

@@ -29,7 +29,8 @@ from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import write_bytes_atomically
 from linn_bench.core.text import DASH
 from linn_bench.core.text import fmt_number as _fmt
-from linn_bench.reports.leaderboard import COLUMNS, machine_description
+from linn_bench.reports.board import COLUMNS
+from linn_bench.reports.render import machine_description
 from linn_bench.sweeps.sweep import load_table
 
 #: Metrics drawn against every grid key (result.json ``metrics`` keys; per joint).

@@ -1,0 +1,297 @@
+"""The leaderboard's data: every run's ``result.json`` grouped into one row per task × method × configuration.
+
+Reads ``<results_dir>/runs/<task>/<method>/<config hash or name>/seed<k>/result.json`` (and result
+files of the earlier layout, ``runs/<task>/<method>/seed<k>/result.json``, whose configuration hash
+is computed from the configuration they store) and computes each row's statistics; rendering them
+is :mod:`linn_bench.reports.render`'s job.
+
+Runs are grouped by task, method and configuration hash: different configurations are never
+averaged. The default view keeps, for each task × method, only the runs of its default configuration
+(the hash of ``config.resolve(task, method)`` with no overrides); ``every=True`` (``leaderboard
+--all``) keeps every configuration, ``config=HASH`` (``--config``) one. A result file that cannot be
+read or is not a result is skipped with a one-line warning on stderr. Methods that ignore the seed
+(``Method.seed_independent``: pd, oracle, slotine-li) are marked so, for one value instead of a
+spread over seeds.
+
+Each statistic is the mean, sample standard deviation (ddof = 1) and count over the seeds that did
+not diverge; a diverged run is counted but its metrics are left out. Per-joint metrics are kept joint
+by joint. A metric that is null in a result (e.g. ``pd`` has no model, so no BFR) is left out of the
+mean. A metric that could not be computed (its simulation failed; :mod:`linn_bench.core.failures`)
+is never averaged as a number: its failure is kept beside the statistics (:attr:`Row.failures`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from linn_bench.core import paths
+from linn_bench.core.checks import is_num as _is_num
+from linn_bench.core.errors import UsageError
+from linn_bench.core.failures import Failure, metric_failures
+from linn_bench.core.text import warn
+from linn_bench.experiment import config
+from linn_bench.methods.registry import METHODS
+
+
+@dataclasses.dataclass(frozen=True)
+class Column:
+    """One leaderboard quantity.
+
+    Attributes:
+        key: the CSV column prefix.
+        title: the Markdown header.
+        section: where it lives in result.json (``"metrics"`` or ``"timing"``).
+        name: its key in that section.
+        per_joint: True for a list with one value per joint.
+    """
+
+    key: str
+    title: str
+    section: str
+    name: str
+    per_joint: bool
+
+
+COLUMNS = (
+    Column("tracking_rmse_final", "tracking RMSE, final (rad)", "metrics", "tracking_rmse_final", True),
+    Column("eps_max", "ε_max (N m)", "metrics", "eps_max", True),
+    Column("bfr_qd_onestep_final", "BFR q̇, one step, final model (%)", "metrics", "bfr_qd_onestep_final", True),
+    Column("bfr_qd_window", "BFR q̇, 0.25 s windows, final model (%)", "metrics", "bfr_qd_window", True),
+    Column("test_tau_mse", "τ MSE, offline test ((N m)²)", "identification", "test_tau_mse", True),
+    Column("test_tau_nmse", "τ nMSE, offline test (MSE / Var τ)", "identification", "test_tau_nmse", True),
+    Column("train_s", "train (s)", "timing", "train_s", False),
+    Column("control_step_us_median", "control (µs/step, median)", "timing", "control_step_us_median", False),
+)
+
+
+@dataclasses.dataclass
+class Row:
+    """One task × method × configuration: its runs and the aggregate of each column.
+
+    Attributes:
+        task, method: the row's key.
+        seeds: seeds of every run found (diverged included).
+        diverged: how many of them diverged.
+        stats: column key → per joint (or a single) ``(mean, std, n)``; NaN where nothing was left.
+        config_hash: the configuration hash of every run in the row.
+        names: the ``--name`` labels its runs were given, if any.
+        default: True when it is the task × method's default configuration.
+        seed_independent: True for a method whose runs do not depend on the seed.
+        failures: column key → the failures of that metric in the runs that did not diverge.
+    """
+
+    task: str
+    method: str
+    seeds: list[int]
+    diverged: int
+    stats: dict[str, list[tuple[float, float, int]]]
+    config_hash: str = ""
+    names: tuple[str, ...] = ()
+    default: bool = False
+    seed_independent: bool = False
+    failures: dict[str, list[Failure]] = dataclasses.field(default_factory=dict)
+
+    @property
+    def n_kept(self) -> int:
+        """Runs whose metrics count (those that did not diverge)."""
+        return len(self.seeds) - self.diverged
+
+
+@dataclasses.dataclass
+class Board:
+    """What :func:`collect` found.
+
+    Attributes:
+        rows: the rows shown, in task, method order.
+        hidden: configuration groups left out of the view (not default / not the one asked for).
+        skipped: result files skipped as unreadable, with the reason.
+        every, config: the view asked for.
+    """
+
+    rows: list[Row]
+    hidden: list[tuple[str, str, str, int]]
+    skipped: list[tuple[Path, str]]
+    every: bool = False
+    config: str | None = None
+
+
+def check_result(result: Any) -> str:
+    """What makes ``result`` unusable as a result.json, or "" when it is one."""
+    if not isinstance(result, dict):
+        return "not a JSON object"
+    for key in ("task", "method", "status"):
+        if not isinstance(result.get(key), str) or not result[key]:
+            return f"{key} is not a name"
+    seed = result.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < paths.SEED_LIMIT:
+        return f"seed {seed!r} is not a whole number in [0, 2^32)"
+    for section in ("metrics", "timing"):
+        if not isinstance(result.get(section, {}), dict):
+            return f"{section} is not an object"
+    for column in COLUMNS:
+        value = (result.get(column.section) or {}).get(column.name)
+        items = value if isinstance(value, list) else [value]
+        if column.per_joint != isinstance(value, list) and value is not None:
+            return f"{column.section}.{column.name} is not {'a list' if column.per_joint else 'a number'}"
+        if not all(v is None or _is_num(v) for v in items):
+            return f"{column.section}.{column.name} holds something other than numbers"
+    given = result.get("config_hash")
+    if given is None and not isinstance(result.get("config"), dict):
+        return "it has neither config_hash nor config"
+    if given is not None and not isinstance(given, str):
+        return "config_hash is not a string"
+    return ""
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    """A result file, or None (with a one-line warning) when it cannot be used."""
+    try:
+        result = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as err:
+        warn(f"skipping {path}: cannot read it as JSON ({type(err).__name__})")
+        return None
+    problem = check_result(result)
+    if problem:
+        warn(f"skipping {path}: not a linn-bench result.json ({problem})")
+        return None
+    if result.get("config_hash") is None:
+        try:
+            result["config_hash"] = paths.config_hash(result["config"])
+        except (TypeError, ValueError) as err:
+            warn(f"skipping {path}: its config cannot be hashed ({err})")
+            return None
+    return result
+
+
+def default_hash(task: str, method: str) -> str | None:
+    """The configuration hash of ``task`` × ``method`` with no overrides; None if they are not registered."""
+    try:
+        return paths.config_hash(config.resolve(task, method, build_model=False))
+    except (UsageError, KeyError):
+        return None
+
+
+def seed_independent(method: str) -> bool:
+    """Whether the registry marks ``method`` as ignoring the seed."""
+    spec = METHODS.get(method)
+    return bool(spec is not None and spec.seed_independent)
+
+
+def _values(result: dict[str, Any], column: Column) -> list[float] | None:
+    """The column's values in one result (a list even for a scalar), None when absent or null."""
+    value = (result.get(column.section) or {}).get(column.name)
+    if value is None:
+        return None
+    items = value if isinstance(value, list) else [value]
+    return [np.nan if v is None else float(v) for v in items]
+
+
+def column_samples(results: Sequence[dict[str, Any]], column: Column) -> tuple[list[list[float]], list[Failure]]:
+    """The column's values over ``results`` and the failures of the runs where it could not be computed.
+
+    A failed metric contributes no value, whatever number an older result file stored for it.
+    """
+    samples, failures = [], []
+    for result in results:
+        failure = metric_failures(result).get(column.name) if column.section == "metrics" else None
+        if failure is not None:
+            failures.append(failure)
+            continue
+        values = _values(result, column)
+        if values is not None:
+            samples.append(values)
+    return samples, failures
+
+
+def _stats(samples: list[list[float]]) -> list[tuple[float, float, int]]:
+    """Per-position mean, sample std (NaN for one value) and count, ignoring NaN."""
+    if not samples:
+        return []
+    width = max(len(s) for s in samples)
+    table = np.full((len(samples), width), np.nan)
+    for i, s in enumerate(samples):
+        table[i, : len(s)] = s
+    out = []
+    for col in table.T:
+        finite = col[~np.isnan(col)]
+        n = int(finite.size)
+        mean = float(finite.mean()) if n else np.nan
+        std = float(finite.std(ddof=1)) if n > 1 else np.nan
+        out.append((mean, std, n))
+    return out
+
+
+def _method_order(method: str) -> tuple[int, str]:
+    try:
+        names = list(METHODS)
+    except ImportError:
+        names = []
+    return (names.index(method), "") if method in names else (len(names), method)
+
+
+def collect(results_dir: Path, every: bool = False, config: str | None = None) -> Board:
+    """Aggregate the result files under ``results_dir`` into rows of one task × method × configuration.
+
+    Args:
+        results_dir: the folder holding ``runs/``.
+        every: show every configuration, not only each task × method's default.
+        config: show only this configuration hash (or ``--name``).
+
+    Raises:
+        UsageError: when there is no readable result file, or none in the view asked for.
+    """
+    files = sorted({p for pattern in paths.RESULT_GLOBS for p in Path(results_dir).glob(pattern)})
+    if not files:
+        raise UsageError(
+            f"no result files under {results_dir}/runs/<task>/<method>/<config>/seed<k>/result.json; "
+            "run `linn-bench run TASK --method METHOD` first or pass --results-dir"
+        )
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    skipped = []
+    for path in files:
+        result = _load(path)
+        if result is None:
+            skipped.append((path, "unreadable"))
+            continue
+        groups.setdefault((result["task"], result["method"], result["config_hash"]), []).append(result)
+    if not groups:
+        raise UsageError(f"none of the {len(files)} result files under {results_dir}/runs is readable")
+
+    defaults = {key[:2]: default_hash(*key[:2]) for key in groups}
+    rows, hidden = [], []
+    for key in sorted(groups, key=lambda k: (k[0], _method_order(k[1]), k[2] != defaults[k[:2]], k[2])):
+        task, method, chash = key
+        results = groups[key]
+        names = tuple(sorted({r["name"] for r in results if isinstance(r.get("name"), str)}))
+        is_default = chash == defaults[(task, method)]
+        shown = (chash == config or config in names) if config is not None else (every or is_default)
+        if not shown:
+            hidden.append((task, method, chash, len(results)))
+            continue
+        ok = [r for r in results if r.get("status") != "diverged"]
+        stats, failed = {}, {}
+        for column in COLUMNS:
+            samples, failed[column.key] = column_samples(ok, column)
+            stats[column.key] = _stats(samples) or ([] if column.per_joint else [(np.nan, np.nan, 0)])
+        rows.append(Row(task, method, sorted(int(r["seed"]) for r in results), len(results) - len(ok), stats,
+                        config_hash=chash, names=names, default=is_default,
+                        seed_independent=seed_independent(method), failures=failed))
+    if not rows:
+        which = f"configuration {config!r}" if config is not None else "a default configuration"
+        raise UsageError(f"no result files of {which} under {results_dir}/runs; "
+                         "`linn-bench leaderboard --all` lists every configuration")
+    return Board(rows, hidden, skipped, every, config)
+
+
+def status_of(stats: list[tuple[float, float, int]], failures: Sequence[Failure]) -> str:
+    """``ok``, ``n/a`` (no value and no failure), ``failed`` (no value, some failure) or ``partly failed``."""
+    has_value = bool(stats) and any(n > 0 for _, _, n in stats)
+    if failures:
+        return "partly failed" if has_value else "failed"
+    return "ok" if has_value else "n/a"

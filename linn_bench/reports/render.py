@@ -1,0 +1,203 @@
+"""The leaderboard as text: ``LEADERBOARD.md`` (for people) and ``leaderboard.csv`` (for scripts).
+
+Renders the rows :func:`linn_bench.reports.board.collect` found. Each Markdown cell is the mean ±
+sample standard deviation per joint (only the mean for a seed-independent method's metric, or when
+one seed is left), and "—" where there is no value at all. A metric that could not be computed is
+never shown as a number: the cell says so (``failed at 3.58 s (singular Ĥ)``, or ``failed in 2/3
+seeds at 0.52–1.32 s: singular Ĥ`` beside the other seeds' mean), and the CSV has a
+``<metric>_status`` column (``ok``, ``n/a``, ``failed``, ``partly failed``), ``<metric>_n_failed``
+and ``<metric>_failure`` with the words of the Markdown cell.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import io
+import os
+import platform
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines import explanations
+from linn_bench.core.failures import Failure, describe_many
+from linn_bench.core.fileio import package_versions
+from linn_bench.core.text import DASH
+from linn_bench.core.text import fmt_number as _fmt
+from linn_bench.reports.board import COLUMNS, Board, Row, status_of
+
+
+def _escape(text: str) -> str:
+    """A Markdown table cell's text (a ``|`` would end the cell)."""
+    return text.replace("|", "\\|")
+
+
+
+def cell(stats: list[tuple[float, float, int]], failures: Sequence[Failure] = (), kept: int = 0,
+         single: bool = False) -> str:
+    """One Markdown cell: the numbers, and what failed (never a failure as a number).
+
+    Args:
+        stats: per joint ``(mean, std, n)`` over the runs that have a value.
+        failures: the runs where the metric could not be computed.
+        kept: runs that did not diverge (the denominator of ``failed in k/n seeds``).
+        single: only the mean (a seed-independent method's metric).
+    """
+    failed = describe_many(list(failures), max(kept, len(failures))) if failures else ""
+    numbers = _cell(stats, single)
+    if numbers == DASH:
+        return failed or DASH
+    return f"{numbers} ({failed})" if failed else numbers
+
+
+def _cell(stats: list[tuple[float, float, int]], single: bool = False) -> str:
+    """Per-joint ``mean ± std``; only the mean when ``single`` (a seed-independent method's metric)."""
+    if not stats or all(n == 0 for _, _, n in stats):
+        return DASH
+    parts = []
+    for mean, std, n in stats:
+        if n == 0:
+            parts.append(DASH)
+        elif n == 1 or (single and not std > 1e-9 * max(1.0, abs(mean))):
+            parts.append(_fmt(mean))  # a seed-independent value shows no spread (one that varies still does)
+        else:
+            parts.append(f"{_fmt(mean)} ± {_fmt(std)}")
+    return " / ".join(parts)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def machine_description() -> str:
+    """One line naming the CPU, core count, OS and the versions results depend on."""
+    versions = ", ".join(f"{k} {v}" for k, v in package_versions().items())
+    return f"{_cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; {versions}"
+
+
+def _configurations(rows: Sequence[Row], board: Board | None) -> list[str]:
+    """Header lines naming the configurations shown and those left out."""
+    if board is None:
+        return []
+    view = ("every configuration" if board.every else f"configuration {board.config}" if board.config
+            else "each task × method's default configuration (`config.resolve` with no overrides)")
+    used = ", ".join(f"{r.task}/{r.method} `{r.config_hash}`" for r in rows)
+    lines = [f"- Configurations: {view}; rows use {used}."]
+    if board.hidden:
+        lines.append(f"- Not shown: {len(board.hidden)} other configuration(s) "
+                     f"({sum(h[3] for h in board.hidden)} runs); `linn-bench leaderboard --all` lists them.")
+    if board.skipped:
+        lines.append(f"- Skipped {len(board.skipped)} unreadable result file(s).")
+    if any(r.seed_independent for r in rows):
+        lines.append("- Methods marked *seed-independent* (no learned model, no random draw) give the same "
+                     "metrics for every seed: their metric cells are that one value, not a spread over seeds.")
+    return lines
+
+
+def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, board: Board | None = None) -> str:
+    """The ``LEADERBOARD.md`` text: a header saying how it was made, then the table."""
+    n_runs = sum(len(r.seeds) for r in rows)
+    lines = [
+        "# linn-bench leaderboard",
+        "",
+        f"- Made by: `{command}`",
+        f"- Date: {when.isoformat(timespec='seconds')}",
+        f"- Machine: {machine_description()}",
+        f"- From {n_runs} result file{'' if n_runs == 1 else 's'} (`runs/<task>/<method>/<config>/seed<k>/result.json`).",
+        *_configurations(rows, board),
+        "- Each cell: mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge; "
+        "a single value when only one seed is left. Per-joint quantities are listed joint by joint "
+        "(joint 1 / joint 2 / …). "
+        "Diverged runs are counted in the *diverged* column and excluded from every mean. "
+        f"“{DASH}” means no value (e.g. a method without a learned model has no BFR). "
+        "A metric that could not be computed is never counted as a number: “failed at 3.58 s (singular Ĥ)” "
+        "gives the simulation time at which its simulation failed and why; “failed in k/n seeds at …: …” "
+        "beside a mean says that the mean is over the other seeds.",
+        "- tracking RMSE, final: over the last half of the episode; "
+        "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, one step: the final "
+        "(fine-tuned) model's one-step predictions from every recorded state of the closed-loop episode "
+        "under its torques; BFR q̇, windows: the final model simulated open loop under the episode's "
+        "torques, restarted from the plant's state every 0.25 s (the true model scores ≥ 99 % on both; "
+        "the whole-episode open-loop figure, on which it scores 0, stays in result.json as "
+        "bfr_qd_openloop_episode); "
+        "τ MSE / nMSE, offline test: the trained model's inverse-dynamics error on the held-out test part of its "
+        "training data, per joint, raw and divided by the test torques' variance (1 = a constant predictor); "
+        "control: median wall time of the controller's work in one control step.",
+        "",
+    ]
+    header = ["task", "method", "config", "seeds", "diverged"] + [c.title for c in COLUMNS]
+    lines.append("| " + " | ".join(header) + " |")
+    lines.append("| " + " | ".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + " |")
+    for row in rows:
+        label = row.config_hash + (f" ({', '.join(row.names)})" if row.names else "")
+        seeds = f"{len(row.seeds)}, seed-independent" if row.seed_independent else str(len(row.seeds))
+        cells = [row.task, row.method, label, seeds, str(row.diverged)]
+        cells += [_escape(cell(row.stats[c.key], row.failures.get(c.key, ()), row.n_kept,
+                               row.seed_independent and c.section == "metrics")) for c in COLUMNS]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += worse_than_pd_notes(rows)
+    return "\n".join(lines) + "\n"
+
+
+def worse_than_pd_notes(rows: Sequence[Row]) -> list[str]:
+    """Footnotes for every learned method that tracks some joint worse than ``pd`` on its task, with
+    the explanation :data:`baselines.explanations.WORSE_THAN_PD` holds (or a note that there is none)."""
+    pd = {r.task: r.stats["tracking_rmse_final"] for r in rows if r.method == "pd"}
+    notes = []
+    for r in rows:
+        if r.method in ("pd", "oracle") or r.task not in pd:
+            continue
+        worse = [j + 1 for j, ((m, _, n), (p, _, k)) in enumerate(zip(r.stats["tracking_rmse_final"], pd[r.task]))
+                 if n and k and m > p]
+        if worse:
+            why = explanations.WORSE_THAN_PD.get((r.task, r.method), "not explained yet.")
+            joints = ", ".join(map(str, worse))
+            notes.append(f"- **{r.method} on {r.task} tracks joint {joints} worse than pd** (final RMSE): {why}")
+    return ["", "Baselines worse than no model:", ""] + notes if notes else []
+
+
+def render_csv(rows: Sequence[Row]) -> str:
+    """The ``leaderboard.csv`` text: one column per quantity, joint and statistic."""
+    # every per-joint quantity gets as many joint columns as the widest row has joints, so that a
+    # metric that failed everywhere keeps its (empty) columns
+    joints = max((len(r.stats[c.key]) for r in rows for c in COLUMNS if c.per_joint), default=0)
+    width = {c.key: joints if c.per_joint else 1 for c in COLUMNS}
+    fields = ["task", "method", "config_hash", "names", "default", "seed_independent", "n_seeds", "n_diverged",
+              "seeds"]
+    for c in COLUMNS:
+        fields += [f"{c.key}_status", f"{c.key}_n_failed", f"{c.key}_failure"]
+        if c.per_joint:
+            for j in range(1, width[c.key] + 1):
+                fields += [f"{c.key}_j{j}_mean", f"{c.key}_j{j}_std", f"{c.key}_j{j}_n"]
+        else:
+            fields += [f"{c.key}_mean", f"{c.key}_std", f"{c.key}_n"]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        record: dict[str, Any] = {"task": row.task, "method": row.method, "config_hash": row.config_hash,
+                                  "names": " ".join(row.names), "default": row.default,
+                                  "seed_independent": row.seed_independent, "n_seeds": len(row.seeds),
+                                  "n_diverged": row.diverged, "seeds": " ".join(map(str, row.seeds))}
+        record.update({f: 0 for f in fields if f.endswith("_n")})
+        for c in COLUMNS:
+            failures = row.failures.get(c.key, [])
+            record[f"{c.key}_status"] = status_of(row.stats[c.key], failures)
+            record[f"{c.key}_n_failed"] = len(failures)
+            record[f"{c.key}_failure"] = describe_many(failures, max(row.n_kept, len(failures))) if failures else ""
+            for j, (mean, std, n) in enumerate(row.stats[c.key], start=1):
+                prefix = f"{c.key}_j{j}" if c.per_joint else c.key
+                record[f"{prefix}_mean"] = repr(mean) if np.isfinite(mean) else ""
+                record[f"{prefix}_std"] = repr(std) if np.isfinite(std) else ""
+                record[f"{prefix}_n"] = n
+        writer.writerow(record)
+    return buf.getvalue()

@@ -8,18 +8,16 @@ import pytest
 import torch
 
 import tasks
-from baselines.lnn import (
-    DEFAULTS,
-    LNN,
-    REFERENCE,
+from baselines.euler_lagrange import (
     apply_inverse,
-    build,
     euler_lagrange_terms,
     euler_lagrange_terms_func,
     hessian_penalty,
     lagrangian_forward,
     lagrangian_inverse,
 )
+from baselines.lnn import DEFAULTS, REFERENCE, build
+from baselines.lnn_model import LNN
 from linn_bench.core.errors import UsageError
 from linn_bench.models import analytic
 from tasks import closed_form

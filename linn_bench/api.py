@@ -32,7 +32,8 @@ from linn_bench.experiment.spec import RunSpec
 from linn_bench.methods.protocol import Method
 from linn_bench.methods.registry import all_methods, get_method
 from linn_bench.models.base import DynamicsModel
-from linn_bench.reports import leaderboard as board_mod
+from linn_bench.reports import board as board_mod
+from linn_bench.reports import render as render_mod
 from linn_bench.sim.recording import Episode, find_episode, read_episode
 from linn_bench.training import train as training
 from tasks.arm import Arm
@@ -205,7 +206,7 @@ def leaderboard(results_dir: str | Path = "results", every: bool = False, config
     import pandas as pd
 
     board = board_mod.collect(Path(results_dir), every=every, config=config)
-    return pd.read_csv(io.StringIO(board_mod.render_csv(board.rows)))
+    return pd.read_csv(io.StringIO(render_mod.render_csv(board.rows)))
 
 
 def environment(arm: str | Arm, task: str = "track", seed: int | None = None, **kwargs: Any):

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench.control.plant import MujocoPlantModel
 from linn_bench.core.errors import UsageError
 from linn_bench.data.collect import collect, resolve_data_config
 from linn_bench.experiment import config

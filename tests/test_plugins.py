@@ -7,8 +7,8 @@ of a user's; the broken plugins below are modules written into a temporary folde
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import subprocess
 import sys
 import textwrap

@@ -13,7 +13,8 @@ import numpy as np
 
 from linn_bench.core.fileio import write_bytes_atomically
 from linn_bench.experiment.run import EPISODE_FILE
-from linn_bench.metrics import identification as metrics
+from linn_bench.metrics import episode as metrics
+from linn_bench.metrics import scores
 from linn_bench.reproduction.context import Ctx
 from linn_bench.reproduction.plan import Plan
 from linn_bench.reproduction.results import Results, finite_mean
@@ -100,7 +101,7 @@ def _onestep_figure(c: Ctx, fig_dir: Path) -> str | None:
         q, qd, tau, t = js["q"], js["qd"], cmd["tau"], js["t"]
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
         q1, qd1 = metrics.onestep_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt)
-        score = metrics.bfr(qd[1:], np.where(np.isfinite(qd1), qd1, qd[1:].mean(axis=0)))
+        score = scores.bfr(qd[1:], np.where(np.isfinite(qd1), qd1, qd[1:].mean(axis=0)))
         for j in range(2):
             ax = axes[j, col]
             ax.plot(t[1:], qd[1:, j], label="plant q̇")
@@ -130,7 +131,7 @@ def _windows_figure(c: Ctx, fig_dir: Path) -> str | None:
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
     window = (r.get("config") or {}).get("episode", {}).get("sim_window_s", 0.25)
     qw, qdw = metrics.windowed_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt, window)
-    score = metrics.bfr(qd[1:], np.where(np.isfinite(qdw), qdw, qd[1:].mean(axis=0)))
+    score = scores.bfr(qd[1:], np.where(np.isfinite(qdw), qdw, qd[1:].mean(axis=0)))
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
     for ax, j in zip(axes, (1, 2)):
         ax.plot(t[1:], qd[1:, j], label=f"plant q̇{j + 1}")

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from linn_bench.reports.leaderboard import machine_description
+from linn_bench.reports.render import machine_description
 from linn_bench.reproduction.claims import N, R, T, claims
 from linn_bench.reproduction.context import Ctx
 from linn_bench.reproduction.figures import FIGURE_CAPTIONS

@@ -21,7 +21,7 @@ from typing import Any
 from linn_bench.data import get_dataset
 from linn_bench.experiment import config
 from linn_bench.experiment.run import EPISODE_FILE
-from linn_bench.metrics import identification as metrics
+from linn_bench.metrics import episode as metrics
 from linn_bench.reproduction.plan import Job, Plan, default_period_of, period_name, period_sets
 from linn_bench.reproduction.results import Results
 from linn_bench.reproduction.runner import Runner

@@ -43,6 +43,7 @@ import tasks  # noqa: E402
 from linn_bench.core.errors import UsageError  # noqa: E402
 from linn_bench.experiment import config  # noqa: E402
 from linn_bench.experiment import run as experiment
+from linn_bench.experiment.spec import RunSpec
 from linn_bench.methods.registry import METHODS  # noqa: E402
 from linn_bench.sim.recording import EpisodeRecorder  # noqa: E402
 from linn_bench.sim.runner import run_tracking  # noqa: E402
@@ -155,7 +156,7 @@ def episode(task: str, method: str, period: float, duration: float, results_dir:
         if abs(period - 0.01) > 1e-12:
             raise
         cfg = config.resolve(task, method, overrides)
-    controller, control_model, _ = experiment.build_controller(task, method, 0, cfg, results_dir, progress=False)
+    controller, control_model, _ = experiment.build_controller(RunSpec.from_config(task, method, 0, cfg), cfg, results_dir, progress=False)
     with tempfile.TemporaryDirectory() as tmp:
         recorder = EpisodeRecorder(Path(tmp) / "episode.mcap", {"task": task, "method": method, "config": cfg})
         log = run_tracking(task, cfg, controller, 0, recorder=recorder, predictor=control_model)

@@ -32,6 +32,7 @@ def main() -> None:
     from linn_bench.data.collect import collect
     from linn_bench.experiment import config as config_mod
     from linn_bench.experiment.run import build_controller
+    from linn_bench.experiment.spec import RunSpec
     from linn_bench.sim.runner import run_tracking
 
     results_dir = Path(tempfile.mkdtemp(prefix="torque_envelope_"))
@@ -45,7 +46,7 @@ def main() -> None:
         peaks, status = [], []
         for seed in args.seeds:
             cfg = config_mod.resolve(args.task, method, {"episode.record": False})
-            controller, _, _ = build_controller(args.task, method, seed, cfg, results_dir, progress=False)
+            controller, _, _ = build_controller(RunSpec.from_config(args.task, method, seed, cfg), cfg, results_dir, progress=False)
             log = run_tracking(args.task, cfg, controller, seed)
             peaks.append(np.nanmax(np.abs(log.tau), axis=0))
             status.append(log.status)

@@ -17,6 +17,7 @@ from linn_bench.core.errors import UsageError
 from linn_bench.data.collect import collect, resolve_data_config
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
+from linn_bench.experiment.spec import RunSpec
 from linn_bench.methods.registry import METHODS
 from linn_bench.models import analytic, features
 from tasks.arm import Arm, smc_gains
@@ -97,11 +98,11 @@ def test_mujoco_reference_dynamics_is_the_simulators_inverse_dynamics(name):
 def test_slotine_li_with_the_true_parameters_gives_the_oracles_torques(name, tmp_path):
     """Built by the pipeline (config + experiment.build_controller) with guess_mass_scale = 1."""
     cfg_sl = config.resolve(name, "slotine-li", {"control.guess_mass_scale": 1.0})
-    sl, _, _ = experiment.build_controller(name, "slotine-li", 0, cfg_sl, tmp_path, progress=False)
+    sl, _, _ = experiment.build_controller(RunSpec.from_config(name, "slotine-li", 0, cfg_sl), cfg_sl, tmp_path, progress=False)
     cfg_or = config.resolve(name, "oracle", {"control.Lambda": cfg_sl["control"]["Lambda"],
                                                "control.Kv": cfg_sl["control"]["Kv"],
                                                "control.robust": cfg_sl["control"]["robust"]})
-    oracle, _, _ = experiment.build_controller(name, "oracle", 0, cfg_or, tmp_path, progress=False)
+    oracle, _, _ = experiment.build_controller(RunSpec.from_config(name, "oracle", 0, cfg_or), cfg_or, tmp_path, progress=False)
     rng = np.random.default_rng(11)
     n = tasks.get_arm(name).n_joints
     for _ in range(8):

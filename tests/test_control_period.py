@@ -9,6 +9,7 @@ from linn_bench.cli import main
 from linn_bench.core.errors import UsageError
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
+from linn_bench.experiment.spec import RunSpec
 from linn_bench.models import analytic
 from linn_bench.sim.runner import run_tracking
 
@@ -42,7 +43,7 @@ def test_a_bad_period_on_the_command_line_exits_2_with_one_line(tmp_path, capsys
 def _episode(method: str, period: float, duration: float):
     cfg = config.resolve("two_joint", method, {"control.period": period, "episode.duration": duration,
                                                "episode.record": False})
-    controller, control_model, _ = experiment.build_controller("two_joint", method, 0, cfg, results_dir=None,
+    controller, control_model, _ = experiment.build_controller(RunSpec.from_config("two_joint", method, 0, cfg), cfg, results_dir=None,
                                                                progress=False)
     assert controller.dt == period
     return cfg, run_tracking("two_joint", cfg, controller, seed=0)

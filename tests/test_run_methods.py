@@ -10,6 +10,7 @@ import pytest
 import tasks
 from linn_bench.experiment import config
 from linn_bench.experiment import run as experiment
+from linn_bench.experiment.spec import RunSpec
 from linn_bench.methods.registry import METHODS
 from linn_bench.sim.recording import read_episode
 
@@ -112,7 +113,7 @@ def test_linn_offline_keeps_its_weights_and_linn_adapts_them(tmp_path):
     changed = {}
     for method in ("linn-offline", "linn"):
         cfg = config.resolve("two_joint", method, {**SMALL, "episode.duration": 0.5})
-        controller, model, _ = experiment.build_controller("two_joint", method, 0, cfg, tmp_path, progress=False)
+        controller, model, _ = experiment.build_controller(RunSpec.from_config("two_joint", method, 0, cfg), cfg, tmp_path, progress=False)
         before = {k: v.copy() for k, v in model.weights.items()}
         log = run_tracking("two_joint", cfg, controller, 0, predictor=model)
         assert log.status == "ok" and len(log.t) == 50

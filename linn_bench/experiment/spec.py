@@ -79,6 +79,14 @@ class RunSpec:
         cfg = config.resolve(arm_obj, method_obj, sets)
         return cls(arm_obj, method_obj, seed, tuple(sets.items()), name, json.dumps(cfg, sort_keys=False))
 
+    @classmethod
+    def from_config(cls, arm: str | Arm, method: str | Method, seed: int, cfg: Mapping[str, Any],
+                    name: str | None = None) -> "RunSpec":
+        """The spec of a configuration that :func:`linn_bench.experiment.config.resolve` already gave
+        (a stored ``result.json``'s, or one a benchmark script adjusted); it is not checked again."""
+        arm_obj = arm if isinstance(arm, Arm) else tasks.get_arm(arm)
+        return cls(arm_obj, get_method(method), paths.check_seed(seed), (), name, json.dumps(dict(cfg)))
+
     @property
     def task(self) -> str:
         """The arm's name (what the results tree and ``result.json`` call the task)."""

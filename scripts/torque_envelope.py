@@ -36,7 +36,7 @@ def main() -> None:
     from linn_bench.sim.runner import run_tracking
 
     results_dir = Path(tempfile.mkdtemp(prefix="torque_envelope_"))
-    names = args.presets if args.presets is not None else list(presets_mod.DEFAULTS[args.task])
+    names = args.presets if args.presets is not None else list(presets_mod.preset_names(args.task))
     for preset in names:
         cfg = presets_mod.default_data_config(args.task, preset)
         peak = np.max([np.max(np.abs(collect(args.task, cfg, seed).tau), axis=0) for seed in args.seeds], axis=0)

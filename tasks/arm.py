@@ -12,6 +12,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+import mujoco
 import numpy as np
 from dm_control.utils import containers
 
@@ -20,6 +21,11 @@ from tasks import common
 
 #: Feature sets of LINN that are defined joint by joint (any serial arm).
 GENERIC_FEATURE_SETS = ("eq21", "augmented")
+#: The largest |q̇| (rad/s) a run may start with on an arm whose data preset sets no ``qd_bound``:
+#: 3-7 times the rated joint speeds of the Menagerie arms (UR5e 3.14, Panda 2.2-2.6, iiwa14 1.5-3.1
+#: rad/s); the MJCFs carry no velocity limits. An arm whose default preset has a ``qd_bound`` (the
+#: restart bound of its data, two_joint's 15 rad/s) uses that.
+DEFAULT_QD_LIMIT = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +101,26 @@ class Arm:
         """Path of the arm's MJCF."""
         return mjcf_path(self.mjcf)
 
+    def joint_ranges(self) -> tuple[tuple[float, float] | None, ...]:
+        """Each joint's ``(low, high)`` range in rad from the MJCF (MuJoCo's ``jnt_range`` where
+        ``jnt_limited``), None for a joint without limits; in the order of ``q``. Read once per arm."""
+        if self.name not in _JOINT_RANGES:
+            model = mujoco.MjModel.from_xml_path(str(self.xml_path()))
+            ranges: list[tuple[float, float] | None] = [None] * self.n_joints
+            for j in range(model.njnt):
+                adr = int(model.jnt_qposadr[j])
+                if adr < self.n_joints and bool(model.jnt_limited[j]):
+                    lo, hi = (float(v) for v in model.jnt_range[j])
+                    ranges[adr] = (lo, hi)
+            _JOINT_RANGES[self.name] = tuple(ranges)
+        return _JOINT_RANGES[self.name]
+
+    def qd_limit(self) -> float:
+        """The largest |q̇| (rad/s) a run may start with: the default preset's ``qd_bound`` if it has
+        one, else :data:`DEFAULT_QD_LIMIT`."""
+        bound = self.presets[self.default_preset].defaults.get("qd_bound")
+        return float(bound) if bound is not None else DEFAULT_QD_LIMIT
+
     def reference_dynamics(self):
         """The arm's true dynamics (``H``, ``dH``, ``C``, ``G``, ``friction`` on batches of states):
         its closed form where it has one, else MuJoCo's (:class:`MujocoDynamics`)."""
@@ -128,6 +154,7 @@ class Arm:
 
 
 _MUJOCO_DYNAMICS: dict[str, "MujocoDynamics"] = {}
+_JOINT_RANGES: dict[str, tuple[tuple[float, float] | None, ...]] = {}
 
 
 def _mujoco_dynamics(arm: "Arm") -> "MujocoDynamics":

@@ -32,7 +32,7 @@ def test_list_names_tasks_and_methods(capsys):
         (["run", "two_joint", "--method", "pd", "--set", "control.Kv=\"x\""], "control.Kv takes one number"),
         (["run", "two_joint", "--method", "pd", "--set", "reference.omega=[1,2,3]"], "reference.omega takes"),
         (["run", "two_joint", "--method", "pd", "--set", "plant.payload_kg=-2"], "payload_kg must be"),
-        (["run", "two_joint", "--method", "pd", "--set", "data.preset=chirp"], "choose from: paper, workspace"),
+        (["run", "two_joint", "--method", "linn", "--set", "data.preset=chirp"], "choose from: paper, workspace"),
         (["run", "two_joint", "--method", "pd", "--set", "noequals"], "KEY=VALUE"),
         (["run", "two_joint", "--method", "pd", "--duration", "-3"], "episode.duration (--duration) must be"),
         (["collect", "two_joint", "--seed", "x"], "--seed takes a whole number"),

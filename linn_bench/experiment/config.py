@@ -25,6 +25,7 @@ from linn_bench.core.checks import show as _show
 from linn_bench.core.errors import UsageError
 from linn_bench.data.collect import resolve_data_config
 from linn_bench.data.presets import default_data_config
+from linn_bench.experiment import applies
 from linn_bench.methods.protocol import Method
 from linn_bench.methods.registry import all_methods, get_method
 from linn_bench.models.base import AdaptiveControlModel
@@ -161,6 +162,8 @@ def resolve(task: str | Arm, method: str | Method, overrides: dict[str, Any] | N
     n = arm.n_joints
     cfg = task_defaults(arm)
     overrides = dict(overrides or {})
+    if not spec.learned:
+        applies.refuse_model_keys(spec, overrides)
     named = overrides.pop("model.config", None)
     named = None if named is None or not spec.learned else str(named)
     cfg["model"] = _hyperparams(model_spec, "model", task, named) if spec.learned else {}
@@ -181,9 +184,10 @@ def resolve(task: str | Arm, method: str | Method, overrides: dict[str, Any] | N
         raise UsageError(errors[0] if len(errors) == 1 else f"{len(errors)} bad --set keys: " + "; ".join(errors))
     cfg["data"] = resolve_data_config(task, cfg["data"])
     _check_period(cfg["control"])  # first: the duration check below is in control periods
-    validate(arm, spec, cfg, build_model=build_model)
-
-    warmstart.resolve_init(cfg)  # a warm start's checkpoint hash is part of the config (and its hash)
+    model = validate(arm, spec, cfg, build_model=build_model)
+    applies.check_applies(spec, cfg, set(overrides))
+    # a warm start's checkpoint: checked whole, its canonical path and SHA-256 enter the config (and its hash)
+    warmstart.resolve_init(cfg, task, n, spec.model_method, model.config() if model is not None else None)
     return cfg
 
 
@@ -238,14 +242,18 @@ def control_period(cfg: dict) -> float:
     return float(cfg.get("control", {}).get("period", default))
 
 
-def validate(task: str | Arm, method: str | Method, cfg: dict, build_model: bool = True) -> None:
+def validate(task: str | Arm, method: str | Method, cfg: dict, build_model: bool = True):
     """Check a resolved configuration whole, before any data is collected or any model trained.
 
     Every number must be finite; per-joint values have one entry per joint; ranges: see
     :data:`CONTROL_RANGES`, :data:`MAX_DURATION` and the data checks of
     :func:`linn_bench.data.collect.check_data_config`. The ``model`` and ``train`` sections are
     checked by building the model and resolving the train options; ``control.adapt = true`` needs a
-    model that adapts online.
+    model that adapts online. The initial state and the reference must lie inside the arm's joint
+    ranges (:func:`linn_bench.experiment.applies.check_state`).
+
+    Returns:
+        The (untrained) model the ``model`` section builds, or None (no learned model, or not built).
 
     Raises:
         UsageError: one line naming the key and what is allowed.
@@ -262,8 +270,8 @@ def validate(task: str | Arm, method: str | Method, cfg: dict, build_model: bool
     _check_control(cfg["control"], n)
     _check_plant(cfg["plant"])
     _check_reference(cfg)
-    if build_model:
-        _check_model(arm.name, spec, cfg, n)
+    applies.check_state(arm, cfg)
+    return _check_model(arm.name, spec, cfg, n) if build_model else None
 
 
 def _check_episode(episode: dict, period: float) -> None:
@@ -303,8 +311,8 @@ def _check_reference(cfg: dict) -> None:
     check_joints("reference.omega", cfg["reference"]["omega"], len(cfg["reference"]["omega"]), 0.0, 1e3)
 
 
-def _check_model(task: str, spec: Method, cfg: dict, n: int) -> None:
-    """Build the model and resolve the train options, so that every option is checked up front."""
+def _check_model(task: str, spec: Method, cfg: dict, n: int):
+    """Build the model and resolve the train options, so that every option is checked up front; the model or None."""
     method = spec.name
     adapt = cfg["control"]["adapt"]
     if not spec.learned:
@@ -313,11 +321,12 @@ def _check_model(task: str, spec: Method, cfg: dict, n: int) -> None:
         if adapt and not spec.adaptive:
             raise UsageError(f"control.adapt = true needs a model that adapts online; {method!r} has none "
                              f"(adaptive methods: {', '.join(m for m in _adaptive_methods())})")
-        return
+        return None
     model = check_learned(task, spec, cfg["model"], cfg["train"], n)
     if adapt and not isinstance(model.control_model(), AdaptiveControlModel):
         raise UsageError(f"control.adapt = true needs a model that adapts online; {method!r} does not "
                          f"(adaptive methods: {', '.join(_adaptive_methods())})")
+    return model
 
 
 def check_learned(task: str, method: str | Method, model_cfg: dict, train_cfg: dict, n: int):

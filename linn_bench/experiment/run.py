@@ -39,7 +39,8 @@ def prepare_model(spec: RunSpec, cfg: dict, results_dir: Path, progress: bool = 
                   report: dict | None = None):
     """The trained model of a learned method (trained now when the cache lacks it), and its train.json.
 
-    ``report``, when given, receives ``model_dir`` (relative to ``results_dir``) and ``model_reused``.
+    ``report``, when given, receives ``model_dir`` (relative to ``results_dir``), ``model_reused``
+    and ``identification`` (the model's offline test scores).
     """
     method = spec.method
     model, train_json, reused = training.ensure_trained(spec.task, method.name, spec.seed, cfg, results_dir, progress)
@@ -50,22 +51,41 @@ def prepare_model(spec: RunSpec, cfg: dict, results_dir: Path, progress: bool = 
     return model, train_json
 
 
+def warm_start_model(spec: RunSpec, cfg: dict, report: dict | None = None):
+    """The model of a warm-started run (``control.init_from``): the checkpoint's, loaded and checked.
+
+    Nothing is collected or trained. ``report``, when given, receives ``init_from`` (the checkpoint
+    folder, its SHA-256, method and kind) and ``identification``: the checkpoint's own offline test
+    scores when it has a ``train.json`` (a refit, a model cache), else None (an adaptive run's
+    ``final_model/``).
+    """
+    model = warmstart.load_initial(cfg, spec.task, spec.method.model_method)
+    if report is not None:
+        info = warmstart.describe(cfg) or {}
+        train_json = info.pop("train_json", None)
+        report.update(init_from=info, identification=training.offline_identification(train_json))
+    return model
+
+
 def build_controller(spec: RunSpec, cfg: dict, results_dir: Path, progress: bool = True,
                      report: dict | None = None):
     """A method's controller, the control model its identification is scored on, and the training time.
 
     A learned method's model is trained now when the cache lacks it (``report`` receives whether it
-    was reused, see :func:`prepare_model`); a warm start (``control.init_from``) replaces it. The
-    controller is the method's own (``build_controller``) or the sliding-mode controller of eq. (15)
-    around the model's control model (PD without a model).
+    was reused, see :func:`prepare_model`); a warm start (``control.init_from``) runs the checkpoint's
+    model instead, and trains nothing (:func:`warm_start_model`). The controller is the method's own
+    (``build_controller``) or the sliding-mode controller of eq. (15) around the model's control model
+    (PD without a model).
     """
     method = spec.method
     train_s = None
     model = control_model = None
     if method.learned:
-        model, train_json = prepare_model(spec, cfg, results_dir, progress, report)
-        train_s = train_json.get("timing", {}).get("train_s")
-        model = warmstart.load_initial(cfg, spec.task, method.model_method) or model
+        if cfg["control"].get("init_from"):
+            model = warm_start_model(spec, cfg, report)
+        else:
+            model, train_json = prepare_model(spec, cfg, results_dir, progress, report)
+            train_s = train_json.get("timing", {}).get("train_s")
         control_model = model.control_model()
     context = ControllerContext(spec.task, cfg, model, control_model)
     if method.build_controller is not None:
@@ -137,12 +157,17 @@ def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool 
     cfg = spec.config_dict()
     results_dir = Path(results_dir)
     final = paths.run_dir(results_dir, task, method, seed, cfg, name)
+    created = _missing_dirs(final.parent)
     check_writable_dir(results_dir)
     if final.exists() and not final.is_dir():
         raise UsageError(f"{final} is a file, but the run needs a directory there")
     check_writable_dir(final.parent)
     report: dict[str, Any] = {}
-    controller, control_model, train_s = build_controller(spec, cfg, results_dir, progress, report)
+    try:
+        controller, control_model, train_s = build_controller(spec, cfg, results_dir, progress, report)
+    except BaseException:
+        _remove_empty(created)  # a run refused before it started leaves no folder behind
+        raise
 
     remove_stale_temps(final.parent)
     tmp = temp_path(final)
@@ -177,8 +202,12 @@ def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool 
                 "control_step_us_median": float(np.median(log.step_ns) / 1e3),
                 "control_step_us_p99": float(np.percentile(log.step_ns, 99) / 1e3),
             },
-            "model_cache": ({"dir": report["model_dir"], "reused": report["model_reused"]} if report else None),
-            "identification": report.get("identification"),  # the model's offline test scores (nmse)
+            "model_cache": ({"dir": report["model_dir"], "reused": report["model_reused"]}
+                            if "model_dir" in report else None),
+            # the offline test scores (nmse) of the model the run started from: the cached model's, or a
+            # warm start's checkpoint's (None when it has none)
+            "identification": report.get("identification"),
+            "init_from": report.get("init_from"),  # a warm start's checkpoint (folder, SHA-256), or None
             "files": {"result": "result.json", "episode": EPISODE_FILE if recorder is not None else None},
         }
         if sim is not None and not sim.ok:
@@ -202,6 +231,25 @@ def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool 
         _keep_partial(tmp, final)
         raise
     return result
+
+
+def _missing_dirs(directory: Path) -> list[Path]:
+    """``directory`` and those of its parents that do not exist yet, deepest first."""
+    out = []
+    for d in (Path(directory), *Path(directory).parents):
+        if d.exists():
+            break
+        out.append(d)
+    return out
+
+
+def _remove_empty(dirs: list[Path]) -> None:
+    """Remove each of ``dirs`` (deepest first) that is an empty directory; keep anything with files."""
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            pass
 
 
 def _keep_partial(tmp: Path, final: Path) -> None:

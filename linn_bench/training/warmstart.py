@@ -46,20 +46,72 @@ def _read_meta(folder: Path) -> dict | None:
     return meta if isinstance(meta, dict) else None
 
 
-def resolve_init(cfg: dict) -> None:
-    """Check ``cfg["control"]["init_from"]`` and record the checkpoint's SHA-256 in the config (in place).
+def resolve_init(cfg: dict, task: str | None = None, n_joints: int | None = None,
+                 model_method: str | None = None, model_config: dict | None = None) -> None:
+    """Check ``cfg["control"]["init_from"]`` whole and canonicalise it in the config (in place).
+
+    The path becomes the checkpoint folder's resolved absolute path (a run dir names its
+    ``final_model/``), so that every spelling of one checkpoint gives one configuration hash, and the
+    checkpoint's SHA-256 is recorded as ``control.init_from_sha256``. Checked here, before any data
+    is collected or model trained: the checkpoint is complete (its tensor file exists and its SHA-256
+    is the one ``model.json`` records) and, when given, of this arm (``task``), joint count, model
+    family (``model_method``) and model options (``model_config``, the ``config()`` of the model the
+    run's ``model`` section builds).
 
     Raises:
-        UsageError: when the path does not hold a checkpoint.
+        UsageError: one line naming the checkpoint and what does not fit.
     """
     control = cfg.get("control", {})
     init = control.get("init_from") or ""
     if not init:
         return
-    meta = _read_meta(checkpoint_dir(init))
+    folder = checkpoint_dir(init).resolve()
+    where = f"control.init_from {str(init)!r}"
+    meta = _read_meta(folder)
     if not meta or "tensors_sha256" not in meta:
-        raise UsageError(f"control.init_from {init!r}: its {CONFIG_FILE} is unreadable")
+        raise UsageError(f"{where}: its {CONFIG_FILE} is unreadable or not a linn-bench checkpoint")
+    tensor = folder / str(meta.get("tensor_file") or checkpoint.TENSOR_FILE)
+    if not tensor.is_file():
+        raise UsageError(f"{where}: the checkpoint is incomplete (no {tensor.name} in {folder})")
+    if checkpoint.file_sha256(tensor) != meta["tensors_sha256"]:
+        raise UsageError(f"{where}: the checkpoint is damaged or truncated ({tensor.name}'s SHA-256 differs "
+                         f"from the one in {CONFIG_FILE})")
+    for key, want, what in (("task", task, "arm"), ("n_joints", n_joints, "joint count"),
+                            ("method", model_method, "model method")):
+        if want is not None and meta.get(key) != want:
+            raise UsageError(f"{where} holds a checkpoint of {what} {meta.get(key)!r}; this run needs {what} {want!r}")
+    if model_config is not None and _canonical(meta.get("model_config")) != _canonical(model_config):
+        diff = sorted(k for k in set(model_config) | set(meta.get("model_config") or {})
+                      if _canonical((meta.get("model_config") or {}).get(k)) != _canonical(model_config.get(k)))
+        shown = ", ".join(f"model.{k} {(meta.get('model_config') or {}).get(k)!r} (this run: {model_config.get(k)!r})"
+                          for k in diff[:3])
+        raise UsageError(f"{where} holds a {meta.get('method')} model with other options: {shown}; a warm start "
+                         f"runs the checkpoint's model, so the run's model.* options must be the checkpoint's")
+    control["init_from"] = str(folder)
     control["init_from_sha256"] = meta["tensors_sha256"]
+
+
+def _canonical(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, default=str)
+
+
+def describe(cfg: dict) -> dict | None:
+    """What a warm-started run started from, for its ``result.json``: the checkpoint folder, its
+    SHA-256 and its offline identification (``train.json``'s test scores, when the checkpoint has one,
+    e.g. a refit or a model cache); None without ``control.init_from``."""
+    control = cfg.get("control", {})
+    init = control.get("init_from") or ""
+    if not init:
+        return None
+    folder = checkpoint_dir(init)
+    meta = _read_meta(folder) or {}
+    try:
+        train_json = json.loads((folder / "train.json").read_text())
+    except (OSError, ValueError):
+        train_json = None
+    return {"dir": str(folder), "sha256": control.get("init_from_sha256") or meta.get("tensors_sha256"),
+            "method": meta.get("method"), "kind": meta.get("kind"),
+            "train_json": train_json if isinstance(train_json, dict) else None}
 
 
 def load_initial(cfg: dict, task: str, model_method: str):

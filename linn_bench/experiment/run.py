@@ -25,7 +25,8 @@ from linn_bench.experiment.spec import RunSpec
 from linn_bench.experiment.summary import format_summary  # noqa: F401  (the run summary lives there)
 from linn_bench.methods import builtin
 from linn_bench.methods.protocol import ControllerContext
-from linn_bench.metrics.episode import episode_metrics, headline_bfr, simulate_final, windowed_simulation  # noqa: F401
+from linn_bench.metrics.episode import (  # noqa: F401
+    episode_metrics, headline_bfr, simulate_final, simulation_torque, windowed_simulation)
 from linn_bench.sim.recording import EpisodeRecorder
 from linn_bench.sim.runner import TrackingLog, run_tracking
 from linn_bench.training import train as training
@@ -237,7 +238,8 @@ def _headline_metrics(metrics_out: dict, control_model, log: TrackingLog, cfg: d
             metrics_out[key] = None
         return
     window = cfg["episode"]["sim_window_s"]
-    headline = headline_bfr(control_model, log.q, log.qd, log.tau, log.q_next, log.qd_next, _period(cfg), window)
+    headline = headline_bfr(control_model, log.q, log.qd, simulation_torque(log), log.q_next, log.qd_next, _period(cfg),
+                            window)
     metrics_out.update(headline)
     # The headline BFRs count a failed prediction as the truth's mean (a finite penalty, with the failed
     # fraction beside it): they replace episode_metrics' windowed BFR and its failure. Only a BFR whose

@@ -1,7 +1,8 @@
 """The terminal summary of one run (``linn-bench run``): its headline figures, one row each.
 
 A metric that could not be computed reads as what happened (``failed at 3.58 s (singular Ĥ)``), a
-metric that does not apply as ``—`` with the reason; neither is ever shown as a number.
+metric that does not apply as ``—`` with the reason; neither is ever shown as a number. The share of
+steps whose torque the actuators' limits cut (``saturated_fraction``) is shown only when some did.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ _KNOWN: tuple[tuple[str, str, str], ...] = (
 # bookkeeping entries of result["metrics"] that are not metrics of their own
 _NOT_METRICS = {FAILURES_KEY, "sim_window_s", "window_s", "onestep_final_failed", "window_failed",
                 "sim_failed_at_s", "sim_failure", "sim_failed_segment",
-                "tracking_rmse"}
+                "tracking_rmse", "saturated_fraction"}
 
 
 def _unit_of(key: str) -> str:
@@ -100,6 +101,9 @@ def format_summary(result: Mapping[str, Any]) -> str:
             continue
         unit = _unit_of(key)
         rows.append((f"{key} ({unit})" if unit else key, metric_cell(m, key, ".4g", failures, has_model)))
+    saturated = m.get("saturated_fraction")
+    if isinstance(saturated, list) and any(v for v in saturated):
+        rows.append(("saturated steps (%, torque limit)", format_value([100.0 * v for v in saturated], ".3g")))
     train_s = t.get("train_s")
     rows.append(("train_s", DASH if train_s is None else f"{train_s:.2f}"))
     if "control_step_us_median" in t:

@@ -8,6 +8,11 @@
   true model scores >= 99 % on every one of them on both arms.
 
 Every simulation here integrates with RK4 at :data:`linn_bench.metrics.simulation.SIM_STEP`.
+
+The torque of every metric is the one the arm got (``log.tau_applied``: the command after the
+actuators' limits), not the controller's command: torque use and chattering are about what the
+motors delivered, and a state transition is paired with the torque that produced it. Where nothing
+saturated the two are the same numbers, so the metrics of such a run are those of the command.
 """
 
 from __future__ import annotations
@@ -28,12 +33,46 @@ def _period(log: Any) -> float:
     return float(getattr(log, "period", 0.01))
 
 
+def applied_torque(log: Any) -> np.ndarray:
+    """The torque the arm got at every step of ``log`` (a log without ``tau_applied``: its ``tau``)."""
+    applied = getattr(log, "tau_applied", None)
+    return log.tau if applied is None else applied
+
+
+def _ran(tau: np.ndarray) -> np.ndarray:
+    """The rows of steps that ran (not all-NaN: a step that never ran has no applied torque)."""
+    return ~np.isnan(tau).all(axis=1)
+
+
+def simulation_torque(log: Any) -> np.ndarray:
+    """The applied torque, for simulations along the episode: the row of a step that never ran (NaN
+    applied torque: the episode ended at a command that could not be applied) takes the command
+    instead. That row has no true next state, so its prediction is never scored; the command keeps the
+    simulation of the rows before it, and whether it reports a failure, as it was.
+    """
+    applied = applied_torque(log)
+    if applied is log.tau or not len(applied) or _ran(applied[-1:])[0]:
+        return applied
+    out = applied.copy()
+    out[-1] = log.tau[-1]
+    return out
+
+
+def saturated_fraction(log: Any) -> list[float]:
+    """Per joint, the share of the steps that ran whose torque a limit changed (0 where nothing saturated)."""
+    applied, saturated = applied_torque(log), getattr(log, "saturated", None)
+    ran = _ran(applied) if len(applied) else np.zeros(0, bool)
+    if saturated is None or not ran.any():
+        return [0.0] * applied.shape[1]
+    return [float(v) for v in np.asarray(saturated, dtype=bool)[ran].mean(axis=0)]
+
+
 def simulate_final(control_model: ControlModel | None, q0: np.ndarray, qd0: np.ndarray, log: Any) -> Simulation | None:
     """The final (fine-tuned) model simulated open loop from ``(q0, qd0)`` under the episode's torques."""
     if control_model is None:
         return None
-    return simulate(control_model, np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float), log.tau, _period(log),
-                    sim_substeps(_period(log)))
+    return simulate(control_model, np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float), simulation_torque(log),
+                    _period(log), sim_substeps(_period(log)))
 
 
 def windowed_simulation(control_model: ControlModel, log: Any, window_s: float,
@@ -47,18 +86,19 @@ def windowed_simulation(control_model: ControlModel, log: Any, window_s: float,
     is appended to ``reasons`` when it is given (the failing window re-run alone says why).
     """
     dt = _period(log)
-    T, n = log.tau.shape
+    tau = simulation_torque(log)
+    T, n = tau.shape
     step = max(1, int(round(window_s / dt)))
     starts = np.arange(0, T, step)
     taus = np.zeros((len(starts), step, n))
     lengths = np.minimum(step, T - starts)
     for w, (a, length) in enumerate(zip(starts, lengths)):
-        taus[w, :length] = log.tau[a:a + length]
+        taus[w, :length] = tau[a:a + length]
     q, qd, failed = simulate_batch(control_model, log.q[starts], log.qd[starts], taus, dt, sim_substeps(dt))
     if reasons is not None:
         for w in np.flatnonzero((failed >= 0) & (failed < lengths)):
             a, length = starts[w], lengths[w]
-            one = simulate(control_model, log.q[a], log.qd[a], log.tau[a:a + length], dt, sim_substeps(dt))
+            one = simulate(control_model, log.q[a], log.qd[a], tau[a:a + length], dt, sim_substeps(dt))
             reasons.append(one.reason or "windowed simulation failed")
     keep = np.arange(step)[None, :] < lengths[:, None]
     return q[keep].reshape(T, n), qd[keep].reshape(T, n)
@@ -70,9 +110,14 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
 
     ``windows=False`` leaves out the windowed simulation (``bfr_*_window``), for a caller that scores
     the windows itself (a run's headline BFRs, :func:`headline_bfr`).
+
+    ``tau_rms`` and ``chattering`` are of the applied torque over the steps that ran (a step that
+    never ran, at a refused command, has none); ``saturated_fraction`` is :func:`saturated_fraction`.
     """
     has_model = control_model is not None
-    e, tau = log.e, log.tau
+    e, tau = log.e, applied_torque(log)
+    if len(tau) and not _ran(tau[-1:])[0]:
+        tau = tau[_ran(tau)]
     half = len(e) // 2
     valid = np.all(np.isfinite(log.q_next), axis=1)
 
@@ -85,6 +130,7 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
         "max_abs_error": per_joint(np.max(np.abs(e), axis=0)),
         "tau_rms": per_joint(np.sqrt(np.mean(tau ** 2, axis=0))),
         "chattering": per_joint(np.mean(np.abs(np.diff(tau, axis=0)), axis=0)) if len(tau) > 1 else [0.0] * e.shape[1],
+        "saturated_fraction": saturated_fraction(log),
         "eps_max": per_joint(np.max(np.abs(log.p - log.p_hat), axis=0)),
     }
     keys = ("bfr_q_onestep", "bfr_qd_onestep", "bfr_q_sim", "bfr_qd_sim", "bfr_q_window", "bfr_qd_window")

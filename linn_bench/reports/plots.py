@@ -29,6 +29,7 @@ from linn_bench.core.errors import UsageError
 from linn_bench.core.failures import Failure, describe, first_failure, metric_failures
 from linn_bench.core.fileio import write_all_or_none
 from linn_bench.metrics.scores import bfr
+from linn_bench.sim.actuation import command_torque
 from linn_bench.sim.recording import Episode, find_episode, read_episode, write_bytes_atomically
 
 if TYPE_CHECKING:
@@ -178,8 +179,8 @@ def tracking_figure(episode: Episode, result: dict[str, Any] | None = None) -> F
         if ref is not None and "q" in ref:
             ax_q.plot(ref["t"], ref["q"][:, j], label=f"$q_{{d,{j + 1}}}$ (reference)", **MODEL_STYLE)
         ax_q.set_ylabel(f"$q_{j + 1}$ (rad)")
-        if cmd is not None and "tau" in cmd:
-            ax_tau.plot(cmd["t"], cmd["tau"][:, j], label=f"$\\tau_{j + 1}$", **TAU_STYLE)
+        if cmd is not None and "tau" in cmd:  # the torque the arm got (an older recording: the command)
+            ax_tau.plot(cmd["t"], command_torque(episode).applied[:, j], label=f"$\\tau_{j + 1}$", **TAU_STYLE)
         else:
             ax_tau.text(0.5, 0.5, "no /command recorded", transform=ax_tau.transAxes, ha="center", va="center")
         ax_tau.set_ylabel(f"$\\tau_{j + 1}$ (N m)")

@@ -9,7 +9,10 @@ method is also called at every step, between the controller's ``compute`` and ``
 * :class:`ModelProbe` — the weights of every step (one copy of the flat weights per step), from which
   the weight norms and the model's one-step RK4 prediction with the weights of that moment follow;
 * :class:`RecordingProbe` — one columnar MCAP message per topic and second, then a flushed chunk, so
-  that a killed run leaves all but at most the last second readable.
+  that a killed run leaves all but at most the last second readable. ``/command`` holds the
+  commanded torque ``tau``, the applied one ``tau_applied`` and the saturation mark ``saturated``
+  (1.0 where a limit changed the command); a diverged episode's ``"end"`` record also gets
+  ``diverged_at_s`` and ``diverge_reason``.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from linn_bench.control.plant import MujocoPlantModel
+from linn_bench.metrics.episode import simulation_torque
 from linn_bench.metrics.simulation import simulate_batch
 from linn_bench.models.base import AdaptiveControlModel
 
@@ -90,7 +94,8 @@ class ModelProbe:
                 log.weight_norms["alpha"][a:b] = z / z.sum(axis=1, keepdims=True)
         if self.predictor is not None:
             theta = before if self.predictor is self.adapted else None
-            q, qd, _ = simulate_batch(self.predictor, log.q[a:b], log.qd[a:b], log.tau[a:b, None, :], self.period,
+            tau = simulation_torque(log)[a:b]
+            q, qd, _ = simulate_batch(self.predictor, log.q[a:b], log.qd[a:b], tau[:, None, :], self.period,
                                       substeps=1, theta=theta)
             log.q_pred[a:b], log.qd_pred[a:b] = q[:, 0], qd[:, 0]
         self.offset = b
@@ -111,7 +116,7 @@ class RecordingProbe:
         topics: list[tuple[str, dict[str, Any]]] = [
             ("/joint_state", {"q": log.q[a:b], "qd": log.qd[a:b]}),
             ("/reference", {"q": log.q_ref[a:b], "qd": log.qd_ref[a:b], "qdd": log.qdd_ref[a:b]}),
-            ("/command", {"tau": log.tau[a:b]}),
+            ("/command", {"tau": log.tau[a:b], "tau_applied": log.tau_applied[a:b], "saturated": log.saturated[a:b]}),
             ("/sliding", {"e": log.e[a:b], "s": log.s[a:b]}),
             ("/model", {"p_hat": p_hat, "p": p, "eps": p - p_hat}),
         ]
@@ -119,6 +124,8 @@ class RecordingProbe:
             topics.append(("/adaptation", {k: v[a:b] for k, v in log.weight_norms.items()}))
         for topic, payload in topics:
             rec.record_batch(topic, t, payload)
+        if log.status != "ok" and hasattr(rec, "note_end"):  # the last rows: say where the episode diverged
+            rec.note_end(diverged_at_s=log.diverged_at_s, diverge_reason=log.reason)
         rec.flush()
 
 

@@ -18,6 +18,11 @@ killed leaves its temporary file, which :func:`read_episode` reads with a warnin
 
 Values are JSON numbers. Non-finite values (a diverged run) are written as ``null`` so that every
 message is strict JSON; the reader turns ``null`` back into NaN (the sign of an infinity is lost).
+
+The torque: ``/command`` holds the controller's command ``tau`` and, since issue 21, the torque the
+arm got ``tau_applied`` (after the actuators' limits) and the saturation mark ``saturated`` (1.0 on a
+joint and step where a limit changed the command). Read it with :func:`linn_bench.sim.actuation.command_torque`,
+which also reads older recordings (``tau`` alone; see there).
 """
 
 from __future__ import annotations
@@ -129,6 +134,7 @@ class EpisodeRecorder:
         self._unflushed = 0
         self.message_count = 0
         self._closed = False
+        self._end_notes: dict[str, str] = {}
 
     def __enter__(self) -> "EpisodeRecorder":
         return self
@@ -254,6 +260,10 @@ class EpisodeRecorder:
             self.record_batch(topic, times[a:a + step], {k: v[a:a + step] for k, v in columns.items()})
             self.flush()
 
+    def note_end(self, **fields: Any) -> None:
+        """Fields to add to the ``"end"`` record at :meth:`close` (e.g. ``diverged_at_s``); None is left out."""
+        self._end_notes.update({k: str(v) for k, v in fields.items() if v is not None})
+
     def flush(self) -> None:
         """Close the current chunk and push it to the operating system (readable after a kill)."""
         self._writer.flush()
@@ -281,7 +291,7 @@ class EpisodeRecorder:
         self._closed = True
         try:
             self._writer.flush()
-            end = {"status": status, "messages": str(self.message_count)}
+            end = {**self._end_notes, "status": status, "messages": str(self.message_count)}
             if error is not None:
                 end["error"] = error
             self._writer.add_metadata(END_METADATA, end)
@@ -463,3 +473,4 @@ def read_episode(path: Path) -> Episode:
         )
     run = {k: _decode_value(v) for k, v in metadata.get(RUN_METADATA, {}).items()}
     return Episode(path=path, metadata=run, channels=channels, end=metadata.get(END_METADATA), complete=complete)
+

@@ -19,6 +19,7 @@ import numpy as np
 from dm_control.rl.control import PhysicsError
 
 import tasks
+from linn_bench.sim.actuation import ActuatorLimits, ctrl_saturation
 from linn_bench.sim.probes import default_probes
 
 isfinite = math.isfinite
@@ -73,6 +74,7 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
     """
     env = tasks.load(domain, plan.task, seed=seed, **{"control_period": tasks.DATA_PERIOD, **plan.task_kwargs})
     obs = env.reset().observation
+    limits = ActuatorLimits.of(env.physics.model.ptr) if recorder is not None else None
     n = env.physics.n_joints
     rows: dict[str, list] = {k: [] for k in ("t", "q0", "qd0", "tau", "q1", "qd1", "segment")}
     segment, restarts, steps = 0, 0, 0
@@ -93,7 +95,11 @@ def run_excitation(domain: str, plan: EpisodePlan, seed: int, recorder: Recorder
             dropped = True
         if recorder is not None:
             recorder.record("/joint_state", t, {"q": q0, "qd": qd0})
-            recorder.record("/command", t, {"tau": tau})
+            if limits is not None:
+                applied, saturated = limits.apply(tau[None, :])
+                recorder.record("/command", t, {"tau": tau, "tau_applied": applied[0], "saturated": 1.0 * saturated[0]})
+            else:
+                recorder.record("/command", t, {"tau": tau})
             recorder.record("/excitation", t, {"restarted": float(dropped)})
         if dropped:
             restarts += 1
@@ -111,6 +117,12 @@ class TrackingLog:
 
     ``p``, ``lyapunov``, ``q_pred``, ``qd_pred`` and ``weight_norms`` are filled by probes (NaN or
     empty when no probe computed them); ``q_next``, ``qd_next`` are the plant's state one period later.
+
+    ``tau`` is the controller's command; ``tau_applied`` the joint torque MuJoCo applied over the step
+    (the command after the actuators' limits, :mod:`linn_bench.sim.actuation`), NaN on the last row
+    of an episode that ended because the command could not be applied (non-finite torque, singular
+    ``Ĥ``: that step never ran); ``saturated`` marks the (step, joint) entries a limit changed. A log
+    built without them (a stand-in) gets ``tau_applied = tau`` and no saturation.
     """
 
     t: np.ndarray
@@ -137,20 +149,28 @@ class TrackingLog:
     cpu_s: float = 0.0
     period: float = tasks.DEFAULT_CONTROL_PERIOD
     weight_norms: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    tau_applied: np.ndarray | None = None
+    saturated: np.ndarray | None = None
 
     ROWS = ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau", "e", "s", "p_hat", "p", "q_next", "qd_next", "q_pred",
-            "qd_pred")
+            "qd_pred", "tau_applied")
+
+    def __post_init__(self) -> None:
+        if self.tau_applied is None:
+            self.tau_applied = self.tau
+        if self.saturated is None:
+            self.saturated = np.zeros(np.shape(self.tau), dtype=bool)
 
     @classmethod
     def empty(cls, n_steps: int, n: int, period: float) -> "TrackingLog":
         """NaN rows for ``n_steps`` control steps of an ``n``-joint arm."""
         rows = {k: np.full((n_steps, n), np.nan) for k in cls.ROWS}
         return cls(t=np.arange(n_steps) * period, **rows, step_ns=np.zeros(n_steps, dtype=np.int64),
-                   lyapunov=np.full(n_steps, np.nan), period=period)
+                   lyapunov=np.full(n_steps, np.nan), period=period, saturated=np.zeros((n_steps, n), dtype=bool))
 
     def cut(self, ran: int) -> None:
         """Keep only the first ``ran`` rows."""
-        for key in ("t", *self.ROWS, "step_ns", "lyapunov"):
+        for key in ("t", *self.ROWS, "saturated", "step_ns", "lyapunov"):
             setattr(self, key, getattr(self, key)[:ran])
         self.weight_norms = {k: v[:ran] for k, v in self.weight_norms.items()}
 
@@ -175,7 +195,8 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
 
     MuJoCo is the plant; the controller sees only q, qd and the reference. The episode ends early, with
     status ``diverged``, at a non-finite or out-of-bound state, a non-finite torque, a singular ``Ĥ``,
-    or an unstable simulation.
+    or an unstable simulation. The torque the arm got (``log.tau_applied``, ``log.saturated``) is
+    computed from the commands of each simulated second at once, before the probes see those rows.
 
     Args:
         domain: the arm.
@@ -221,7 +242,10 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
     Q[0], QD[0] = ts.observation["q"], ts.observation["qd"]
     Q_ref[...], QD_ref[...], QDD_ref[...] = env.task.reference.sample(tasks.common.observation_times(env, n_steps))
     step = tasks.common.physics_stepper(env)
-    done, k = 0, 0
+    applied = _AppliedTorque(env, log)
+    if applied.reads_mujoco:
+        step = applied.reading(step)
+    done, k, refused = 0, 0, False
     for k in range(n_steps):
         t0 = perf()
         info = compute(Q[k], QD[k], Q_ref[k], QD_ref[k], QDD_ref[k])
@@ -234,7 +258,9 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
         tau = info.tau
         TAU[k], E[k], S[k], P_HAT[k] = tau, info.e, info.s, info.p_hat
         reason = _check_control(info)
-        if reason is None:
+        if reason is not None:
+            refused = True  # this step never runs: the arm gets no torque from it
+        else:
             try:
                 step(tau)
             except PhysicsError as err:
@@ -250,17 +276,52 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
             status, diverged_at = "diverged", round(k * dt, 6)
             break
         if k + 1 - done == per_chunk:
+            applied.rows(done, k + 1)
             for probe in probes:
                 probe.chunk(log, done, k + 1)
             done = k + 1
     ran = k + 1 if n_steps else 0
     log.cut(ran)
+    log.status, log.diverged_at_s, log.reason = status, diverged_at, reason
     if ran > done:
+        applied.rows(done, ran)
+        if refused:
+            log.tau_applied[ran - 1], log.saturated[ran - 1] = np.nan, False
         for probe in probes:
             probe.chunk(log, done, ran)
-    log.status, log.diverged_at_s, log.reason = status, diverged_at, reason
     log.wall_s, log.cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
     return log
+
+
+class _AppliedTorque:
+    """Fills ``log.tau_applied`` and ``log.saturated``: from the actuator limits, rows ``a:b`` at once
+    (:class:`~linn_bench.sim.actuation.ActuatorLimits`), or, for a model whose actuation that does not
+    cover, from ``qfrc_actuator`` after every step (:meth:`reading`), the mark from the control range."""
+
+    def __init__(self, env, log: TrackingLog) -> None:
+        self.model, self.data, self.log = env.physics.model.ptr, env.physics.data.ptr, log
+        self.limits = ActuatorLimits.of(self.model)
+        self.reads_mujoco = self.limits is None
+
+    def reading(self, step: Callable[[np.ndarray], None]) -> Callable[[np.ndarray], None]:
+        """``step`` that also copies MuJoCo's ``qfrc_actuator`` into the next row of ``tau_applied``."""
+        rows, qfrc = iter(self.log.tau_applied), self.data.qfrc_actuator
+
+        def stepped(tau: np.ndarray) -> None:
+            row = next(rows)
+            try:
+                step(tau)
+            finally:
+                row[:] = qfrc
+
+        return stepped
+
+    def rows(self, a: int, b: int) -> None:
+        log = self.log
+        if self.limits is not None:
+            log.tau_applied[a:b], log.saturated[a:b] = self.limits.apply(log.tau[a:b])
+        else:
+            log.saturated[a:b] = ctrl_saturation(self.model, log.tau[a:b])
 
 
 def _check_control(info) -> str | None:

@@ -7,24 +7,38 @@ the collected datasets (midpoint state, interval-mean acceleration, DESIGN §3),
 on them alone (``--episodes-only``) or added to the preset's training data. The test part is always
 the preset's (a held-out trajectory), so the refit and the offline model are scored on the same data.
 The result is a checkpoint folder that ``--set control.init_from=<folder>`` starts a run from.
+
+Every episode is checked before any work (:func:`episodes_dataset`): it must be of the arm being fitted
+(its ``task`` and its number of joints) and complete (closed by its writer as ``complete`` or
+``diverged``, not cut short or truncated). A sample pairs a state transition with the torque the arm
+got over it (``tau_applied``); samples at or after a divergence and samples whose torque a limit cut
+(saturated on any joint: the recorded mark, or, for a recording older than that mark, the command
+checked against the arm's ``ctrlrange``) are dropped, with one warning line per episode saying how
+many; an episode with nothing left is an error naming its file.
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
+
+import tasks
 
 from linn_bench.core.dataset import ARRAY_FIELDS, Dataset
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import jsonable
 from linn_bench.core.paths import refit_dir
+from linn_bench.core.text import warn
 from linn_bench.data import get_dataset
 from linn_bench.methods.registry import get_method
 from linn_bench.metrics import identification as metrics
-from linn_bench.sim.recording import find_episode, read_episode
+from linn_bench.sim.actuation import command_torque, ctrl_saturation
+from linn_bench.sim.recording import COMPLETE_STATUSES, Episode, find_episode, read_episode
 from linn_bench.training import checkpoint
 from linn_bench.training import train as training
 
@@ -33,24 +47,73 @@ def _times_match(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and bool(np.allclose(a, b, atol=1e-9))
 
 
-def episode_samples(path: Path, task: str | None = None, segment: int = 0) -> dict[str, np.ndarray]:
-    """The samples of one recorded episode: start state, held torque and end state of every step.
+def check_episode(path: Path, task: str | None = None) -> Episode:
+    """Read one recorded episode and check it can be fitted on: of ``task`` (when given), complete.
+
+    Raises:
+        UsageError: one line naming the file, when it is of another arm, was cut short or truncated,
+            or lacks the channels.
+    """
+    file = find_episode(Path(path))
+    with warnings.catch_warnings():  # a truncated file is refused below, in one line
+        warnings.simplefilter("ignore")
+        episode = read_episode(file)
+    status = (episode.end or {}).get("status")
+    if not episode.complete or status not in COMPLETE_STATUSES:
+        what = "is truncated (its writer never closed it)" if not episode.complete or status is None \
+            else f"was cut short (status {status!r})"
+        raise UsageError(f"{file} {what}; train --episodes takes complete recordings only")
+    if task is not None:
+        recorded = episode.metadata.get("task")
+        if recorded is None:
+            raise UsageError(f"{file} does not say which arm it is of (no 'task' in its run metadata); "
+                             f"train --episodes takes recordings of {task} only")
+        if recorded != task:
+            raise UsageError(f"{file} is an episode of {recorded!r}, not {task!r}")
+    state = episode.channel("/joint_state")
+    command_torque(episode)  # raises when /command is missing
+    if task is not None and state["q"].ndim == 2 and state["q"].shape[1] != tasks.get_arm(task).n_joints:
+        raise UsageError(f"{file}: its /joint_state has {state['q'].shape[1]} joints, {task} has "
+                         f"{tasks.get_arm(task).n_joints}")
+    return episode
+
+
+def _saturated(episode: Episode, task: str | None) -> np.ndarray | None:
+    """Per step, whether a limit cut the torque on any joint (None: not known)."""
+    torque = command_torque(episode)
+    if torque.saturated is not None:
+        return torque.saturated.any(axis=1)
+    task = task or episode.metadata.get("task")
+    if task is None:
+        return None
+    model = mujoco.MjModel.from_xml_path(str(tasks.get_arm(task).xml_path()))
+    return ctrl_saturation(model, torque.commanded).any(axis=1)
+
+
+def episode_samples(path: Path, task: str | None = None, segment: int = 0,
+                    episode: Episode | None = None) -> dict[str, np.ndarray]:
+    """The samples of one recorded episode: start state, applied torque and end state of every step.
+
+    Samples at or after the divergence of a diverged episode and samples with a saturated torque are
+    dropped (one warning line says how many); so are a data-collection episode's restarts and
+    non-finite rows.
 
     Args:
         path: an ``episode.mcap`` or a run directory holding one.
         task: when given, the episode must be of this task.
         segment: the segment id given to this episode's samples.
+        episode: the episode already read and checked (:func:`check_episode`) from ``path``.
 
     Raises:
-        UsageError: when the file lacks the channels or is of another task.
+        UsageError: when the file lacks the channels, is of another task, is incomplete, or has no
+            sample left.
     """
-    episode = read_episode(find_episode(Path(path)))
-    if task is not None and episode.metadata.get("task") not in (None, task):
-        raise UsageError(f"{path} is an episode of {episode.metadata.get('task')!r}, not {task!r}")
-    state, command = episode.channel("/joint_state"), episode.channel("/command")
-    t, q, qd, tau = state["t"], state["q"], state["qd"], command["tau"]
-    if not _times_match(t, command["t"]):
-        raise UsageError(f"{path}: /joint_state and /command are not logged at the same times")
+    episode = episode if episode is not None else check_episode(path, task)
+    file = episode.path
+    state, torque = episode.channel("/joint_state"), command_torque(episode)
+    t, q, qd, tau = state["t"], state["q"], state["qd"], torque.applied
+    if not _times_match(t, torque.t):
+        raise UsageError(f"{file}: /joint_state and /command are not logged at the same times")
     keep = np.ones(len(t) - 1, dtype=bool) if len(t) > 1 else np.zeros(0, dtype=bool)
     if "/excitation" in episode.channels:  # a data-collection episode: drop the steps that restarted the arm
         keep &= episode.channels["/excitation"]["restarted"][:-1] == 0
@@ -58,8 +121,27 @@ def episode_samples(path: Path, task: str | None = None, segment: int = 0) -> di
     finite = np.all(np.isfinite(np.concatenate([rows["q0"], rows["qd0"], rows["tau"], rows["q1"], rows["qd1"]],
                                                axis=1)), axis=1) if len(t) > 1 else keep
     keep &= finite
+    if len(t) < 2:
+        raise UsageError(f"{file} holds no complete control step (it needs at least two /joint_state messages)")
+    dropped = []
+    end = episode.end or {}
+    if end.get("status") == "diverged":
+        at = float(end["diverged_at_s"]) if "diverged_at_s" in end else float(t[-1])
+        after = keep & (rows["t"] >= at - 1e-9)
+        keep &= ~after
+        if after.any():
+            dropped.append(f"{int(after.sum())} at or after the divergence at {at:.6g} s")
+    saturated = _saturated(episode, episode.metadata.get("task", task))
+    if saturated is not None:
+        cut = keep & saturated[:-1]
+        keep &= ~cut
+        if cut.any():
+            dropped.append(f"{int(cut.sum())} with a saturated torque")
+    if dropped:
+        warn(f"{file}: dropped {' and '.join(dropped)} of its {len(t) - 1} samples")
     if not keep.any():
-        raise UsageError(f"{path} holds no complete control step (it needs at least two /joint_state messages)")
+        raise UsageError(f"{file}: no sample left to fit on (after dropping restarts, non-finite rows, "
+                         "samples after a divergence and samples with a saturated torque)")
     dt_all = np.diff(t)
     dt = float(np.median(dt_all))
     rows = {k: v[keep] for k, v in rows.items()}
@@ -75,9 +157,10 @@ def episodes_dataset(paths: list[Path], task: str) -> Dataset:
     """All samples of the recorded episodes ``paths`` as one dataset (no test part)."""
     if not paths:
         raise UsageError("--episodes needs at least one episode.mcap or run directory")
+    checked = [check_episode(path, task) for path in paths]  # every file, before any work
     parts, seg = [], 0
-    for path in paths:
-        rows = episode_samples(path, task, seg)
+    for path, episode in zip(paths, checked):
+        rows = episode_samples(path, task, seg, episode)
         seg = int(rows["segment"].max()) + 1
         parts.append(rows)
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

@@ -26,7 +26,12 @@ from linn_bench.experiment.summary import format_summary  # noqa: F401  (the run
 from linn_bench.methods import builtin
 from linn_bench.methods.protocol import ControllerContext
 from linn_bench.metrics.episode import (  # noqa: F401
-    episode_metrics, headline_bfr, simulate_final, simulation_torque, windowed_simulation)
+    episode_metrics,
+    headline_bfr,
+    simulate_final,
+    simulation_torque,
+    windowed_simulation,
+)
 from linn_bench.sim.recording import EpisodeRecorder
 from linn_bench.sim.runner import TrackingLog, run_tracking
 from linn_bench.training import train as training

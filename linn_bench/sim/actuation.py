@@ -67,7 +67,7 @@ class ActuatorLimits:
         object.__setattr__(self, "_unit_motors", unit)
 
     @classmethod
-    def of(cls, model: mujoco.MjModel) -> "ActuatorLimits | None":
+    def of(cls, model: mujoco.MjModel) -> ActuatorLimits | None:
         """The clamps of ``model`` (a raw ``mujoco.MjModel``), or None when its actuation is not that simple."""
         n = model.nu
         if n == 0 or n != model.njnt or n != model.nv or model.na or model.opt.disableflags & _DSBL_ACTUATION:

@@ -28,7 +28,6 @@ import mujoco
 import numpy as np
 
 import tasks
-
 from linn_bench.core.dataset import ARRAY_FIELDS, Dataset
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import jsonable

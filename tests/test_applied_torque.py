@@ -183,7 +183,7 @@ def test_refit_uses_the_recorded_mark_and_the_applied_torque(tmp_path: Path, pan
     data = refit.episodes_dataset([run_dir], "panda")
     assert data.n_samples == len(commanded) - saturated.sum()
     np.testing.assert_array_equal(data.tau, commanded[~saturated])
-    assert f"dropped {int(saturated.sum())} with a saturated torque" in capsys.readouterr().err
+    assert f"({int(saturated.sum())} with a saturated torque)" in capsys.readouterr().err
 
 
 def test_refit_refuses_episodes_it_cannot_fit_on(tmp_path: Path) -> None:

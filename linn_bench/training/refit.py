@@ -122,7 +122,7 @@ def episode_samples(path: Path, task: str | None = None, segment: int = 0,
     keep &= finite
     if len(t) < 2:
         raise UsageError(f"{file} holds no complete control step (it needs at least two /joint_state messages)")
-    dropped = []
+    dropped, total = [], 0
     end = episode.end or {}
     if end.get("status") == "diverged":
         at = float(end["diverged_at_s"]) if "diverged_at_s" in end else float(t[-1])
@@ -130,14 +130,16 @@ def episode_samples(path: Path, task: str | None = None, segment: int = 0,
         keep &= ~after
         if after.any():
             dropped.append(f"{int(after.sum())} at or after the divergence at {at:.6g} s")
+            total += int(after.sum())
     saturated = _saturated(episode, episode.metadata.get("task", task))
     if saturated is not None:
         cut = keep & saturated[:-1]
         keep &= ~cut
         if cut.any():
             dropped.append(f"{int(cut.sum())} with a saturated torque")
+            total += int(cut.sum())
     if dropped:
-        warn(f"{file}: dropped {' and '.join(dropped)} of its {len(t) - 1} samples")
+        warn(f"{file}: dropped {total} of its {len(t) - 1} samples ({' and '.join(dropped)})")
     if not keep.any():
         raise UsageError(f"{file}: no sample left to fit on (after dropping restarts, non-finite rows, "
                          "samples after a divergence and samples with a saturated torque)")

@@ -15,6 +15,7 @@ import tasks
 from linn_bench import api
 from linn_bench.core import paths
 from linn_bench.core.errors import UsageError
+from linn_bench.core.overwrite import refuse_nonempty_dir
 from linn_bench.core.paths import SEED_LIMIT
 from linn_bench.data import get_dataset, resolve_data_config
 from linn_bench.data.collect import dataset_path, load_cached
@@ -26,9 +27,10 @@ from linn_bench.reports import leaderboard, plots
 from linn_bench.reproduction import run as reproduce
 from linn_bench.sweeps import executors
 from linn_bench.sweeps import report as sweep_report
-from linn_bench.sweeps.jobs import expand
+from linn_bench.sweeps.jobs import MAX_JOBS, expand
 from linn_bench.sweeps.schedule import format_report, run_sweep
 from linn_bench.sweeps.spec import load_spec
+from linn_bench.sweeps.table import check_same_spec
 from linn_bench.training import refit
 from linn_bench.training import train as training
 from linn_bench.viewer.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
@@ -145,7 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", nargs="+", type=Path, default=None, metavar="RUN_DIR_OR_MCAP",
                    help="also fit on these recorded closed-loop episodes (/joint_state, /command)")
     p.add_argument("--episodes-only", action="store_true", help="fit on the recorded episodes alone")
-    p.add_argument("--out", type=Path, default=None, help="checkpoint folder of a refit (default under models/)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="checkpoint folder of a refit (default under models/); must be new or empty")
+    p.add_argument("--force", action="store_true", help="with --out: write into a folder that holds files")
     common(p)
     p = sub.add_parser("reproduce", help="run the paper's experiments and write results/REPRODUCTION.md")
     p.add_argument("--quick", action="store_true", help="1 seed, short episodes (for tests)")
@@ -179,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="build a Rerun recording of an episode")
     p.add_argument("path", type=Path, help="an episode.mcap or a run directory")
     p.add_argument("--save", type=Path, default=None, metavar="FILE.rrd")
+    p.add_argument("--force", action="store_true", help="--save: replace FILE.rrd if it exists")
     p.add_argument("--web", action="store_true", help="serve the web viewer and print the URL to open")
     p.add_argument("--port", type=_port, default=DEFAULT_WEB_PORT,
                    help=f"--web: the viewer's HTTP port (default {DEFAULT_WEB_PORT}, 0 = any free)")
@@ -196,6 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", type=Path, nargs="?", default=None, help="an episode.mcap or a run directory")
     p.add_argument("--sweep", metavar="NAME", default=None, help="each metric against each grid key of a sweep")
     p.add_argument("--out-dir", type=Path, default=None)
+    p.add_argument("--force", action="store_true", help="replace figures that are there already")
     p.add_argument("--results-dir", type=Path, default=Path("results"), help="root of the results tree (--sweep)")
     p = sub.add_parser("sweep", help="run a sweep spec (a TOML file or a built-in: benchmark, robustness)")
     p.add_argument("spec", help="a sweep TOML file, or the name of a built-in sweep")
@@ -206,6 +212,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", choices=("driver", "shared"), default="driver",
                    help="ray: files travel with the tasks (driver, default) or the results directory is shared")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true",
+                   help="replace the table of a sweep of the same name that a different spec made")
+    p.add_argument("--max-jobs", type=_max_jobs, default=MAX_JOBS,
+                   help=f"refuse a spec of more jobs than this (default {MAX_JOBS:,})")
     common(p, seed=False)
     return parser
 
@@ -217,6 +227,16 @@ def _workers(text: str) -> int:
         raise argparse.ArgumentTypeError(f"--workers takes a whole number >= 1, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"--workers takes a whole number >= 1, got {text!r}")
+    return value
+
+
+def _max_jobs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"--max-jobs takes a whole number >= 1, got {text!r}")
     return value
 
 
@@ -258,8 +278,14 @@ def _cmd_train(args: argparse.Namespace) -> None:
     cfg = config.resolve(args.task, args.method, config.parse_set(args.set))
     if args.episodes_only and not args.episodes:
         raise UsageError("--episodes-only needs --episodes RUN_DIR_OR_MCAP ...")
+    if args.out is not None and not args.episodes:
+        raise UsageError("--out is the folder of a refit: it needs --episodes RUN_DIR_OR_MCAP ...")
+    if args.force and args.out is None:
+        raise UsageError("train --force only applies to --out")
     experiment.check_writable_dir(args.results_dir)
     if args.episodes:
+        if args.out is not None:  # a run's final_model/, a checkpoint, any folder of the user's: never written over
+            refuse_nonempty_dir(args.out, args.force)
         _, train_json, folder = refit.refit(args.task, args.method, args.seed, cfg, args.episodes, args.results_dir,
                                             episodes_only=args.episodes_only, out_dir=args.out)
         print(training.format_train_table(train_json))
@@ -314,10 +340,12 @@ def _cmd_replay(args: argparse.Namespace) -> None:
                                                ("--bind", args.bind, DEFAULT_BIND)) if value != default]
     if given and not args.web:
         raise UsageError(f"replay: {', '.join(given)} only apply to --web")
+    if args.force and args.save is None:
+        raise UsageError("replay: --force only applies to --save FILE.rrd")
     from linn_bench.viewer import replay  # deferred: Rerun costs about 0.4 s to import
 
     out = replay.replay(args.path, save=args.save, web=args.web, bind=args.bind, port=args.port,
-                        grpc_port=args.grpc_port)
+                        grpc_port=args.grpc_port, force=args.force)
     if out is not None:
         print(f"wrote {out}")
 
@@ -327,7 +355,9 @@ def _cmd_leaderboard(args: argparse.Namespace) -> None:
         print(f"wrote {sweep_report.write_leaderboard(args.results_dir, args.sweep, _command_line())}")
         return
     md, csv = leaderboard.write_leaderboard(args.results_dir, _command_line(), every=args.all, config=args.config)
-    print(f"wrote {md} and {csv}")
+    filtered = args.all or args.config is not None
+    note = " (a filtered view; the main LEADERBOARD.md is left as it was)" if filtered else ""
+    print(f"wrote {md} and {csv}{note}")
 
 
 def _command_line() -> str:
@@ -338,9 +368,9 @@ def _cmd_plot(args: argparse.Namespace) -> None:
     if (args.path is None) == (args.sweep is None):
         raise UsageError("plot takes a run (PATH) or --sweep NAME, one of the two")
     if args.sweep is not None:
-        written = sweep_report.plot_sweep(args.results_dir, args.sweep, args.out_dir)
+        written = sweep_report.plot_sweep(args.results_dir, args.sweep, args.out_dir, force=args.force)
     else:
-        written = plots.plot(args.path, args.out_dir)
+        written = plots.plot(args.path, args.out_dir, force=args.force)
     for path in written:
         print(f"wrote {path}")
 
@@ -350,11 +380,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     check_writable_dir(args.results_dir)
-    jobs = expand(spec, args.results_dir)  # every job's configuration checked before a worker starts
+    if not args.force:
+        check_same_spec(spec, args.results_dir)  # another spec's table of the same name is never replaced
+    jobs = expand(spec, args.results_dir, args.max_jobs)  # every job's configuration checked before a worker starts
     executor = executors.make_executor(args.executor, args.workers, args.address, args.storage)
     try:
         report = run_sweep(spec, args.results_dir, executor, progress=not args.quiet, command=_command_line(),
-                                 jobs=jobs)
+                           jobs=jobs, replace=args.force)
     finally:
         executor.close()
     print(format_report(report))

@@ -270,7 +270,7 @@ def test_leaderboard_skips_a_malformed_result_with_one_warning(seeded: Path, tmp
     assert main(["leaderboard", "--results-dir", str(results), "--all"]) == 0
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and "skipping" in lines[0] and str(bad) in lines[0]
-    text = (results / "LEADERBOARD.md").read_text()
+    text = (results / "LEADERBOARD.all.md").read_text()  # --all: beside the main table
     assert "| two_joint | pd " in text and "| two_joint | linn " in text and "0123456789" not in text.split("|")[2]
 
 

@@ -55,7 +55,7 @@ def _rows(csv_path: Path) -> dict[tuple[str, str], dict[str, str]]:
 
 def test_mean_std_exclude_diverged(results: Path) -> None:
     md, table = write_leaderboard(results, "linn-bench leaderboard", every=True)
-    assert md == results / "LEADERBOARD.md" and table == results / "leaderboard.csv"
+    assert md == results / "LEADERBOARD.all.md" and table == results / "leaderboard.all.csv"  # beside the main table
     rows = _rows(table)
     linn = rows[("two_joint", "linn")]
     assert linn["n_seeds"] == "4" and linn["n_diverged"] == "1"
@@ -104,7 +104,7 @@ def test_broken_result_is_skipped_with_one_warning(tmp_path: Path, capsys) -> No
     write_leaderboard(tmp_path, "linn-bench leaderboard", every=True)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "skipping" in err[0] and "linn/seed0/result.json" in err[0]
-    assert set(_rows(tmp_path / "leaderboard.csv")) == {("two_joint", "pd")}
+    assert set(_rows(tmp_path / "leaderboard.all.csv")) == {("two_joint", "pd")}
 
 
 def _put_new(root: Path, result: dict, chash: str) -> None:

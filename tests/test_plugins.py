@@ -194,8 +194,8 @@ def test_the_example_plugin_works_in_every_command(tmp_path):
 
     board = _cli("leaderboard", "--all", "--results-dir", str(results))
     assert board.returncode == 0, board.stderr
-    assert "ffnn" in (results / "LEADERBOARD.md").read_text()
-    assert any(row.startswith("two_joint,ffnn") for row in (results / "leaderboard.csv").read_text().splitlines())
+    assert "ffnn" in (results / "LEADERBOARD.all.md").read_text()
+    assert any(row.startswith("two_joint,ffnn") for row in (results / "leaderboard.all.csv").read_text().splitlines())
 
     rrd = tmp_path / "ep.rrd"
     replay = _cli("replay", str(result_file.parent), "--save", str(rrd))

@@ -28,6 +28,7 @@ import numpy as np
 from linn_bench.core.errors import UsageError
 from linn_bench.core.failures import Failure, describe, first_failure, metric_failures
 from linn_bench.core.fileio import write_all_or_none
+from linn_bench.core.overwrite import refuse_existing
 from linn_bench.metrics.scores import bfr
 from linn_bench.sim.recording import Episode, find_episode, read_episode, write_bytes_atomically
 
@@ -249,26 +250,29 @@ def simulation_figure(episode: Episode, result: dict[str, Any] | None = None) ->
     return fig, fits
 
 
-def plot(path: Path, out_dir: Path | None = None) -> list[Path]:
+def plot(path: Path, out_dir: Path | None = None, force: bool = False) -> list[Path]:
     """Write the episode's figures as PNG files (atomically).
 
     Args:
         path: an ``episode.mcap`` or a run directory holding one.
         out_dir: where to write; the episode's folder by default.
+        force: replace figures that are there already (by default that is refused, nothing written).
 
     Returns:
         The files written: ``tracking.png``, and ``simulation.png`` when the episode has a
         ``/simulation`` channel.
 
     Raises:
-        UsageError: when ``path`` is not an episode, or it has no ``/joint_state``.
+        UsageError: when ``path`` is not an episode, it has no ``/joint_state``, or a figure is
+            there already and ``force`` is False.
     """
     episode_path = find_episode(path)
-    episode = read_episode(episode_path)
-    result = load_result(episode_path)
     out = Path(out_dir) if out_dir is not None else episode_path.parent
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} is a file, but --out-dir needs a directory")
+    refuse_existing([out / name for name in FIGURES], force)  # written or, when stale, removed
+    episode = read_episode(episode_path)
+    result = load_result(episode_path)
     figures = {out / "tracking.png": _png(tracking_figure(episode, result))}
     if "/simulation" in episode.channels and len(episode.channels["/simulation"]["t"]):
         fig, _ = simulation_figure(episode, result)

@@ -42,7 +42,8 @@ def _row(c: Ctx, claim: str, paper: str, ours: str, verdict: str, why: str, comm
     """
     missing = [f"{n[1]} {n[2]}" for n in need if not c.get(*n)]
     if missing:
-        verdict, why = T, f"its runs ({', '.join(missing)}) did not finish within the time budget"
+        verdict, why = T, (f"its runs ({', '.join(missing)}) have no finished result (not run: the time budget "
+                           "or --report-only; or failed)")
     return {"claim": claim, "paper": paper, "ours": ours, "verdict": verdict, "why": why, "command": command}
 
 

@@ -52,7 +52,10 @@ def _header(c: Ctx, groups: list[dict[str, Any]], elapsed: float) -> list[str]:
         "e.g. the benchmark sweep, see “How this report was made”)",
         f"- Date: {when}; machine: {machine_description()}",
         f"- Runs finished: {n_runs} of {res.planned} planned"
-        + ("" if n_runs >= res.planned else " — the time budget ran out; a claim without its runs says so "
+        + ("" if n_runs >= res.planned else
+           " — `--report-only` ran nothing; a claim without its runs says so (`linn-bench reproduce` without "
+           "--report-only runs the rest)" if any(g.get("report_only") for g in groups) else
+           " — the time budget ran out; a claim without its runs says so "
            "(rerun the same command to finish: finished runs are read back from their run directories)"),
         f"- Control periods: {', '.join(c.pn(p) for p in plan.periods)}; each claim is judged at its experiment's "
         "default period (`linn_bench/hyperparams/control.toml`), the other period is in the tables below.",

@@ -24,8 +24,10 @@ processes) group by group, in this order:
 
 Each group's wall time, machine load and counts (runs reused from before this command, runs shared
 with an earlier group, runs run now, models trained) go into ``reproduction/summary.json`` and the
-report. After ``--budget-min`` minutes no new group starts (a group past it only reads back runs
-that are complete); ``--report-only`` starts nothing.
+report. After ``--budget-min`` minutes no new group starts, and a group whose estimated cost
+(:func:`linn_bench.sweeps.schedule.estimate_wall_s`) exceeds the budget left does not start either
+(a group not started only reads back runs that are complete); ``--report-only`` starts nothing, and
+refuses (writing nothing) when there is no finished run to report.
 
 This module is the orchestration only; the pieces are
 
@@ -43,6 +45,7 @@ import json
 import time
 from pathlib import Path
 
+from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import jsonable, write_bytes_atomically
 from linn_bench.reproduction.figures import make_figures
 from linn_bench.reproduction.plan import episode_jobs, make_plan
@@ -84,9 +87,15 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
             runner.run_group(name, plan.group(name))
         refits, _ = refit_stage(plan, runner)
         entry = runner.start_group("scores")
-        entry["models_trained"] = runner.ensure_models([j for j in plan.jobs if j.group in ("paper", "period", "presets")])
+        entry["models_trained"] = runner.ensure_models([j for j in plan.jobs if j.group in ("paper", "period", "presets")],
+                                                       entry=entry)
     finally:
         runner.close()
+    if report_only and runner.res.n_runs() == 0:
+        make = f"linn-bench reproduce{' --quick' if quick else ''} --results-dir {results_dir}"
+        raise UsageError(f"reproduce --report-only: {results_dir} holds no finished run of the reproduction to "
+                         f"report; make them with `{make}` (or its paper runs with `linn-bench sweep benchmark`); "
+                         "nothing was written")
     heldout = heldout_scores(runner.res, runner.results_dir)
     runner.end_group(entry)
 

@@ -23,7 +23,8 @@ from linn_bench.reproduction.results import Results
 from linn_bench.sweeps import executors
 from linn_bench.sweeps import jobs as sweep_jobs
 from linn_bench.sweeps.jobs import is_complete, read_result
-from linn_bench.sweeps.schedule import run_sweep
+from linn_bench.sweeps.cost import COLLECT_S, train_cost
+from linn_bench.sweeps.schedule import estimate_wall_s, run_sweep
 from linn_bench.sweeps.spec import GridBlock, SweepSpec
 
 
@@ -103,12 +104,27 @@ class Runner:
         """Whether the time budget has run out."""
         return self.deadline is not None and time.monotonic() > self.deadline
 
+    def fits_budget(self, entry: dict[str, Any], sjobs: list[sweep_jobs.Job]) -> bool:
+        """Whether the unfinished ``sjobs`` are estimated to finish within the budget left
+        (:func:`linn_bench.sweeps.schedule.estimate_wall_s`); if not, the group is marked skipped."""
+        if self.deadline is None:
+            return True
+        left = self.deadline - time.monotonic()
+        estimate = estimate_wall_s(sjobs, self.results_dir, self.workers)
+        if estimate <= left:
+            return True
+        entry["skipped_budget"] = True
+        entry["skipped_reason"] = f"estimated {estimate:.0f} s, {max(left, 0.0):.0f} s of the budget left"
+        if self.progress:
+            print(f"reproduce: group {entry['group']} not started ({entry['skipped_reason']})", file=sys.stderr)
+        return False
+
     def start_group(self, name: str) -> dict[str, Any]:
         """Open a group's timing entry (in :attr:`groups`); ``skipped_budget`` says whether it may start runs."""
         entry = {"group": name, "description": GROUPS.get(name, name), "workers": self.workers,
                  "load_before": load_average(),
                  "t0": time.perf_counter(), "started": time.strftime("%H:%M:%S", time.gmtime()),
-                 "skipped_budget": bool(self.report_only or self.past_deadline())}
+                 "skipped_budget": bool(self.report_only or self.past_deadline()), "report_only": self.report_only}
         self.groups.append(entry)
         return entry
 
@@ -142,10 +158,13 @@ class Runner:
         within = complete & self.seen
         entry.update(runs=len(unique), reused_before=len(complete - within), reused_within=len(within),
                      run_now=0, failed=0, models_trained=0, rerecorded=0)
-        if not entry["skipped_budget"] and len(complete) < len(unique):
+        if (not entry["skipped_budget"] and len(complete) < len(unique)
+                and self.fits_budget(entry, list(unique.values()))):
+            # the group's table is the reproduction's own (sweeps/reproduction-<group>/): a --quick and
+            # a full reproduction replace each other's
             report = run_sweep(_group_spec(name, list(unique.values())), self.results_dir, self._executor(),
-                                     progress=self.progress, command=f"linn-bench reproduce (group {name})",
-                                     jobs=list(unique.values()))
+                               progress=self.progress, command=f"linn-bench reproduce (group {name})",
+                               jobs=list(unique.values()), replace=True)
             entry.update(run_now=report.done, failed=report.failed, models_trained=report.trained)
             entry["failures"] = [f"{f['kind']} {f['job']}: {f['error']}" for f in report.failures]
             self.made_now |= set(unique) - complete
@@ -187,9 +206,14 @@ class Runner:
         self.made_now |= {sj.run_dir for sj in todo}
         return len(todo)
 
-    def ensure_models(self, jobs: list[Job], model_methods: tuple[str, ...] = ("linn", "linn-aug")) -> int:
+    def ensure_models(self, jobs: list[Job], model_methods: tuple[str, ...] = ("linn", "linn-aug"),
+                      entry: dict[str, Any] | None = None) -> int:
         """Train (through the executor) the models of ``jobs`` whose train.json is missing, for the
-        model methods whose train.json the report reads (cheap fits); returns how many were trained."""
+        model methods whose train.json the report reads (cheap fits); returns how many were trained.
+
+        Nothing starts with ``--report-only``, past the budget, or when the trainings' estimated cost
+        (:func:`linn_bench.sweeps.cost.train_cost`, plus a collection per missing dataset, over the
+        workers) exceeds the budget left; ``entry`` (the group's timing entry) then says why."""
         todo: dict[str, Any] = {}
         for job in jobs:
             if get_method(job.method).model_method not in model_methods:
@@ -197,8 +221,20 @@ class Runner:
             sj = _sweep_job(job, self.results_dir)
             if sj.train_key and not (self.results_dir / sj.train_key / "train.json").is_file():
                 todo.setdefault(sj.train_key, sj)
-        if not todo or self.report_only:
+        if not todo or self.report_only or self.past_deadline():
             return 0
+        if self.deadline is not None:
+            datasets = {paths.dataset_path(self.results_dir, sj.task, sj.cfg["data"], sj.seed) for sj in todo.values()}
+            estimate = (sum(train_cost(sj.cfg, get_method(sj.method).model_method) for sj in todo.values())
+                        + COLLECT_S * sum(not d.is_file() for d in datasets)) / max(1, self.workers)
+            left = self.deadline - time.monotonic()
+            if estimate > left:
+                reason = f"estimated {estimate:.0f} s, {max(left, 0.0):.0f} s of the budget left"
+                if entry is not None:
+                    entry.update(skipped_budget=True, skipped_reason=reason)
+                if self.progress:
+                    print(f"reproduce: {len(todo)} model trainings not started ({reason})", file=sys.stderr)
+                return 0
         ex = self._executor()
         pending = [ex.submit("train", sj.payload(), [], self.results_dir) for sj in todo.values()]
         n = 0

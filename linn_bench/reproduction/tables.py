@@ -121,7 +121,9 @@ def groups_table(groups: list[dict[str, Any]]) -> list[str]:
             extra.append(f"{g['rerecorded']} re-recorded (episode file missing)")
         if g.get("refits") is not None:
             extra.append(f"{g.get('refits_fitted_now', 0)} of {g['refits']} refits fitted now")
-        if g.get("skipped_budget"):
+        if g.get("skipped_reason"):
+            extra.append(f"nothing started: {g['skipped_reason']}")
+        elif g.get("skipped_budget"):
             extra.append("nothing started (report only, or past the budget)")
         what = g.get("description", "") + (f" ({'; '.join(extra)})" if extra else "")
         cells = [g["group"], what, g.get("runs", "—"), g.get("reused_before", "—"), g.get("reused_within", "—"),

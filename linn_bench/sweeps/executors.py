@@ -31,6 +31,8 @@ import multiprocessing
 import os
 import secrets
 import shutil
+import signal
+import socket
 import tempfile
 from pathlib import Path
 from typing import Any, Protocol
@@ -98,16 +100,36 @@ def _one_thread() -> None:
         pass
 
 
-def _init_worker() -> None:
-    """Pool worker initialiser: one thread, and no inherited SIGINT handling (the driver stops us)."""
-    import signal
+#: Whether this pool worker is running a task (its SIGTERM handler reads it).
+_BUSY = False
 
+
+def _on_terminate(signum: int, frame: Any) -> None:  # noqa: ARG001 - signal handler signature
+    """SIGTERM in a pool worker (the driver aborting): a running task is interrupted like Ctrl-C in a
+    single run, so a run keeps its partial recording (``seed<k>.partial/``) and removes its temporary
+    folder; an idle worker just exits."""
+    if _BUSY:
+        raise KeyboardInterrupt
+    os._exit(128 + signum)
+
+
+def _init_worker() -> None:
+    """Pool worker initialiser: one thread, no inherited SIGINT handling (the driver stops us with
+    SIGTERM, see :func:`_on_terminate`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_terminate)
     _one_thread()
 
 
 def _call(kind: str, payload: dict[str, Any], results_dir: str) -> dict[str, Any]:
-    return execute(kind, payload, results_dir)
+    global _BUSY
+    _BUSY = True
+    try:
+        return execute(kind, payload, results_dir)
+    except KeyboardInterrupt:  # terminated by the driver: the task has cleaned up; nobody waits for us
+        os._exit(130)
+    finally:
+        _BUSY = False
 
 
 class PoolExecutor:
@@ -170,7 +192,8 @@ class PoolExecutor:
     def abort(self) -> None:
         """Stop now (on Ctrl-C or an error of the driver): queued tasks cancelled, workers terminated.
 
-        A terminated run leaves no result (its temporary folder is cleaned up by the next run there).
+        A terminated run leaves no result, keeps its partial recording as ``seed<k>.partial/`` and
+        removes its temporary folder (:func:`_on_terminate`).
         """
         if self._pool is not None:
             processes = list(getattr(self._pool, "_processes", {}).values())
@@ -179,6 +202,8 @@ class PoolExecutor:
                 process.terminate()
             for process in processes:
                 process.join(timeout=10)
+                if process.is_alive():  # did not stop within 10 s: its run leaves its temporary folder
+                    process.kill()
             self._pool = None
 
     def close(self) -> None:
@@ -257,6 +282,56 @@ def _ray_task(kind: str, payload: dict[str, Any], inputs: dict[str, bytes], shar
 
 
 AUTH_VARS = ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+#: Seconds :func:`check_address` waits for a cluster's head to accept a connection.
+CONNECT_TIMEOUT_S = 5.0
+
+
+def check_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Check that a Ray ``--address`` (``ray://host:port``, ``host:port`` or ``host``: port 6379)
+    resolves and accepts a TCP connection within ``timeout_s``, before ``ray.init`` waits on it
+    (Ray itself retries for minutes, and then speaks of authentication tokens). ``auto`` and
+    ``local`` are Ray's own and are left to it.
+
+    Raises:
+        UsageError: one line naming the host and port and what failed.
+    """
+    if address in ("auto", "local"):
+        return
+    rest = address.split("://", 1)[-1].split("/", 1)[0]
+    if rest.startswith("["):  # [IPv6]:port
+        host, _, port_text = rest[1:].partition("]")
+        port_text = port_text.lstrip(":")
+    elif rest.count(":") == 1:
+        host, port_text = rest.split(":")
+    else:
+        host, port_text = rest, ""
+    port_text = port_text or ("10001" if address.startswith("ray://") else "6379")
+    try:
+        port = int(port_text)
+        if not (0 < port <= 65535) or not host:
+            raise ValueError
+    except ValueError:
+        raise UsageError(f"--address {address!r} is not HOST:PORT (e.g. ray://head:10001 or head:6379)") from None
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as err:
+        raise UsageError(f"cannot reach the Ray cluster at {host}:{port}: the host {host!r} does not resolve "
+                         f"({err.strerror or err})") from None
+    last: OSError | None = None
+    for family, kind, proto, _, where in infos:
+        try:
+            with socket.socket(family, kind, proto) as sock:
+                sock.settimeout(timeout_s)
+                sock.connect(where)
+            return
+        except OSError as err:
+            last = err
+    if isinstance(last, TimeoutError):
+        reason = f"no answer within {timeout_s:g} s"
+    else:
+        reason = getattr(last, "strerror", None) or str(last)
+    raise UsageError(f"cannot reach the Ray cluster at {host}:{port}: {reason}; is the head node up "
+                     "(ray start --head) and the port open?")
 
 
 class RayExecutor:
@@ -290,6 +365,8 @@ class RayExecutor:
         self._owns = False
         self._saved_env: dict[str, str | None] = {}
         if not ray.is_initialized():
+            if address is not None:
+                check_address(address)  # a short check first: ray.init would wait minutes on a wrong host
             try:
                 if address is None:
                     # The local instance's processes inherit this environment: one thread each, and a

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -56,20 +57,57 @@ class Job:
         return {"task": self.task, "method": get_method(self.method).ref, "seed": self.seed, "overrides": self.overrides}
 
 
-def expand(spec: SweepSpec, results_dir: Path) -> list[Job]:
+#: The most jobs a spec may expand to unless the caller raises it (``sweep --max-jobs``): resolving
+#: a configuration takes about 50 µs, so a spec of millions of jobs would sit silent for minutes.
+MAX_JOBS = 100_000
+
+
+def count_jobs(spec: SweepSpec) -> int:
+    """How many jobs ``spec`` expands to at most, counted without resolving any configuration
+    (jobs that resolve to the same configuration are one job, so :func:`expand` may give fewer)."""
+    total = 0
+    for task in spec.tasks:
+        for block in spec.grid:
+            if block.tasks is not None and task not in block.tasks:
+                continue
+            points = math.prod(len(v) for v in block.axes.values())
+            for method in spec.methods:
+                once = spec.seed_independent_once and get_method(method).seed_independent
+                total += points * (1 if once else len(spec.seeds))
+    return total
+
+
+def check_job_count(spec: SweepSpec, max_jobs: int | None = MAX_JOBS) -> int:
+    """:func:`count_jobs`, refused above ``max_jobs`` (None: no limit).
+
+    Raises:
+        UsageError: naming the count, the limit and how to raise it.
+    """
+    n = count_jobs(spec)
+    if max_jobs is not None and n > max_jobs:
+        raise UsageError(f"sweep {spec.name}: the spec expands to {n:,} jobs, more than the limit of {max_jobs:,}; "
+                         f"split it into smaller sweeps, or pass --max-jobs {n} to run them all")
+    return n
+
+
+def expand(spec: SweepSpec, results_dir: Path, max_jobs: int | None = MAX_JOBS) -> list[Job]:
     """Every job of ``spec``, each configuration resolved (and so validated) now.
 
     Args:
         spec: the sweep.
         results_dir: root of the results tree the run directories and model cache entries are under.
+        max_jobs: refuse a spec of more jobs than this (:func:`check_job_count`) before resolving any;
+            None: no limit.
 
     Returns:
         One job per task, grid point, method and seed, in that order; a job whose configuration
         another job has already (same task, method, seed and config hash) is left out.
 
     Raises:
-        UsageError: naming the first job whose configuration is invalid.
+        UsageError: naming the first job whose configuration is invalid, or when there are more than
+            ``max_jobs``.
     """
+    check_job_count(spec, max_jobs)
     results_dir = Path(results_dir)
     jobs: list[Job] = []
     seen: set[tuple[str, str, int, str]] = set()

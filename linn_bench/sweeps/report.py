@@ -27,6 +27,7 @@ import numpy as np
 
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import write_bytes_atomically
+from linn_bench.core.overwrite import refuse_existing
 from linn_bench.core.text import DASH
 from linn_bench.core.text import fmt_number as _fmt
 from linn_bench.reports.board import COLUMNS
@@ -37,6 +38,8 @@ from linn_bench.sweeps.table import load_table
 PLOT_METRICS = ("tracking_rmse_final", "eps_max", "bfr_qd_window", "tau_rms")
 LOG_METRICS = ("tracking_rmse_final", "eps_max", "tau_rms", "max_abs_error")
 FINISHED = ("ok",)
+#: Statuses of jobs that did not run to the end because the sweep was stopped (not failures).
+UNRUN = ("not run", "interrupted")
 
 
 def _columns() -> list[tuple[str, str, bool]]:
@@ -98,17 +101,19 @@ def render_markdown(rows: list[dict[str, Any]], meta: dict[str, Any], command: s
         f"- {len(rows)} jobs: {statuses or 'none'}. Each cell: mean ± sample standard deviation (ddof = 1) over "
         "the seeds that finished without diverging, joint by joint; diverged and failed runs are counted, "
         "not averaged, and so is a metric that could not be computed (“n failed”, reason in runs.csv's "
-        f"`<metric>_failure`). “{DASH}”: no value.",
+        f"`<metric>_failure`); “not run”: jobs a stopped sweep did not finish. “{DASH}”: no value.",
         "",
     ]
-    header = ["task", "method", *[f"`{k}`" for k in keys], "seeds", "diverged", "failed", *[c[1] for c in cols]]
+    header = ["task", "method", *[f"`{k}`" for k in keys], "seeds", "diverged", "failed", "not run",
+              *[c[1] for c in cols]]
     lines.append("| " + " | ".join(header) + " |")
     lines.append("| " + " | ".join(["---", "---"] + ["---:"] * (len(header) - 2)) + " |")
     for key, members in groups(rows, keys).items():
         ok = [r for r in members if r.get("status") in FINISHED]
         cells = [key[0], key[1], *[_value_text(v) for v in key[2:]], str(len(members)),
                  str(sum(r.get("status") == "diverged" for r in members)),
-                 str(sum(r.get("status") not in ("ok", "diverged") for r in members))]
+                 str(sum(r.get("status") not in ("ok", "diverged", *UNRUN) for r in members)),
+                 str(sum(r.get("status") in UNRUN for r in members))]
         for col, _, per_joint in cols:
             names = _joint_columns(ok, col) if per_joint else [col]
             cell = _cell([_finite([r.get(n) for r in ok]) for n in names]) if names else DASH
@@ -234,24 +239,36 @@ def sweep_figure(rows: list[dict[str, Any]], meta: dict[str, Any], metric: str, 
 
 
 def plot_sweep(results_dir: Path, name: str, out_dir: Path | None = None,
-               metrics: tuple[str, ...] = PLOT_METRICS) -> list[Path]:
+               metrics: tuple[str, ...] = PLOT_METRICS, force: bool = False) -> list[Path]:
     """Write one PNG per metric and numeric grid key (atomically); return the paths.
 
+    Args:
+        results_dir: root of the results tree.
+        name: the sweep.
+        out_dir: where the PNGs go (default ``sweeps/<name>/plots/``).
+        metrics: the metrics drawn.
+        force: replace PNGs that are there already (by default that is refused and nothing is written).
+
     Raises:
-        UsageError: when the sweep has no table, or no numeric grid key to draw against.
+        UsageError: when the sweep has no table, no finished run, no numeric grid key to draw
+            against, or a PNG it would write exists and ``force`` is False.
     """
     import matplotlib.pyplot as plt
 
-
     rows, meta = load_table(results_dir, name)
+    if not any(r.get("status") in FINISHED for r in rows):
+        statuses = ", ".join(f"{n} {s}" for s, n in sorted((meta.get("statuses") or {}).items())) or "no jobs"
+        raise UsageError(f"sweep {name!r} has no finished run to plot ({statuses}); run its spec again "
+                         "(linn-bench sweep SPEC resumes it) and plot once runs have finished")
     keys = [k for k in meta.get("grid_keys", [])
             if any(isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in rows)]
     if not keys:
         raise UsageError(f"sweep {name!r} has no numeric grid key to plot against (grid keys: "
                          f"{', '.join(meta.get('grid_keys', [])) or 'none'})")
     out = Path(out_dir) if out_dir is not None else Path(results_dir) / "sweeps" / name / "plots"
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out} is a file, but --out-dir needs a directory")
+    figures: dict[Path, bytes] = {}
     for key in keys:
         for metric in metrics:
             fig = sweep_figure(rows, meta, metric, key)
@@ -260,5 +277,9 @@ def plot_sweep(results_dir: Path, name: str, out_dir: Path | None = None,
             buf = io.BytesIO()
             fig.savefig(buf, format="png", dpi=110)
             plt.close(fig)
-            written.append(write_bytes_atomically(out / f"{metric}__{key}.png", buf.getvalue()))
-    return written
+            figures[out / f"{metric}__{key}.png"] = buf.getvalue()
+    if not figures:
+        raise UsageError(f"sweep {name!r}: no finished run has a value of {', '.join(metrics)} to plot")
+    refuse_existing(list(figures), force)
+    out.mkdir(parents=True, exist_ok=True)
+    return [write_bytes_atomically(path, data) for path, data in figures.items()]

@@ -8,7 +8,9 @@
 3. trains every model the remaining jobs need, once per model cache entry (task, model method, seed
    and the data + model + train sections), longest first (:mod:`linn_bench.sweeps.cost`); a run
    starts as soon as its model exists;
-4. records a job that raises as failed (with its error) and goes on;
+4. records a job that raises as failed (with its error) and goes on; when the sweep itself is
+   stopped (Ctrl-C, SIGTERM), the jobs running then are recorded as ``interrupted`` and the others
+   as ``not run``;
 5. writes ``<results>/sweeps/<name>/runs.csv`` and ``runs.parquet`` (one row per job) and
    ``sweep.json`` (the spec, the base value of every grid key per task, failures, timings; see
    :mod:`linn_bench.sweeps.table`).
@@ -31,7 +33,7 @@ from linn_bench.sweeps import executors
 from linn_bench.sweeps.cost import COLLECT_S, run_cost, train_cost
 from linn_bench.sweeps.jobs import Job, expand, is_complete
 from linn_bench.sweeps.spec import SweepSpec
-from linn_bench.sweeps.table import write_table
+from linn_bench.sweeps.table import check_same_spec, write_table
 
 #: Ties (equal chains) go to the task that unlocks others: datasets, then models, then runs.
 _KIND_ORDER = {"collect": 0, "train": 1, "run": 2}
@@ -77,7 +79,7 @@ class SweepReport:
 
 
 def run_sweep(spec: SweepSpec, results_dir: Path, executor: executors.Executor | None = None, progress: bool = True,
-              command: str | None = None, jobs: list[Job] | None = None) -> SweepReport:
+              command: str | None = None, jobs: list[Job] | None = None, replace: bool = False) -> SweepReport:
     """Run every unfinished job of ``spec`` on ``executor`` and write the sweep's table.
 
     Args:
@@ -87,11 +89,18 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor: executors.Executor |
         progress: a tqdm bar on stderr (done, running, failed, time left).
         command: the command line, for ``sweep.json`` and the leaderboard's header.
         jobs: ``expand(spec, results_dir)`` when the caller has it already.
+        replace: replace the table of a sweep of the same name that a different spec made (by default
+            that is refused: :func:`linn_bench.sweeps.table.check_same_spec`).
 
     Returns:
         The counts, the failures and the table's paths.
+
+    Raises:
+        UsageError: when ``sweeps/<name>/`` holds a different spec's table and ``replace`` is False.
     """
     results_dir = Path(results_dir).resolve()
+    if not replace:
+        check_same_spec(spec, results_dir)
     t0 = time.perf_counter()
     jobs = expand(spec, results_dir) if jobs is None else jobs
     pending = [j for j in jobs if not is_complete(results_dir, j)]
@@ -109,12 +118,23 @@ def run_sweep(spec: SweepSpec, results_dir: Path, executor: executors.Executor |
                                                          wall_s=time.perf_counter() - t0, command=command)
     if spec.leaderboard:
         leaderboard.write_leaderboard(results_dir, command or f"linn-bench sweep {spec.name}")
-    runs = [o for o in outcomes.values() if o["kind"] == "run"]
+    runs = [o for o in outcomes.values() if o["kind"] == "run" and not o.get("interrupted")]
     return SweepReport(
         name=spec.name, jobs=len(jobs), skipped=len(jobs) - len(pending),
         done=sum(o["ok"] for o in runs), failed=sum(not o["ok"] for o in runs),
         trained=sum(o["ok"] and not o.get("reused", True) for o in outcomes.values() if o["kind"] == "train"),
         wall_s=time.perf_counter() - t0, table_csv=table_csv, table_parquet=table_parquet, failures=failures)
+
+
+def estimate_wall_s(jobs: list[Job], results_dir: Path, slots: int) -> float:
+    """Estimated wall seconds of the unfinished ``jobs`` on ``slots`` slots (:mod:`linn_bench.sweeps.cost`):
+    the longer of the longest chain (a training and its longest run) and the total cost spread over
+    the slots; 0 when every job is complete."""
+    results_dir = Path(results_dir).resolve()
+    tasks_ = _plan([j for j in jobs if not is_complete(results_dir, j)], results_dir)
+    if not tasks_:
+        return 0.0
+    return max(max(t.chain for t in tasks_), sum(t.cost for t in tasks_) / max(1, int(slots)))
 
 
 def _plan(pending: list[Job], results_dir: Path) -> list[Task]:
@@ -225,6 +245,8 @@ def _schedule(tasks_: list[Task], executor: executors.Executor, outcomes: dict[s
                 finish(task, {**outcome, "key": task.key, "kind": task.kind})
                 postfix()
     except BaseException:
+        for task in running.values():  # stopped, not failed: the table says "interrupted"
+            outcomes[task.key] = {"kind": task.kind, "key": task.key, "ok": False, "interrupted": True, "wall_s": None}
         if running:
             executor.abort()
         raise

@@ -24,6 +24,8 @@ the first seed only (its other seeds give the same numbers; the leaderboard show
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import os
 import re
 import tomllib
@@ -39,6 +41,18 @@ from linn_bench.methods.registry import all_methods, get_method
 SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "set", "grid", "leaderboard", "seed_independent_once")
 #: What a sweep's name may look like (it names the folder of its table).
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+#: The fields of a spec that decide its jobs: two specs equal in these are the same sweep (a re-run
+#: resumes it); the name, description, source and leaderboard flag do not count.
+IDENTITY_FIELDS = ("tasks", "methods", "seeds", "set", "grid", "seed_independent_once")
+
+
+def spec_identity(spec_json: dict[str, Any]) -> str:
+    """What identifies a sweep's spec (given as :meth:`SweepSpec.to_json`, e.g. from ``sweep.json``):
+    the SHA-256 of its :data:`IDENTITY_FIELDS` as canonical JSON, 16 hex digits."""
+    fields = {k: spec_json.get(k) for k in IDENTITY_FIELDS}
+    fields["seed_independent_once"] = bool(fields["seed_independent_once"])  # absent in early sweep.json
+    text = json.dumps(fields, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +97,11 @@ class SweepSpec:
     def override_keys(self) -> list[str]:
         """The ``[set]`` keys then the grid keys: one table column each."""
         return list(self.set) + [k for k in self.grid_keys if k not in self.set]
+
+    @property
+    def identity(self) -> str:
+        """:func:`spec_identity` of this spec (stored in ``sweep.json`` as ``spec_sha256``)."""
+        return spec_identity(self.to_json())
 
     def to_json(self) -> dict[str, Any]:
         """A JSON form of the spec (``sweep.json``)."""

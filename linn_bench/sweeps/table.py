@@ -22,7 +22,7 @@ from linn_bench.core.failures import metric_failures
 from linn_bench.core.fileio import write_bytes_atomically
 from linn_bench.experiment import config
 from linn_bench.sweeps.jobs import Job, is_complete, read_result
-from linn_bench.sweeps.spec import SweepSpec
+from linn_bench.sweeps.spec import SweepSpec, spec_identity
 
 if TYPE_CHECKING:
     import pyarrow as pa
@@ -43,7 +43,8 @@ def table_rows(spec: SweepSpec, jobs: list[Job], outcomes: dict[str, dict[str, A
 
     Returns:
         The rows, in job order: ``status`` is ``failed`` (with ``error``), the run's own status
-        (``ok``, ``diverged``, ...) or ``not run``; a finished run's metrics and timings follow, a
+        (``ok``, ``diverged``, ...), ``interrupted`` (it was running when the sweep was stopped) or
+        ``not run`` (the sweep stopped before it started); a finished run's metrics and timings follow, a
         per-joint metric as ``<name>_j<k>``, a metric that could not be computed as ``<name>_failure``.
     """
     rows = []
@@ -52,7 +53,9 @@ def table_rows(spec: SweepSpec, jobs: list[Job], outcomes: dict[str, dict[str, A
         row: dict[str, Any] = {"task": job.task, "method": job.method, "seed": job.seed}
         outcome = outcomes.get(job.run_dir)
         result = read_result(results_dir / job.run_dir)
-        if outcome is not None and not outcome["ok"]:
+        if outcome is not None and outcome.get("interrupted"):
+            row["status"], error = "interrupted", None
+        elif outcome is not None and not outcome["ok"]:
             row["status"], error = "failed", outcome.get("error")
         elif result is not None and is_complete(results_dir, job):
             row["status"], error = str(result["status"]), None
@@ -158,9 +161,10 @@ def write_table(spec: SweepSpec, jobs: list[Job], outcomes: dict[str, dict[str, 
     pq.write_table(pa.table(arrays), sink)
     parquet_path = write_bytes_atomically(folder / "runs.parquet", sink.getvalue().to_pybytes())
     failures = [{"job": o["key"], "kind": o["kind"], "error": o.get("error"), "traceback": o.get("traceback")}
-                for o in outcomes.values() if not o["ok"]]
+                for o in outcomes.values() if not o["ok"] and not o.get("interrupted")]
     meta = {
-        "spec": spec.to_json(), "command": command, "results_dir": str(results_dir),
+        "spec": spec.to_json(), "spec_sha256": spec.identity, "command": command, "results_dir": str(results_dir),
+        "interrupted": any(o.get("interrupted") for o in outcomes.values()),
         "jobs": len(jobs), "statuses": dict(collections.Counter(r["status"] for r in rows)), "wall_s": wall_s,
         "grid_keys": spec.grid_keys, "base": base_values(spec), "failures": failures,
         "tasks": [{k: v for k, v in o.items() if k != "traceback"} for o in outcomes.values()],
@@ -195,6 +199,31 @@ def base_values(spec: SweepSpec) -> dict[str, dict[str, Any]]:
     return out
 
 
+def check_same_spec(spec: SweepSpec, results_dir: Path) -> None:
+    """Refuse to run ``spec`` where a sweep of the same name made by a different spec has its table.
+
+    The same spec (:attr:`SweepSpec.identity`, stored in ``sweep.json`` as ``spec_sha256``; computed
+    from its stored spec for an earlier ``sweep.json``) resumes its sweep and passes.
+
+    Raises:
+        UsageError: naming the folder, the spec that made it, and what to do.
+    """
+    folder = Path(results_dir) / "sweeps" / spec.name
+    if not any((folder / f).exists() for f in ("sweep.json", "runs.csv", "runs.parquet")):
+        return
+    try:
+        meta = json.loads((folder / "sweep.json").read_text())
+        stored = meta.get("spec_sha256") or spec_identity(meta["spec"])
+        made_by = f"{meta['spec'].get('source') or 'a spec'}, {meta.get('jobs', '?')} jobs"
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        stored, made_by = None, "a spec this sweep cannot read back: sweep.json is missing or damaged"
+    if stored == spec.identity:
+        return
+    raise UsageError(f"sweep {spec.name!r}: {folder}/ holds the table of a different spec ({made_by}); "
+                     f"give yours another name (name = \"...\" in the TOML), or pass --force to replace that table "
+                     "(its runs stay under runs/)")
+
+
 def load_table(results_dir: Path, name: str) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """A sweep's rows (from runs.parquet) and its sweep.json.
 
@@ -215,8 +244,8 @@ def load_table(results_dir: Path, name: str) -> tuple[list[dict[str, Any]], dict
         rows = pq.read_table(folder / "runs.parquet").to_pylist()
         meta = json.loads((folder / "sweep.json").read_text())
     except (OSError, ValueError) as err:
-        known = sorted(p.name for p in (Path(results_dir) / "sweeps").glob("*/runs.parquet"))
+        known = sorted(p.parent.name for p in (Path(results_dir) / "sweeps").glob("*/runs.parquet"))
         raise UsageError(f"no table of sweep {name!r} under {folder} ({type(err).__name__}); "
-                         f"sweeps there: {', '.join(p.split('/')[0] for p in known) or 'none'}") from None
+                         f"sweeps there: {', '.join(known) or 'none'}") from None
     return rows, meta
 

@@ -32,6 +32,7 @@ import rerun.blueprint as rrb
 from linn_bench.core.assets import mjcf_path
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import temp_path
+from linn_bench.core.overwrite import refuse_existing
 from linn_bench.sim.recording import Episode, find_episode, read_episode
 from linn_bench.viewer.webviewer import DEFAULT_BIND, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, WebViewer, is_loopback
 
@@ -359,7 +360,7 @@ def serve_web(rec: rr.RecordingStream, name: str, episode: Episode, viewer: WebV
 
 
 def replay(path: Path, save: Path | None = None, web: bool = False, bind: str = DEFAULT_BIND,
-           port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT) -> Path | None:
+           port: int = DEFAULT_WEB_PORT, grpc_port: int = DEFAULT_GRPC_PORT, force: bool = False) -> Path | None:
     """Build a Rerun recording of one episode and show it, serve it, or save it.
 
     Args:
@@ -370,18 +371,23 @@ def replay(path: Path, save: Path | None = None, web: bool = False, bind: str = 
         bind: the address the web viewer listens on; loopback by default, so that only this
             machine can open the recording. ``0.0.0.0`` shares it with the network.
         port, grpc_port: the web viewer's ports (0 = any free port).
+        force: with ``save``, replace a file that is there already (by default that is refused).
 
     Returns:
         The ``.rrd`` path with ``save``, otherwise None.
 
     Raises:
         UsageError: when ``path`` is not an episode, ``save`` does not end in ``.rrd``, both ``save``
-            and ``web`` are given, or no viewer can be spawned.
+            and ``web`` are given, ``save`` exists and ``force`` is False, or no viewer can be spawned.
     """
     if save is not None and web:
         raise UsageError("replay: choose one of --save FILE.rrd and --web")
     if save is not None and Path(save).suffix != ".rrd":
         raise UsageError(f"replay --save: {save} must end in .rrd")
+    if save is not None:
+        if Path(save).is_dir():
+            raise UsageError(f"replay --save: {save} is a directory; name a FILE.rrd")
+        refuse_existing([Path(save)], force)
     episode_path = find_episode(path)
     if save is None and not web and not _viewer_available():
         raise UsageError("replay: no display or rerun viewer here to spawn; use --save FILE.rrd or --web")

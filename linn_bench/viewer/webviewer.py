@@ -84,6 +84,9 @@ def claim_port(host: str, port: int, what: str) -> int:
     if not 0 <= port <= 65535:
         raise UsageError(f"replay --web: {what} must be a port number 0..65535 (0 = any free port), got {port}")
     with socket.socket(_family(host), socket.SOCK_STREAM) as sock:
+        # a port left in TIME-WAIT by a viewer that just stopped is free to listen on (the viewer's own
+        # servers set SO_REUSEADDR too); on Linux this still refuses a port someone listens on
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((host, port))
         except OSError as err:

@@ -148,11 +148,11 @@ def test_plot_writes_all_figures_or_none_and_removes_stale_ones(tmp_path: Path, 
     before = tree(out)
     monkeypatch.setattr(plots, "simulation_figure", lambda episode, result=None: (_ for _ in ()).throw(RuntimeError("half-way")))
     with pytest.raises(RuntimeError):
-        plots.plot(tmp_path / result["run_dir"], out)
+        plots.plot(tmp_path / result["run_dir"], out, force=True)  # replacing them (asked for) fails half-way
     assert tree(out) == before  # tracking.png was not replaced alone
     monkeypatch.undo()
     pd = experiment.run("two_joint", "pd", 0, {"episode.duration": 0.3}, results_dir=tmp_path, progress=False)
-    assert [p.name for p in plots.plot(tmp_path / pd["run_dir"], out)] == ["tracking.png"]
+    assert [p.name for p in plots.plot(tmp_path / pd["run_dir"], out, force=True)] == ["tracking.png"]
     assert sorted(p.name for p in out.iterdir()) == ["tracking.png"]  # no stale simulation.png
 
 

@@ -94,7 +94,8 @@ def _configurations(rows: Sequence[Row], board: Board | None) -> list[str]:
     lines = [f"- Configurations: {view}; rows use {used}."]
     if board.hidden:
         lines.append(f"- Not shown: {len(board.hidden)} other configuration(s) "
-                     f"({sum(h[3] for h in board.hidden)} runs); `linn-bench leaderboard --all` lists them.")
+                     f"({sum(h[3] for h in board.hidden)} runs); `linn-bench leaderboard --all` lists them "
+                     "(in LEADERBOARD.all.md).")
     if board.skipped:
         lines.append(f"- Skipped {len(board.skipped)} unreadable result file(s).")
     if any(r.seed_independent for r in rows):

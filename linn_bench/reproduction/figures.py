@@ -19,6 +19,7 @@ from linn_bench.reproduction.context import Ctx
 from linn_bench.reproduction.plan import Plan
 from linn_bench.reproduction.results import Results, finite_mean
 from linn_bench.reproduction.studies import gain_rows, v_rows
+from linn_bench.sim.actuation import command_torque
 from linn_bench.sim.recording import read_episode
 from linn_bench.training import checkpoint, warmstart
 
@@ -67,6 +68,7 @@ def _tracking_figures(c: Ctx, fig_dir: Path) -> list[str]:
         if ep is None:
             continue
         js, ref, cmd = ep.channel("/joint_state"), ep.channel("/reference"), ep.channel("/command")
+        applied = command_torque(ep).applied  # the torque the arm got
         n = js["q"].shape[1]
         fig, axes = plt.subplots(n, 2, figsize=(10, 2.2 * n + 0.8), sharex=True, squeeze=False)
         for j in range(n):
@@ -74,7 +76,7 @@ def _tracking_figures(c: Ctx, fig_dir: Path) -> list[str]:
             axes[j, 0].plot(ref["t"], ref["q"][:, j], "--", label=f"q{j + 1},d")
             axes[j, 0].legend(fontsize="small", loc="upper right")
             axes[j, 0].set_ylabel("rad")
-            axes[j, 1].plot(cmd["t"], cmd["tau"][:, j], color="tab:green", linewidth=0.8)
+            axes[j, 1].plot(cmd["t"], applied[:, j], color="tab:green", linewidth=0.8)
             axes[j, 1].set_ylabel(f"τ{j + 1} (N m)")
         axes[-1, 0].set_xlabel("t (s)")
         axes[-1, 1].set_xlabel("t (s)")
@@ -97,8 +99,8 @@ def _onestep_figure(c: Ctx, fig_dir: Path) -> str | None:
         cm = _final_control_model(r) if r else None
         if ep is None or cm is None:
             continue
-        js, cmd = ep.channel("/joint_state"), ep.channel("/command")
-        q, qd, tau, t = js["q"], js["qd"], cmd["tau"], js["t"]
+        js = ep.channel("/joint_state")
+        q, qd, tau, t = js["q"], js["qd"], command_torque(ep).applied, js["t"]
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
         q1, qd1 = metrics.onestep_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt)
         score = scores.bfr(qd[1:], np.where(np.isfinite(qd1), qd1, qd[1:].mean(axis=0)))
@@ -126,8 +128,8 @@ def _windows_figure(c: Ctx, fig_dir: Path) -> str | None:
     cm = _final_control_model(r) if r else None
     if ep is None or cm is None:
         return None
-    js, cmd = ep.channel("/joint_state"), ep.channel("/command")
-    q, qd, tau, t = js["q"], js["qd"], cmd["tau"], js["t"]
+    js = ep.channel("/joint_state")
+    q, qd, tau, t = js["q"], js["qd"], command_torque(ep).applied, js["t"]
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
     window = (r.get("config") or {}).get("episode", {}).get("sim_window_s", 0.25)
     qw, qdw = metrics.windowed_predictions(cm, q[:-1], qd[:-1], tau[:-1], dt, window)

@@ -53,7 +53,9 @@ SERIES = {
     ("/reference", "q"): ("q_d", "rad"),
     ("/reference", "qd"): ("q̇_d", "rad/s"),
     ("/reference", "qdd"): ("q̈_d", "rad/s²"),
-    ("/command", "tau"): ("τ", "N m"),
+    ("/command", "tau"): ("τ commanded", "N m"),
+    ("/command", "tau_applied"): ("τ applied", "N m"),
+    ("/command", "saturated"): ("saturated", ""),
     ("/sliding", "e"): ("e", "rad"),
     ("/sliding", "s"): ("s", "rad/s"),
     ("/model", "p"): ("p", "N m"),
@@ -77,7 +79,8 @@ _PAIRS = (
 _GROUPS = (
     ("e = q_d − q (rad)", "/sliding", "e"),
     ("s (rad/s)", "/sliding", "s"),
-    ("τ (N m)", "/command", "tau"),
+    ("τ commanded (N m)", "/command", "tau"),
+    ("τ applied, after the actuator limits (N m)", "/command", "tau_applied"),
     ("adaptation: weight norms", "/adaptation", None),
 )
 

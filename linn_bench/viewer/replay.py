@@ -53,7 +53,7 @@ SERIES = {
     ("/reference", "q"): ("q_d", "rad"),
     ("/reference", "qd"): ("q̇_d", "rad/s"),
     ("/reference", "qdd"): ("q̈_d", "rad/s²"),
-    ("/command", "tau"): ("τ commanded", "N m"),
+    ("/command", "tau"): ("τ", "N m"),  # the command; the applied torque is tau_applied
     ("/command", "tau_applied"): ("τ applied", "N m"),
     ("/command", "saturated"): ("saturated", ""),
     ("/sliding", "e"): ("e", "rad"),

@@ -196,7 +196,8 @@ def train(spec: RunSpec, results_dir: str | Path = "results", progress: bool = F
 def leaderboard(results_dir: str | Path = "results", every: bool = False, config: str | None = None):
     """The leaderboard as a ``pandas.DataFrame``: one row per task x method (x configuration).
 
-    The same rows and columns as ``leaderboard.csv`` (per-joint means and deviations over seeds), read
+    The same rows and columns as ``leaderboard.csv`` (per-joint means and deviations over seeds, then
+    the scores with their bootstrap intervals: ``tracking_score_mean``, ``_lo``, ``_hi``, ``_n``, …), read
     from the ``result.json`` files under ``results_dir``; nothing is written.
 
     Args:

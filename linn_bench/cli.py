@@ -196,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--all", action="store_true", help="every configuration, not only the defaults")
     which.add_argument("--config", metavar="HASH", default=None, help="only runs of this configuration hash (or --name)")
     which.add_argument("--sweep", metavar="NAME", default=None, help="the table of a sweep (sweeps/NAME/LEADERBOARD.md)")
+    p.add_argument("--arm", metavar="NAME", default=None, help="only this arm's rows (LEADERBOARD.arm-NAME.md)")
+    p.add_argument("--method", metavar="NAME", default=None, help="only this method's rows (LEADERBOARD.method-NAME.md)")
     common(p, seed=False)
     p = sub.add_parser("plot", help="PNG figures of a run in the paper's style, or of a sweep (--sweep)")
     p.add_argument("path", type=Path, nargs="?", default=None, help="an episode.mcap or a run directory")
@@ -352,12 +354,16 @@ def _cmd_replay(args: argparse.Namespace) -> None:
 
 def _cmd_leaderboard(args: argparse.Namespace) -> None:
     if args.sweep is not None:
+        if args.arm is not None or args.method is not None:
+            raise UsageError("--arm and --method narrow the main leaderboard, not a sweep's (--sweep)")
         print(f"wrote {sweep_report.write_leaderboard(args.results_dir, args.sweep, _command_line())}")
         return
-    md, csv = leaderboard.write_leaderboard(args.results_dir, _command_line(), every=args.all, config=args.config)
-    filtered = args.all or args.config is not None
+    leaderboard.write_leaderboard(args.results_dir, _command_line(), every=args.all, config=args.config,
+                                  arm=args.arm, method=args.method)
+    out = leaderboard.outputs(args.results_dir, leaderboard.view_suffix(args.all, args.config, args.arm, args.method))
+    filtered = args.all or args.config is not None or args.arm is not None or args.method is not None
     note = " (a filtered view; the main LEADERBOARD.md is left as it was)" if filtered else ""
-    print(f"wrote {md} and {csv}{note}")
+    print(f"wrote {out.md}, {out.csv}, {out.joints} and {out.png}{note}")
 
 
 def _command_line() -> str:

@@ -84,6 +84,9 @@ class Row:
         default: True when it is the task × method's default configuration.
         seed_independent: True for a method whose runs do not depend on the seed.
         failures: column key → the failures of that metric in the runs that did not diverge.
+        samples: column key → one list of values (per joint, or a single one) per run that did not
+            diverge and has the metric: what the statistics and the bootstrap intervals
+            (:mod:`linn_bench.reports.scores`) are computed from.
     """
 
     task: str
@@ -96,6 +99,7 @@ class Row:
     default: bool = False
     seed_independent: bool = False
     failures: dict[str, list[Failure]] = dataclasses.field(default_factory=dict)
+    samples: dict[str, list[list[float]]] = dataclasses.field(default_factory=dict)
 
     @property
     def n_kept(self) -> int:
@@ -272,13 +276,13 @@ def collect(results_dir: Path, every: bool = False, config: str | None = None) -
             hidden.append((task, method, chash, len(results)))
             continue
         ok = [r for r in results if r.get("status") != "diverged"]
-        stats, failed = {}, {}
+        stats, failed, kept = {}, {}, {}
         for column in COLUMNS:
-            samples, failed[column.key] = column_samples(ok, column)
-            stats[column.key] = _stats(samples) or ([] if column.per_joint else [(np.nan, np.nan, 0)])
+            kept[column.key], failed[column.key] = column_samples(ok, column)
+            stats[column.key] = _stats(kept[column.key]) or ([] if column.per_joint else [(np.nan, np.nan, 0)])
         rows.append(Row(task, method, sorted(int(r["seed"]) for r in results), len(results) - len(ok), stats,
                         config_hash=chash, names=names, default=is_default,
-                        seed_independent=seed_independent(method), failures=failed))
+                        seed_independent=seed_independent(method), failures=failed, samples=kept))
     if not rows:
         which = f"configuration {config!r}" if config is not None else "a default configuration"
         raise UsageError(f"no result files of {which} under {results_dir}/runs; "

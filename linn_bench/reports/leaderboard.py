@@ -1,14 +1,19 @@
-"""The leaderboard: every run's ``result.json`` aggregated and written as ``LEADERBOARD.md`` and ``leaderboard.csv``.
+"""The leaderboard: every run's ``result.json`` aggregated and written as ``LEADERBOARD.md``, ``leaderboard.csv``,
+``leaderboard_joints.csv`` and ``leaderboard.png``.
 
 :func:`write_leaderboard` collects the rows (:mod:`linn_bench.reports.board`: grouping by task ×
-method × configuration and the statistics over seeds) and writes them, rendered
-(:mod:`linn_bench.reports.render`), into ``results_dir``. A filtered view never replaces the main
-table: ``--all`` writes ``LEADERBOARD.all.md`` and ``leaderboard.all.csv``, ``--config HASH``
-``LEADERBOARD.config-HASH.md`` and ``leaderboard.config-HASH.csv``, beside it.
+method × configuration and the statistics over seeds), scores them (:mod:`linn_bench.reports.scores`)
+and writes them, rendered (:mod:`linn_bench.reports.render`, :mod:`linn_bench.reports.figure`), into
+``results_dir``. A filtered view never replaces the main files: ``--all`` writes ``LEADERBOARD.all.md``
+(and ``leaderboard.all.csv``, ``leaderboard_joints.all.csv``, ``leaderboard.all.png``), ``--config HASH``
+``LEADERBOARD.config-HASH.md``, ``--arm NAME`` ``LEADERBOARD.arm-NAME.md``, ``--method NAME``
+``LEADERBOARD.method-NAME.md`` (and their CSV and PNG files), beside them; the suffixes combine
+(``LEADERBOARD.all.arm-panda.md``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import re
 from pathlib import Path
@@ -16,42 +21,88 @@ from pathlib import Path
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import write_bytes_atomically
 from linn_bench.reports.board import collect
-from linn_bench.reports.render import render_csv, render_markdown
+from linn_bench.reports.figure import render_png
+from linn_bench.reports.render import render_csv, render_joints_csv, render_markdown
+from linn_bench.reports.scores import score_rows
 
 
-def view_suffix(every: bool = False, config: str | None = None) -> str:
-    """What a view adds to the file names: ``""`` (the main table), ``".all"`` or ``".config-<HASH>"``
-    (the hash or run name, characters unfit for a file name replaced by ``_``)."""
-    if config is not None:
-        return ".config-" + re.sub(r"[^A-Za-z0-9_.-]", "_", config)
-    return ".all" if every else ""
+@dataclasses.dataclass(frozen=True)
+class Outputs:
+    """The files one view writes.
+
+    Attributes:
+        md, csv, joints, png: ``LEADERBOARD<view>.md``, ``leaderboard<view>.csv``,
+            ``leaderboard_joints<view>.csv`` and ``leaderboard<view>.png``.
+    """
+
+    md: Path
+    csv: Path
+    joints: Path
+    png: Path
 
 
-def write_leaderboard(results_dir: Path, command: str, every: bool = False,
-                      config: str | None = None) -> tuple[Path, Path]:
-    """Write ``LEADERBOARD.md`` and ``leaderboard.csv`` into ``results_dir`` (atomically); a filtered
-    view under its own names (:func:`view_suffix`), so it never replaces the main table.
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+
+
+def view_suffix(every: bool = False, config: str | None = None, arm: str | None = None,
+                method: str | None = None) -> str:
+    """What a view adds to the file names: ``""`` (the main table), ``".all"`` or ``".config-<HASH>"``,
+    then ``".arm-<NAME>"`` and ``".method-<NAME>"`` (characters unfit for a file name replaced by ``_``)."""
+    suffix = ".config-" + _safe(config) if config is not None else ".all" if every else ""
+    if arm is not None:
+        suffix += ".arm-" + _safe(arm)
+    if method is not None:
+        suffix += ".method-" + _safe(method)
+    return suffix
+
+
+def outputs(results_dir: Path, suffix: str = "") -> Outputs:
+    """The paths a view of ``suffix`` (:func:`view_suffix`) writes in ``results_dir``."""
+    d = Path(results_dir)
+    return Outputs(d / f"LEADERBOARD{suffix}.md", d / f"leaderboard{suffix}.csv",
+                   d / f"leaderboard_joints{suffix}.csv", d / f"leaderboard{suffix}.png")
+
+
+def _pick(found: list[str], wanted: str | None, what: str) -> None:
+    if wanted is not None and wanted not in found:
+        raise UsageError(f"no {what} {wanted!r} on the leaderboard; it has {', '.join(sorted(set(found)))}")
+
+
+def write_leaderboard(results_dir: Path, command: str, every: bool = False, config: str | None = None,
+                      arm: str | None = None, method: str | None = None) -> tuple[Path, Path]:
+    """Write ``LEADERBOARD.md``, ``leaderboard.csv``, ``leaderboard_joints.csv`` and ``leaderboard.png`` into
+    ``results_dir`` (atomically); a filtered view under its own names (:func:`view_suffix`), so it never
+    replaces the main files.
 
     Args:
         results_dir: the folder holding ``runs/``.
         command: the command line that made the table, quoted in its header.
-        every, config: the view (see :func:`collect`).
+        every, config: the configurations shown (see :func:`collect`).
+        arm, method: show only this arm (task) or method. The tracking scores are still computed
+            against the arm's pd and oracle rows when those are filtered out.
 
     Returns:
-        The paths of the Markdown and the CSV file.
+        The paths of the Markdown and the CSV file (:func:`outputs` gives all four).
 
     Raises:
-        UsageError: when there is no readable result file in the view.
+        UsageError: when there is no readable result file in the view, or no row of ``arm`` / ``method``.
     """
     results_dir = Path(results_dir)
     if results_dir.exists() and not results_dir.is_dir():
         raise UsageError(f"{results_dir} is a file, but --results-dir needs a directory")
     board = collect(results_dir, every=every, config=config)
-    rows = board.rows
+    _pick([r.task for r in board.rows], arm, "arm")
+    _pick([r.method for r in board.rows], method, "method")
+    scored = list(zip(board.rows, score_rows(board.rows)))  # pd and the oracle of every arm are the reference
+    kept = [(r, s) for r, s in scored if (arm is None or r.task == arm) and (method is None or r.method == method)]
+    if not kept:
+        raise UsageError(f"no row of method {method!r} on arm {arm!r}")
+    rows, scores = [r for r, _ in kept], [s for _, s in kept]
     when = datetime.datetime.now(datetime.timezone.utc)
-    suffix = view_suffix(every, config)
-    md_path, csv_path = results_dir / f"LEADERBOARD{suffix}.md", results_dir / f"leaderboard{suffix}.csv"
-    md, table = render_markdown(rows, command, when, board), render_csv(rows)
-    write_bytes_atomically(md_path, md.encode())
-    write_bytes_atomically(csv_path, table.encode())
-    return md_path, csv_path
+    out = outputs(results_dir, view_suffix(every, config, arm, method))
+    write_bytes_atomically(out.md, render_markdown(rows, command, when, board, scores, out.png.name).encode())
+    write_bytes_atomically(out.csv, render_csv(rows, scores).encode())
+    write_bytes_atomically(out.joints, render_joints_csv(rows).encode())
+    write_bytes_atomically(out.png, render_png(scores))
+    return out.md, out.csv

@@ -22,12 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from baselines import explanations
 from linn_bench.core.failures import Failure, describe_many
 from linn_bench.core.fileio import package_versions
 from linn_bench.core.text import DASH
 from linn_bench.core.text import fmt_number as _fmt
 from linn_bench.reports.board import COLUMNS, Board, Row, status_of
+from linn_bench.reports.headline import render_arms, render_headline, score_definitions, worse_than_pd_notes
+from linn_bench.reports.scores import NONE, Estimate, MethodScores, arm_order, joint_estimates, score_rows
+
+__all__ = ["cell", "machine_description", "render_csv", "render_joints_csv", "render_markdown", "worse_than_pd_notes"]
 
 
 def _escape(text: str) -> str:
@@ -104,40 +107,10 @@ def _configurations(rows: Sequence[Row], board: Board | None) -> list[str]:
     return lines
 
 
-def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, board: Board | None = None) -> str:
-    """The ``LEADERBOARD.md`` text: a header saying how it was made, then the table."""
-    n_runs = sum(len(r.seeds) for r in rows)
-    lines = [
-        "# linn-bench leaderboard",
-        "",
-        f"- Made by: `{command}`",
-        f"- Date: {when.isoformat(timespec='seconds')}",
-        f"- Machine: {machine_description()}",
-        f"- From {n_runs} result file{'' if n_runs == 1 else 's'} (`runs/<task>/<method>/<config>/seed<k>/result.json`).",
-        *_configurations(rows, board),
-        "- Each cell: mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge; "
-        "a single value when only one seed is left. Per-joint quantities are listed joint by joint "
-        "(joint 1 / joint 2 / …). "
-        "Diverged runs are counted in the *diverged* column and excluded from every mean. "
-        f"“{DASH}” means no value (e.g. a method without a learned model has no BFR). "
-        "A metric that could not be computed is never counted as a number: “failed at 3.58 s (singular Ĥ)” "
-        "gives the simulation time at which its simulation failed and why; “failed in k/n seeds at …: …” "
-        "beside a mean says that the mean is over the other seeds.",
-        "- tracking RMSE, final: over the last half of the episode; "
-        "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, one step: the final "
-        "(fine-tuned) model's one-step predictions from every recorded state of the closed-loop episode "
-        "under its torques; BFR q̇, windows: the final model simulated open loop under the episode's "
-        "torques, restarted from the plant's state every 0.25 s (the true model scores ≥ 99 % on both; "
-        "the whole-episode open-loop figure, on which it scores 0, stays in result.json as "
-        "bfr_qd_openloop_episode); "
-        "τ MSE / nMSE, offline test: the trained model's inverse-dynamics error on the held-out test part of its "
-        "training data, per joint, raw and divided by the test torques' variance (1 = a constant predictor); "
-        "control: median wall time of the controller's work in one control step.",
-        "",
-    ]
+def _detail_table(rows: Sequence[Row]) -> list[str]:
+    """The per-joint table of ``rows``: every column, joint by joint."""
     header = ["task", "method", "config", "seeds", "diverged"] + [c.title for c in COLUMNS]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("| " + " | ".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + " |")
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + " |"]
     for row in rows:
         label = row.config_hash + (f" ({', '.join(row.names)})" if row.names else "")
         seeds = f"{len(row.seeds)}, seed-independent" if row.seed_independent else str(len(row.seeds))
@@ -145,29 +118,94 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, 
         cells += [_escape(cell(row.stats[c.key], row.failures.get(c.key, ()), row.n_kept,
                                row.seed_independent and c.section == "metrics")) for c in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += worse_than_pd_notes(rows)
-    return "\n".join(lines) + "\n"
+    return lines
 
 
-def worse_than_pd_notes(rows: Sequence[Row]) -> list[str]:
-    """Footnotes for every learned method that tracks some joint worse than ``pd`` on its task, with
-    the explanation :data:`baselines.explanations.WORSE_THAN_PD` holds (or a note that there is none)."""
-    pd = {r.task: r.stats["tracking_rmse_final"] for r in rows if r.method == "pd"}
-    notes = []
-    for r in rows:
-        if r.method in ("pd", "oracle") or r.task not in pd:
-            continue
-        worse = [j + 1 for j, ((m, _, n), (p, _, k)) in enumerate(zip(r.stats["tracking_rmse_final"], pd[r.task]))
-                 if n and k and m > p]
-        if worse:
-            why = explanations.WORSE_THAN_PD.get((r.task, r.method), "not explained yet.")
-            joints = ", ".join(map(str, worse))
-            notes.append(f"- **{r.method} on {r.task} tracks joint {joints} worse than pd** (final RMSE): {why}")
-    return ["", "Baselines worse than no model:", ""] + notes if notes else []
+DETAIL_LEGEND = [
+    "- Each cell: mean ± sample standard deviation (ddof = 1) over the seeds that did not diverge; "
+    "a single value when only one seed is left. Per-joint quantities are listed joint by joint "
+    "(joint 1 / joint 2 / …). "
+    "Diverged runs are counted in the *diverged* column and excluded from every mean. "
+    f"“{DASH}” means no value (e.g. a method without a learned model has no BFR). "
+    "A metric that could not be computed is never counted as a number: “failed at 3.58 s (singular Ĥ)” "
+    "gives the simulation time at which its simulation failed and why; “failed in k/n seeds at …: …” "
+    "beside a mean says that the mean is over the other seeds.",
+    "- tracking RMSE, final: over the last half of the episode; "
+    "ε_max: largest |p − p̂| over the episode, p from the true plant; BFR q̇, one step: the final "
+    "(fine-tuned) model's one-step predictions from every recorded state of the closed-loop episode "
+    "under its torques; BFR q̇, windows: the final model simulated open loop under the episode's "
+    "torques, restarted from the plant's state every 0.25 s (the true model scores ≥ 99 % on both; "
+    "the whole-episode open-loop figure, on which it scores 0, stays in result.json as "
+    "bfr_qd_openloop_episode); "
+    "τ MSE / nMSE, offline test: the trained model's inverse-dynamics error on the held-out test part of its "
+    "training data, per joint, raw and divided by the test torques' variance (1 = a constant predictor); "
+    "control: median wall time of the controller's work in one control step. The same numbers with "
+    "bootstrap intervals, one row per joint: `leaderboard_joints.csv`.",
+]
 
 
-def render_csv(rows: Sequence[Row]) -> str:
-    """The ``leaderboard.csv`` text: one column per quantity, joint and statistic."""
+def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, board: Board | None = None,
+                    scores: Sequence[MethodScores] | None = None, figure: str = "leaderboard.png") -> str:
+    """The ``LEADERBOARD.md`` text: how it was made and the scores' definitions, the headline tables,
+    one section per arm, then the per-joint detail of every row, arm by arm.
+
+    Args:
+        rows: the rows shown.
+        command: the command line that made the table.
+        when: when it was made.
+        board: what :func:`linn_bench.reports.board.collect` found (for the configuration lines).
+        scores: the rows' scores (:func:`linn_bench.reports.scores.score_rows`; computed from ``rows``
+            when not given: a filtered view passes those computed on every row, for pd's and the oracle's
+            reference).
+        figure: the file name of the figure the headline links to.
+    """
+    scores = list(score_rows(rows) if scores is None else scores)
+    n_runs = sum(len(r.seeds) for r in rows)
+    machine = machine_description()
+    lines = [
+        "# linn-bench leaderboard",
+        "",
+        f"- Made by: `{command}`",
+        f"- Date: {when.isoformat(timespec='seconds')}",
+        f"- Machine: {machine}",
+        f"- From {n_runs} result file{'' if n_runs == 1 else 's'} (`runs/<task>/<method>/<config>/seed<k>/result.json`).",
+        *score_definitions(),
+        "",
+    ]
+    lines += [line.replace("(leaderboard.png)", f"({figure})") for line in render_headline(scores, machine)]
+    lines += render_arms(scores, rows)
+    lines += ["## Per-joint detail", "", *_configurations(rows, board), *DETAIL_LEGEND, ""]
+    for arm in arm_order(r.task for r in rows):
+        lines += [f"### {arm}", "", *_detail_table([r for r in rows if r.task == arm]), ""]
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+#: The scores' columns in ``leaderboard.csv`` (prefix → :class:`MethodScores` attribute).
+SCORE_COLUMNS = (("tracking_score", "tracking"), ("rmse_joint_geomean", "rmse"),
+                 ("bfr_qd_onestep_final_joint_mean", "bfr"), ("test_tau_nmse_joint_mean", "nmse"))
+
+
+def _num(x: float) -> str:
+    return repr(float(x)) if np.isfinite(x) else ""
+
+
+def _estimate_fields(prefix: str, e: Estimate) -> dict[str, Any]:
+    """``<prefix>_mean``, ``_lo``, ``_hi`` (the bootstrap interval; empty without a spread) and ``_n``."""
+    spread = e.has_interval
+    return {f"{prefix}_mean": _num(e.mean), f"{prefix}_lo": _num(e.lo) if spread else "",
+            f"{prefix}_hi": _num(e.hi) if spread else "", f"{prefix}_n": e.n}
+
+
+def render_csv(rows: Sequence[Row], scores: Sequence[MethodScores] | None = None) -> str:
+    """The ``leaderboard.csv`` text: one row per task × method × configuration, one column per quantity,
+    joint and statistic, then the scores (``tracking_score_mean``, ``_lo``, ``_hi``, ``_n``,
+    ``tracking_score_n_diverged``, and the same for the joint-aggregated RMSE, BFR and nMSE).
+
+    Args:
+        rows: the rows.
+        scores: their scores, in the same order (computed from ``rows`` when not given).
+    """
+    scores = list(score_rows(rows) if scores is None else scores)
     # every per-joint quantity gets as many joint columns as the widest row has joints, so that a
     # metric that failed everywhere keeps its (empty) columns
     joints = max((len(r.stats[c.key]) for r in rows for c in COLUMNS if c.per_joint), default=0)
@@ -181,10 +219,13 @@ def render_csv(rows: Sequence[Row]) -> str:
                 fields += [f"{c.key}_j{j}_mean", f"{c.key}_j{j}_std", f"{c.key}_j{j}_n"]
         else:
             fields += [f"{c.key}_mean", f"{c.key}_std", f"{c.key}_n"]
+    for prefix, _ in SCORE_COLUMNS:
+        fields += [f"{prefix}_{stat}" for stat in ("mean", "lo", "hi", "n")]
+    fields.append("tracking_score_n_diverged")
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
-    for row in rows:
+    for row, score in zip(rows, scores):
         record: dict[str, Any] = {"task": row.task, "method": row.method, "config_hash": row.config_hash,
                                   "names": " ".join(row.names), "default": row.default,
                                   "seed_independent": row.seed_independent, "n_seeds": len(row.seeds),
@@ -200,5 +241,38 @@ def render_csv(rows: Sequence[Row]) -> str:
                 record[f"{prefix}_mean"] = repr(mean) if np.isfinite(mean) else ""
                 record[f"{prefix}_std"] = repr(std) if np.isfinite(std) else ""
                 record[f"{prefix}_n"] = n
+        for prefix, attr in SCORE_COLUMNS:
+            record.update(_estimate_fields(prefix, getattr(score, attr)))
+        record["tracking_score_n_diverged"] = score.tracking.diverged
         writer.writerow(record)
+    return buf.getvalue()
+
+
+def render_joints_csv(rows: Sequence[Row]) -> str:
+    """The ``leaderboard_joints.csv`` text: one row per task × method × configuration × joint.
+
+    For each per-joint quantity: its status (as in ``leaderboard.csv``), the seeds with a value
+    (``<metric>_n``), their mean and its bootstrap interval (``_lo``, ``_hi``; empty for one seed or a
+    seed-independent method, see :mod:`linn_bench.reports.scores`).
+    """
+    per_joint = [c for c in COLUMNS if c.per_joint]
+    fields = ["task", "method", "config_hash", "default", "seed_independent", "n_seeds", "n_diverged", "joint"]
+    for c in per_joint:
+        fields += [f"{c.key}_status", f"{c.key}_mean", f"{c.key}_lo", f"{c.key}_hi", f"{c.key}_n"]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        estimates = {c.key: joint_estimates(row, c.key, row.seed_independent and c.section == "metrics")
+                     for c in per_joint}
+        joints = max((len(row.stats[c.key]) for c in per_joint), default=0)
+        for j in range(joints):
+            record: dict[str, Any] = {"task": row.task, "method": row.method, "config_hash": row.config_hash,
+                                      "default": row.default, "seed_independent": row.seed_independent,
+                                      "n_seeds": len(row.seeds), "n_diverged": row.diverged, "joint": j + 1}
+            for c in per_joint:
+                record[f"{c.key}_status"] = status_of(row.stats[c.key], row.failures.get(c.key, []))
+                e = estimates[c.key][j] if j < len(estimates[c.key]) else NONE
+                record.update(_estimate_fields(c.key, e))
+            writer.writerow(record)
     return buf.getvalue()

@@ -16,8 +16,8 @@ import mujoco
 import numpy as np
 from dm_control.utils import containers
 
+import tasks.common as common
 from linn_bench.core.assets import mjcf_path
-from tasks import common
 
 #: Feature sets of LINN that are defined joint by joint (any serial arm).
 GENERIC_FEATURE_SETS = ("eq21", "augmented")

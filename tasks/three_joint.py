@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tasks import closed_form
+import tasks.closed_form as closed_form
 from tasks.arm import GENERIC_FEATURE_SETS, Arm, Preset
 
 N_JOINTS = 3

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tasks import closed_form
+import tasks.closed_form as closed_form
 from tasks.arm import Arm, Preset
 
 N_JOINTS = 2

@@ -108,3 +108,60 @@ def test_the_api_example_runs(tmp_path):
     assert sorted(r[1] for r in rows) == ["linn", "oracle", "pd"]
     rmse = {r[1]: float(r[3]) for r in rows}
     assert rmse["oracle"] < rmse["linn"] < rmse["pd"]  # the bounds bracket the learned controller
+
+
+def _graph() -> dict[str, set[str]]:
+    """Every import of the project's modules, a ``from pkg import x`` counted as importing ``pkg`` too
+    (it runs ``pkg/__init__.py``), with imports inside functions."""
+    mods = {}
+    for path in _modules():
+        parts = list(path.relative_to(ROOT).with_suffix("").parts)
+        mods[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+
+    def owner(name: str) -> str | None:
+        while name and name not in mods:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {m: set() for m in mods}
+    for m, path in mods.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                targets = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+            else:
+                continue
+            graph[m] |= {t for t in map(owner, targets) if t and t != m}
+    return graph
+
+
+def test_no_import_cycle_even_through_a_package_init():
+    graph, index, low, stack, on, cycles = _graph(), {}, {}, [], set(), []
+
+    def visit(v: str) -> None:  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                cycles.append(sorted(group))
+
+    sys.setrecursionlimit(10_000)
+    for v in graph:
+        if v not in index:
+            visit(v)
+    assert not cycles, cycles

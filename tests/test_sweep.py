@@ -152,14 +152,14 @@ def test_builtin_specs_expand(tmp_path):
     assert set(builtin_specs()) >= {"benchmark", "robustness"}
     bench = load_spec("benchmark")
     jobs = expand(bench, tmp_path)
-    # two arms; seven learned methods at seeds 0-2, the three seed-independent ones at seed 0
+    # two arms; seven learned methods at seeds 0-4, the three seed-independent ones at seed 0
     from linn_bench.methods.registry import get_method
 
     once = {m for m in bench.methods if get_method(m).seed_independent}
     assert once == {"pd", "oracle", "slotine-li"} and bench.seed_independent_once
-    assert len(jobs) == 2 * (7 * 3 + 3 * 1) and bench.leaderboard
+    assert len(jobs) == 2 * (7 * 5 + 3 * 1) and bench.leaderboard
     assert {j.seed for j in jobs if j.method in once} == {0}
-    assert {j.seed for j in jobs if j.method not in once} == {0, 1, 2}
+    assert {j.seed for j in jobs if j.method not in once} == {0, 1, 2, 3, 4}
     robust = load_spec("robustness")
     keys = set(robust.grid_keys)
     assert {"plant.payload_kg", "plant.friction_scale", "reference.omega"} <= keys

@@ -105,14 +105,9 @@ class Arm:
         """Each joint's ``(low, high)`` range in rad from the MJCF (MuJoCo's ``jnt_range`` where
         ``jnt_limited``), None for a joint without limits; in the order of ``q``. Read once per arm."""
         if self.name not in _JOINT_RANGES:
-            model = mujoco.MjModel.from_xml_path(str(self.xml_path()))
-            ranges: list[tuple[float, float] | None] = [None] * self.n_joints
-            for j in range(model.njnt):
-                adr = int(model.jnt_qposadr[j])
-                if adr < self.n_joints and bool(model.jnt_limited[j]):
-                    lo, hi = (float(v) for v in model.jnt_range[j])
-                    ranges[adr] = (lo, hi)
-            _JOINT_RANGES[self.name] = tuple(ranges)
+            lo, hi = common.joint_limits(mujoco.MjModel.from_xml_path(str(self.xml_path())))
+            _JOINT_RANGES[self.name] = tuple((float(a), float(b)) if np.isfinite(a) else None
+                                             for a, b in zip(lo[:self.n_joints], hi[:self.n_joints]))
         return _JOINT_RANGES[self.name]
 
     def qd_limit(self) -> float:

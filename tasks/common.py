@@ -23,6 +23,15 @@ _GAUSSIAN_SCALE = math.sqrt(-2 * math.log(0.1))  # dm_control.utils.rewards: val
 DEFAULT_DURATION = 20.0  # s, tracking episode length (DESIGN §5)
 
 
+def joint_limits(model) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper position limits (rad) of ``model``'s joints (a ``mujoco.MjModel`` or dm-control's
+    wrapper of one); ``-inf, inf`` for an unlimited joint."""
+    limited = np.asarray(model.jnt_limited).astype(bool)
+    lo = np.where(limited, model.jnt_range[:, 0], -np.inf)
+    hi = np.where(limited, model.jnt_range[:, 1], np.inf)
+    return lo, hi
+
+
 class ArmPhysics(mujoco.Physics):
     """MuJoCo physics of an arm, with named readers for what the controllers and tests need."""
 
@@ -77,10 +86,7 @@ class ArmPhysics(mujoco.Physics):
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper joint position limits (rad); ``-inf, inf`` for an unlimited joint."""
-        limited = self.model.jnt_limited.astype(bool)
-        lo = np.where(limited, self.model.jnt_range[:, 0], -np.inf)
-        hi = np.where(limited, self.model.jnt_range[:, 1], np.inf)
-        return lo, hi
+        return joint_limits(self.model)
 
     def set_state_qqd(self, q: np.ndarray, qd: np.ndarray) -> None:
         """Set positions and velocities and recompute derived quantities."""

@@ -8,7 +8,6 @@ stay valid.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 from collections.abc import Mapping
@@ -99,7 +98,7 @@ class RunSpec:
 
     def config_dict(self) -> dict[str, Any]:
         """A fresh, mutable copy of the resolved configuration (the dict ``result.json`` stores)."""
-        return copy.deepcopy(json.loads(self.config_json))
+        return json.loads(self.config_json)  # parsed anew: a copy no caller can share
 
     @property
     def config_hash(self) -> str:

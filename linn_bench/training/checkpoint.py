@@ -116,11 +116,12 @@ def load(directory: str | Path, *, method: str | None = None, task: str | None =
 
 
 def read_config(directory: str | Path) -> dict[str, Any] | None:
-    """The checkpoint's JSON config, or None when there is none or it is unreadable."""
+    """The checkpoint's JSON config, or None when there is none, it is unreadable or not a JSON object."""
     try:
-        return json.loads((Path(directory) / CONFIG_FILE).read_text())
+        meta = json.loads((Path(directory) / CONFIG_FILE).read_text())
     except (OSError, ValueError):
         return None
+    return meta if isinstance(meta, dict) else None
 
 
 def write_json(path: Path, obj: Any) -> None:

@@ -15,12 +15,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from linn_bench.core.errors import UsageError
 from linn_bench.training import checkpoint
 
 FINAL_MODEL_DIR = "final_model"
-CONFIG_FILE = "model.json"  # linn_bench.training.checkpoint.CONFIG_FILE (not imported: config.resolve stays torch-free)
+CONFIG_FILE = checkpoint.CONFIG_FILE
 
 
 def checkpoint_dir(path: str | Path) -> Path:
@@ -36,14 +37,6 @@ def checkpoint_dir(path: str | Path) -> Path:
         return path / FINAL_MODEL_DIR
     raise UsageError(f"control.init_from {str(path)!r} is neither a checkpoint folder (with "
                      f"{CONFIG_FILE}) nor a run directory holding {FINAL_MODEL_DIR}/")
-
-
-def _read_meta(folder: Path) -> dict | None:
-    try:
-        meta = json.loads((folder / CONFIG_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    return meta if isinstance(meta, dict) else None
 
 
 def resolve_init(cfg: dict, task: str | None = None, n_joints: int | None = None,
@@ -67,7 +60,7 @@ def resolve_init(cfg: dict, task: str | None = None, n_joints: int | None = None
         return
     folder = checkpoint_dir(init).resolve()
     where = f"control.init_from {str(init)!r}"
-    meta = _read_meta(folder)
+    meta = checkpoint.read_config(folder)
     if not meta or "tensors_sha256" not in meta:
         raise UsageError(f"{where}: its {CONFIG_FILE} is unreadable or not a linn-bench checkpoint")
     tensor = folder / str(meta.get("tensor_file") or checkpoint.TENSOR_FILE)
@@ -104,7 +97,7 @@ def describe(cfg: dict) -> dict | None:
     if not init:
         return None
     folder = checkpoint_dir(init)
-    meta = _read_meta(folder) or {}
+    meta = checkpoint.read_config(folder) or {}
     try:
         train_json = json.loads((folder / "train.json").read_text())
     except (OSError, ValueError):
@@ -124,7 +117,7 @@ def load_initial(cfg: dict, task: str, model_method: str):
     if not init:
         return None
     folder = checkpoint_dir(init)
-    meta = _read_meta(folder) or {}
+    meta = checkpoint.read_config(folder) or {}
     want = cfg["control"].get("init_from_sha256")
     if want and meta.get("tensors_sha256") != want:
         raise UsageError(f"control.init_from {init!r} changed since the run was configured (SHA-256 differs)")
@@ -142,8 +135,6 @@ def with_adapted_weights(model, control_model) -> Any:
     go back to row ``a n + b``, column ``k`` of ``[W | b]``; G and F are ``[W | b]`` as they are; a
     convex model's ``w_H`` goes to its parameter.
     """
-    import torch
-
     out = copy.deepcopy(model)
     n = out.n_joints
     weights = control_model.weights

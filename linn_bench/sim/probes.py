@@ -8,15 +8,17 @@ method is also called at every step, between the controller's ``compute`` and ``
   ``ε = p − p̂``) and the Lyapunov value ``½ sᵀ H s``, from MuJoCo;
 * :class:`ModelProbe` — the weights of every step (one copy of the flat weights per step), from which
   the weight norms and the model's one-step RK4 prediction with the weights of that moment follow;
-* :class:`RecordingProbe` — one columnar MCAP message per topic and second, then a flushed chunk, so
-  that a killed run leaves all but at most the last second readable. ``/command`` holds the
-  commanded torque ``tau``, the applied one ``tau_applied`` and the saturation mark ``saturated``
-  (1.0 where a limit changed the command); a diverged episode's ``"end"`` record also gets
-  ``diverged_at_s`` and ``diverge_reason``.
+* :class:`RecordingProbe` — one MCAP message per control step on every channel of
+  :data:`TRACKING_CHANNELS` (and ``/adaptation``), written a simulated second at a time and then
+  flushed as a chunk, so that a killed run leaves all but at most the last second readable.
+  ``/command`` holds the commanded torque ``tau``, the applied one ``tau_applied`` and the
+  saturation mark ``saturated`` (1.0 where a limit changed the command); a diverged episode's
+  ``"end"`` record also gets ``diverged_at_s`` and ``diverge_reason``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -101,29 +103,55 @@ class ModelProbe:
         self.offset = b
 
 
+def _eps(log, a: int, b: int) -> np.ndarray:
+    return log.p[a:b] - log.p_hat[a:b]
+
+
+Source = str | Callable[[Any, int, int], np.ndarray]
+#: The recorded channels of a tracking episode, one message per control step: topic → its fields,
+#: each (field name, source), a source being a :class:`~linn_bench.sim.runner.TrackingLog` attribute
+#: (rows ``a:b`` are written) or a function of ``(log, a, b)``. A field whose attribute the log does
+#: not have, or holds None, is left out, and a channel with no field left. To record a new array of
+#: the log, add it here (and, for the replay and plots, to their series tables).
+TRACKING_CHANNELS: tuple[tuple[str, tuple[tuple[str, Source], ...]], ...] = (
+    ("/joint_state", (("q", "q"), ("qd", "qd"))),
+    ("/reference", (("q", "q_ref"), ("qd", "qd_ref"), ("qdd", "qdd_ref"))),
+    ("/command", (("tau", "tau"), ("tau_applied", "tau_applied"), ("saturated", "saturated"))),
+    ("/sliding", (("e", "e"), ("s", "s"))),
+    ("/model", (("p_hat", "p_hat"), ("p", "p"), ("eps", _eps))),
+)
+
+
+def channel_rows(log, a: int, b: int) -> list[tuple[str, dict[str, Any]]]:
+    """The rows ``a:b`` of every channel of :data:`TRACKING_CHANNELS`, and ``/adaptation`` (the weight norms)."""
+    out: list[tuple[str, dict[str, Any]]] = []
+    for topic, fields in TRACKING_CHANNELS:
+        payload: dict[str, Any] = {}
+        for name, source in fields:
+            if callable(source):
+                payload[name] = source(log, a, b)
+            elif getattr(log, source, None) is not None:
+                payload[name] = getattr(log, source)[a:b]
+        if payload:
+            out.append((topic, payload))
+    if log.weight_norms:
+        out.append(("/adaptation", {k: v[a:b] for k, v in log.weight_norms.items()}))
+    return out
+
+
 class RecordingProbe:
-    """Writes the rows of every simulated second as one columnar message per topic, then flushes."""
+    """Writes the rows of every simulated second, one message per row and channel, then flushes."""
 
     def __init__(self, recorder) -> None:
         self.recorder = recorder
 
     def begin(self, env, log, controller) -> None:
-        pass
+        if hasattr(self.recorder, "use_model"):  # joint names and link frames of the simulated plant
+            self.recorder.use_model(env.physics.model.ptr)
 
     def chunk(self, log, a: int, b: int) -> None:
         rec, t = self.recorder, log.t[a:b]
-        p, p_hat = log.p[a:b], log.p_hat[a:b]
-        topics: list[tuple[str, dict[str, Any]]] = [
-            ("/joint_state", {"q": log.q[a:b], "qd": log.qd[a:b]}),
-            ("/reference", {"q": log.q_ref[a:b], "qd": log.qd_ref[a:b], "qdd": log.qdd_ref[a:b]}),
-            ("/command", {"tau": log.tau[a:b], "tau_applied": log.tau_applied[a:b], "saturated": log.saturated[a:b]}),
-            ("/sliding", {"e": log.e[a:b], "s": log.s[a:b]}),
-            ("/model", {"p_hat": p_hat, "p": p, "eps": p - p_hat}),
-        ]
-        if log.weight_norms:
-            topics.append(("/adaptation", {k: v[a:b] for k, v in log.weight_norms.items()}))
-        for topic, payload in topics:
-            rec.record_batch(topic, t, payload)
+        rec.record_rows(t, dict(channel_rows(log, a, b)))
         if log.status != "ok" and hasattr(rec, "note_end"):  # the last rows: say where the episode diverged
             rec.note_end(diverged_at_s=log.diverged_at_s, diverge_reason=log.reason)
         rec.flush()

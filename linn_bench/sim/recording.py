@@ -1,11 +1,25 @@
-"""Episode recording to MCAP, and reading an episode back as arrays.
+"""Episode recording to MCAP: one message per sample, in schemas that generic MCAP tools decode.
 
-An episode file holds JSON messages on a few channels (``/joint_state``, ``/reference``, ``/command``,
-...; DESIGN §6). Each channel's ``jsonschema`` is derived from its first payload: an object whose
-properties are number arrays or numbers. Log time is simulation time in nanoseconds. Chunks are
-zstd-compressed and closed every ``flush_every`` messages, so a run that is killed leaves a file whose
-complete chunks are readable. The run configuration goes into an MCAP metadata record named ``"run"``;
-an ``"end"`` record written on close says whether the episode ended cleanly.
+Every time-series channel (``/joint_state``, ``/reference``, ``/command``, ...; DESIGN §6) holds one
+protobuf message per sample, logged (log time and publish time) at the sample's simulation time in
+nanoseconds, in a schema stored in the file (``linn_bench.<Type>``, see
+:mod:`linn_bench.sim.protowire`): Foxglove, the ``mcap`` CLI and any protobuf-aware MCAP reader read
+each channel as a time series without knowing this project. Why protobuf and not JSON: one JSON
+message per sample costs more than the episode's speed budget leaves (CHANGELOG, issue 25), while
+the fixed protobuf layout encodes a whole simulated second in one NumPy operation per field.
+
+When the arm is known (the recorder's ``arm``, or the MJCF named by the ``task`` metadata),
+``/joint_state`` also carries the joint names (``name``), and every ``/joint_state`` sample gets a
+``foxglove.FrameTransforms`` message on ``/tf`` with every link's pose (MuJoCo's ``xpos``/``xquat``
+from the logged ``q``), and ``/scene`` one ``foxglove.SceneUpdate`` (JSON) with the arm's shapes in
+the link frames: Foxglove's 3-D panel draws the arm (:mod:`linn_bench.sim.frames`; the layout file
+``linn_bench/viewer/foxglove_layout.json``, docs/recordings.md).
+
+Chunks are zstd-compressed and written at every :meth:`EpisodeRecorder.flush` (the tracking loop
+flushes every simulated second; :meth:`EpisodeRecorder.record` every ``flush_every`` messages), so
+a run that is killed leaves a file whose complete chunks are readable. The run configuration goes
+into an MCAP metadata record named ``"run"``; an ``"end"`` record written on close says whether the
+episode ended cleanly.
 
 File life cycle: the recorder writes to a temporary name unique to the process
 (``.<name>.<pid>.<random>.tmp`` beside ``path``, see :func:`linn_bench.core.fileio.temp_path`). Closed
@@ -16,13 +30,13 @@ record naming the status and the error) but renamed to the partial name (``episo
 ``episode.mcap``), so that a cut-short episode never replaces a complete recording. A process that is
 killed leaves its temporary file, which :func:`read_episode` reads with a warning.
 
-Values are JSON numbers. Non-finite values (a diverged run) are written as ``null`` so that every
-message is strict JSON; the reader turns ``null`` back into NaN (the sign of an infinity is lost).
-
 The torque: ``/command`` holds the controller's command ``tau`` and, since issue 21, the torque the
 arm got ``tau_applied`` (after the actuators' limits) and the saturation mark ``saturated`` (1.0 on a
 joint and step where a limit changed the command). Read it with :func:`linn_bench.sim.actuation.command_torque`,
 which also reads older recordings (``tau`` alone; see there).
+
+Reading (:func:`read_episode`, :mod:`linn_bench.sim.episode_file`) takes these files and those of the
+recorders before issue 25 (JSON).
 """
 
 from __future__ import annotations
@@ -31,42 +45,29 @@ import contextlib
 import dataclasses
 import json
 import os
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import mujoco
 import numpy as np
-import orjson
-from mcap.records import Channel, Footer, Message, Metadata
-from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import TMP_SUFFIX, package_versions, temp_path, write_bytes_atomically  # noqa: F401
+from linn_bench.sim.episode_file import (BATCH_TIMES, END_METADATA, JOINT_STATE, RUN_METADATA,  # noqa: F401
+                                         Episode, read_episode)
+from linn_bench.sim.frames import SCENE_SCHEMA, ArmFrames, scene_schema
+from linn_bench.sim.mcapfile import McapWriter
+from linn_bench.sim.protowire import NAMES_FIELD, FrameTransformsLayout, RowLayout
 
-RUN_METADATA = "run"
-BATCH_TIMES = "_t"  # key of a columnar message's per-row log times (ns)
-END_METADATA = "end"
 #: End statuses of an episode that ran to its end; the file gets its final name.
 COMPLETE_STATUSES = ("complete", "diverged")
 PARTIAL_SUFFIX = ".partial"
-
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
+TRANSFORMS_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
 
 Payload = Mapping[str, "np.ndarray | float | int | Sequence[float]"]
-
-
-def _schema_for(payload: Payload) -> dict[str, Any]:
-    """A JSON schema describing ``payload``: a number, or (nested, for a matrix) arrays of numbers."""
-    properties: dict[str, Any] = {}
-    for key, value in payload.items():
-        node: dict[str, Any] = {"type": ["number", "null"]}
-        for _ in range(np.ndim(value)):
-            node = {"type": "array", "items": node}
-        properties[key] = node
-    return {"type": "object", "properties": properties, "required": list(payload)}
 
 
 def _plain(value: Any) -> Any:
@@ -85,13 +86,10 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def _encode(payload: Mapping[str, Any]) -> bytes:
-    """Serialise a payload (plain values or float64/int64 arrays) to strict JSON bytes.
-
-    orjson writes the shortest repr that round-trips (as ``json`` does) about 25 times faster, and
-    NaN and infinities as ``null``.
-    """
-    return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
+@dataclasses.dataclass
+class _Channel:
+    id: int
+    layout: RowLayout
 
 
 class EpisodeRecorder:
@@ -109,11 +107,14 @@ class EpisodeRecorder:
         metadata: the run configuration (task, method, seed, resolved config, ...). Each value is
             stored JSON-encoded in the ``"run"`` metadata record; ``"versions"`` is filled in from
             :func:`package_versions` unless given.
-        flush_every: close the current chunk after this many messages, so that at most this many
+        flush_every: write a chunk after this many :meth:`record` calls, so that at most this many
             messages are lost when the process is killed.
+        arm: the arm's joint names, link frames and shape; by default the MJCF named by the
+            ``task`` metadata, if there is one (:meth:`use_model` sets the simulated plant's).
     """
 
-    def __init__(self, path: Path, metadata: Mapping[str, Any], flush_every: int = 100) -> None:
+    def __init__(self, path: Path, metadata: Mapping[str, Any], flush_every: int = 100,
+                 arm: ArmFrames | None = None) -> None:
         if flush_every < 1:
             raise UsageError(f"flush_every must be a positive number of messages, got {flush_every}")
         self.path = Path(path)
@@ -122,17 +123,18 @@ class EpisodeRecorder:
         self.partial_path = partial_path(self.path)
         self.final_path = self.path
         self.flush_every = int(flush_every)
-        self._file = open(self.tmp_path, "xb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="linn-bench")
         run = dict(metadata)
-        run.setdefault("versions", package_versions())
-        self._writer.add_metadata(RUN_METADATA, {k: json.dumps(v, default=_jsonable) for k, v in run.items()})
+        if "versions" not in run:
+            run["versions"] = package_versions()
+        self._arm, self._task = arm, run.get("task")
+        self._file = open(self.tmp_path, "xb")
+        self._mcap = McapWriter(self._file)
+        self._mcap.add_metadata(RUN_METADATA, {k: json.dumps(v, default=_jsonable) for k, v in run.items()})
         self._file.flush()
-        self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
+        self._channels: dict[str, _Channel] = {}
+        self._rows: dict[str, list[tuple[int, Payload]]] = {}  # record() rows waiting for the next chunk
+        self._transforms: tuple[int, FrameTransformsLayout] | None = None
         self._unflushed = 0
-        self.message_count = 0
         self._closed = False
         self._end_notes: dict[str, str] = {}
 
@@ -150,97 +152,149 @@ class EpisodeRecorder:
         else:
             self.close(status="exception", error=f"{exc_type.__name__}: {exc}" if exc_type else str(exc))
 
-    def _channel(self, topic: str, payload: Mapping[str, Any]) -> int:
-        """The channel id of ``topic``, registering its schema and channel on first use."""
-        schema = json.dumps(_schema_for(payload)).encode()
-        schema_id = self._writer.register_schema(topic.strip("/").replace("/", ".") or "root", "jsonschema", schema)
-        channel_id = self._writer.register_channel(topic, "json", schema_id)
-        self._channels[topic] = channel_id
-        self._sequence[channel_id] = 0
-        return channel_id
+    @property
+    def message_count(self) -> int:
+        """Messages recorded so far (the frame transforms and the scene included)."""
+        return self._mcap.message_count + sum(map(len, self._rows.values()))
+
+    @property
+    def arm(self) -> ArmFrames | None:
+        """The arm (joint names, link frames, shape), read from the ``task``'s MJCF when first needed."""
+        if self._arm is None and self._task is not None:
+            self._arm, self._task = ArmFrames.for_task(self._task), None
+        return self._arm
+
+    def use_model(self, model: mujoco.MjModel) -> None:
+        """Take the joint names, link frames and shape from ``model`` (before ``/joint_state`` is written)."""
+        if JOINT_STATE not in self._channels:
+            self._arm, self._task = ArmFrames(model), None
+
+    def _channel(self, topic: str, shapes: dict[str, tuple[int, ...]]) -> _Channel:
+        """The channel of ``topic``, registering its schema on first use."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            names = None
+            if topic == JOINT_STATE and self.arm is not None and shapes.get("q") == (self.arm.nq,) \
+                    and NAMES_FIELD not in shapes:
+                names = {NAMES_FIELD: self.arm.joint_names}
+            layout = RowLayout.of(topic, shapes, names)
+            schema = self._mcap.add_schema(layout.full_name, "protobuf", layout.descriptor_set())
+            channel = _Channel(self._mcap.add_channel(topic, "protobuf", schema, layout.channel_metadata()), layout)
+            self._channels[topic] = channel
+        return channel
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"recorder for {self.path} is closed")
+
+    def _add_rows(self, log_ns: np.ndarray, topics: Mapping[str, dict[str, np.ndarray]]) -> None:
+        """Queue one message per row and topic (field → (T, *shape)), all at the times ``log_ns``."""
+        parts = []
+        for topic, columns in topics.items():
+            channel = self._channel(topic, {k: v.shape[1:] for k, v in columns.items()})
+            parts.append((channel.id, channel.layout.encode(columns, len(log_ns))))
+            q = columns.get("q")
+            if topic == JOINT_STATE and q is not None and self.arm is not None and q.shape[1:] == (self.arm.nq,):
+                parts.append(self._transforms_part(log_ns, q))
+        self._mcap.add_block(log_ns, parts)
+
+    def _transforms_part(self, log_ns: np.ndarray, q: np.ndarray) -> tuple[int, np.ndarray]:
+        """The link poses at ``q`` for ``/tf``; on first use also the arm's shape on ``/scene``."""
+        arm = self.arm
+        if self._transforms is None:
+            layout = FrameTransformsLayout(arm.body_names)
+            schema = self._mcap.add_schema(layout.full_name, "protobuf", layout.descriptor_set())
+            self._transforms = (self._mcap.add_channel(TRANSFORMS_TOPIC, "protobuf", schema), layout)
+            scene_id = self._mcap.add_schema(SCENE_SCHEMA, "jsonschema", json.dumps(scene_schema()).encode())
+            scene = self._mcap.add_channel(SCENE_TOPIC, "json", scene_id)
+            self._mcap.add_message(scene, int(log_ns[0]), json.dumps(arm.scene()).encode())
+        channel_id, layout = self._transforms
+        position, xyzw = arm.poses(q)
+        return channel_id, layout.encode(log_ns, position, xyzw)
 
     def record(self, topic: str, t: float, payload: Payload) -> None:
-        """Log one message; called at every control step, so it is kept cheap.
+        """Log one message; called at every step of data collection, so it only queues the row.
 
         Args:
-            topic: the channel, e.g. ``"/joint_state"``; created on first use with a schema derived
-                from this payload.
+            topic: the channel, e.g. ``"/joint_state"``; created with the fields and shapes of its
+                first payload (a later payload must have the same).
             t: simulation time in seconds; the log time is ``round(t * 1e9)`` ns.
             payload: field name → number array (any fixed shape, read back as (T, *shape)) or number.
         """
-        plain = {k: v.tolist() if isinstance(v, np.ndarray) else _plain(v) for k, v in payload.items()}
-        self._write(topic, t, plain)
-
-    def _write(self, topic: str, t: float, plain: Mapping[str, Any]) -> None:
-        if self._closed:
-            raise RuntimeError(f"recorder for {self.path} is closed")
-        channel_id = self._channels.get(topic)
-        if channel_id is None:
-            channel_id = self._channel(topic, plain)
-        ns = int(round(t * 1e9))
-        seq = self._sequence[channel_id]
-        self._sequence[channel_id] = seq + 1
-        self._writer.add_message(channel_id, ns, _encode(plain), ns, seq)
-        self.message_count += 1
+        self._check_open()
+        self._rows.setdefault(topic, []).append((int(round(t * 1e9)), payload))
         self._unflushed += 1
         if self._unflushed >= self.flush_every:
             self.flush()
 
-    def record_batch(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
-        """Log a run of rows as ONE columnar message (the loop writes one per topic and simulated second).
+    def _queue_rows(self) -> None:
+        """Encode the rows :meth:`record` queued: one block per set of times (topics logged together)."""
+        groups: dict[bytes, tuple[np.ndarray, dict[str, dict[str, np.ndarray]]]] = {}
+        for topic, rows in self._rows.items():
+            if not rows:
+                continue
+            fields = list(rows[0][1])
+            try:
+                columns = {f: np.array([row[f] for _, row in rows], dtype=float) for f in fields}
+            except (KeyError, ValueError, TypeError) as err:
+                raise UsageError(f"record({topic!r}): every message of a channel needs the fields "
+                                 f"{', '.join(fields)} with one fixed shape each ({type(err).__name__}: {err})") from None
+            log_ns = np.array([ns for ns, _ in rows], dtype=np.int64)
+            groups.setdefault(log_ns.tobytes(), (log_ns, {}))[1][topic] = columns
+        self._rows = {}
+        for log_ns, topics in groups.values():
+            self._add_rows(log_ns, topics)
 
-        The message is ``{"_t": [log time ns, ...], field: [row, ...], ...}``; :func:`read_episode`
-        expands it into one row per time, so readers see the same arrays as with :meth:`record`. Its log
-        time is the first row's. Do not mix :meth:`record` and this method on one topic.
+    def record_rows(self, times: np.ndarray | Sequence[float], topics: Mapping[str, Mapping[str, Any]]) -> None:
+        """Log a run of rows on several topics at once, one message per row and topic (the tracking loop
+        writes every simulated second this way).
+
+        Args:
+            times: (T,) simulation times in seconds, shared by every topic.
+            topics: topic → (field name → array whose first axis has length T).
+
+        Raises:
+            UsageError: when a field's first axis does not match ``times``.
+        """
+        self._check_open()
+        times = np.asarray(times, dtype=float).reshape(-1)
+        if times.size == 0:
+            return
+        arrays: dict[str, dict[str, np.ndarray]] = {}
+        for topic, payload in topics.items():
+            columns = arrays[topic] = {}
+            for key, value in payload.items():
+                array = np.asarray(value)
+                if array.ndim == 0 or array.shape[0] != times.shape[0]:
+                    raise UsageError(f"record_batch({topic!r}): field {key!r} has shape {array.shape}, "
+                                     f"expected a first axis of length {times.shape[0]} (one row per time)")
+                columns[key] = array
+        self._add_rows(np.round(times * 1e9).astype(np.int64), arrays)
+
+    def record_batch(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any]) -> None:
+        """Log a run of rows on one topic, one message each (:meth:`record_rows` of one topic).
 
         Args:
             topic: the channel.
             times: (T,) simulation times in seconds.
             payload: field name → array whose first axis has length T.
+
+        Raises:
+            UsageError: when a field's first axis does not match ``times``.
         """
-        times = np.asarray(times, dtype=float).reshape(-1)
-        if times.size == 0:
-            return
-        plain: dict[str, Any] = {BATCH_TIMES: np.round(times * 1e9).astype(np.int64)}
-        for key, value in payload.items():
-            array = np.ascontiguousarray(value, dtype=np.float64)
-            if array.ndim == 0 or array.shape[0] != times.shape[0]:
-                raise UsageError(f"record_batch({topic!r}): field {key!r} has shape {array.shape}, "
-                                 f"expected a first axis of length {times.shape[0]}")
-            plain[key] = array
-        if self._closed:
-            raise RuntimeError(f"recorder for {self.path} is closed")
-        channel_id = self._channels.get(topic)
-        if channel_id is None:
-            schema = {"type": "object", "properties": {
-                BATCH_TIMES: {"type": "array", "items": {"type": "integer"}},
-                **{k: {"type": "array", "items": v} for k, v in
-                   _schema_for({k: np.asarray(v)[0] for k, v in payload.items()})["properties"].items()}},
-                "required": list(plain)}
-            schema_id = self._writer.register_schema(topic.strip("/").replace("/", ".") or "root", "jsonschema",
-                                                     json.dumps(schema).encode())
-            channel_id = self._writer.register_channel(topic, "json", schema_id)
-            self._channels[topic] = channel_id
-            self._sequence[channel_id] = 0
-        ns = int(plain[BATCH_TIMES][0])
-        seq = self._sequence[channel_id]
-        self._sequence[channel_id] = seq + 1
-        self._writer.add_message(channel_id, ns, _encode(plain), ns, seq)
-        self.message_count += len(times)
+        self.record_rows(times, {topic: payload})
 
     def record_columns(self, topic: str, times: np.ndarray | Sequence[float], payload: Mapping[str, Any],
                        rows_per_message: int = 1000) -> None:
-        """Log a whole series at once (e.g. the post-episode ``/simulation``): columnar messages of
-        ``rows_per_message`` rows (:meth:`record_batch`), each closing its chunk.
-
-        :func:`read_episode` gives the same arrays as one message per time would.
+        """Log a whole series at once (e.g. the post-episode ``/simulation``): one message per row,
+        a chunk every ``rows_per_message`` rows (the name is kept from the columnar recorder).
 
         Args:
             topic: the channel.
             times: (T,) simulation times in seconds.
             payload: field name → array whose first axis has length T (row ``i`` goes with
                 ``times[i]``), or a (T,) array for a scalar field.
-            rows_per_message: rows per message (and chunk).
+            rows_per_message: rows per chunk.
 
         Raises:
             UsageError: when a field's first axis does not match ``times``.
@@ -265,8 +319,10 @@ class EpisodeRecorder:
         self._end_notes.update({k: str(v) for k, v in fields.items() if v is not None})
 
     def flush(self) -> None:
-        """Close the current chunk and push it to the operating system (readable after a kill)."""
-        self._writer.flush()
+        """Write what was recorded since the last flush as a chunk and push it to the operating system
+        (readable after a kill)."""
+        self._queue_rows()
+        self._mcap.flush()
         self._unflushed = 0
 
     @property
@@ -289,14 +345,18 @@ class EpisodeRecorder:
         if self._closed:
             return self.final_path
         self._closed = True
+        problem = None
         try:
-            self._writer.flush()
-            end = {**self._end_notes, "status": status, "messages": str(self.message_count)}
+            try:
+                self.flush()
+            except UsageError as err:  # rows that cannot be written: finish the file as cut short, then say so
+                self._rows, problem = {}, err
+                status, error = "exception", error or str(err)
+            end = {**self._end_notes, "status": status, "messages": str(self._mcap.message_count)}
             if error is not None:
                 end["error"] = error
-            self._writer.add_metadata(END_METADATA, end)
-            self._writer.finish()
-            self._file.flush()
+            self._mcap.add_metadata(END_METADATA, end)
+            self._mcap.finish()
             os.fsync(self._file.fileno())
         except BaseException:
             self._file.close()
@@ -306,6 +366,8 @@ class EpisodeRecorder:
         self._file.close()
         self.final_path = self.path if status in COMPLETE_STATUSES else self.partial_path
         os.replace(self.tmp_path, self.final_path)
+        if problem is not None:
+            raise problem
         return self.final_path
 
 
@@ -313,37 +375,6 @@ def partial_path(path: Path) -> Path:
     """The name of a cut-short recording of ``path``: ``episode.mcap`` -> ``episode.partial.mcap``."""
     path = Path(path)
     return path.with_name(path.stem + PARTIAL_SUFFIX + path.suffix)
-
-
-@dataclasses.dataclass
-class Episode:
-    """One recorded episode, as arrays.
-
-    Attributes:
-        path: the file it was read from.
-        metadata: the ``"run"`` record, values JSON-decoded (task, method, seed, config, versions).
-        channels: topic → {"t": (T,) seconds, field: (T, n) float array, or (T,) for a number field};
-            messages sorted by log time.
-        end: the ``"end"`` record (``status``, ``messages``, maybe ``error``), or None when the
-            writer never closed the file.
-        complete: False when the file was truncated (no footer) and only its complete chunks were read.
-    """
-
-    path: Path
-    metadata: dict[str, Any]
-    channels: dict[str, dict[str, np.ndarray]]
-    end: dict[str, str] | None = None
-    complete: bool = True
-
-    def channel(self, topic: str) -> dict[str, np.ndarray]:
-        """The arrays of ``topic``.
-
-        Raises:
-            UsageError: when the episode has no such channel.
-        """
-        if topic not in self.channels:
-            raise UsageError(f"{self.path} has no channel {topic}; it has: {', '.join(sorted(self.channels)) or 'none'}")
-        return self.channels[topic]
 
 
 EPISODE_FILE = "episode.mcap"
@@ -374,103 +405,3 @@ def find_episode(path: Path) -> Path:
     if not path.exists():
         raise UsageError(f"no such file or directory: {path}; pass an episode.mcap or a run directory holding one")
     raise UsageError(f"{path} is not an episode.mcap or a run directory holding one")
-
-
-def _decode_value(value: str) -> Any:
-    try:
-        return json.loads(value)
-    except json.JSONDecodeError:
-        return value  # written by another tool as a plain string
-
-
-def _as_array(rows: list[Any], topic: str, field: str, path: Path) -> np.ndarray:
-    """Stack one field's values; JSON ``null`` becomes NaN (numpy does that for float arrays)."""
-    try:
-        return np.array(rows, dtype=float)
-    except (ValueError, TypeError) as err:
-        raise UsageError(f"{path}: channel {topic} field {field!r} does not hold numbers of a fixed size") from err
-
-
-def read_episode(path: Path) -> Episode:
-    """Read an episode file written by :class:`EpisodeRecorder`.
-
-    The file is read sequentially, so a file whose writer died (no summary, no footer, maybe a torn
-    last chunk) still yields every complete chunk; a warning then names the file and the number of
-    messages recovered.
-
-    Args:
-        path: an ``episode.mcap`` (or a leftover ``episode.mcap.tmp``).
-
-    Returns:
-        The episode's metadata and channels.
-
-    Raises:
-        UsageError: when the file is missing or is not MCAP.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise UsageError(f"no episode file at {path}")
-    with open(path, "rb") as fh:
-        if fh.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
-            raise UsageError(f"{path} is not an MCAP file (expected an episode.mcap written by linn-bench)")
-        fh.seek(0)
-        topics: dict[int, str] = {}
-        messages: dict[str, list[tuple[int, bytes]]] = {}
-        metadata: dict[str, dict[str, str]] = {}
-        footer = False
-        problem = ""
-        try:
-            for record in StreamReader(fh).records:
-                if isinstance(record, Message):
-                    topic = topics.get(record.channel_id)
-                    if topic is not None:
-                        messages[topic].append((record.log_time, record.data))
-                elif isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                    messages.setdefault(record.topic, [])
-                elif isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    footer = True
-        except Exception as err:  # any damage past the magic: keep the complete chunks read so far
-            problem = type(err).__name__
-    complete = footer and not problem
-
-    channels: dict[str, dict[str, np.ndarray]] = {}
-    total = 0
-    for topic, items in messages.items():
-        items.sort(key=lambda item: item[0])
-        try:
-            decoded = [json.loads(data) for _, data in items]
-        except (ValueError, UnicodeDecodeError):
-            raise UsageError(f"{path}: channel {topic} holds messages that are not JSON "
-                             "(not an episode written by linn-bench)") from None
-        if not all(isinstance(d, dict) for d in decoded):
-            raise UsageError(f"{path}: channel {topic} holds messages that are not JSON objects "
-                             "(not an episode written by linn-bench)")
-        if decoded and BATCH_TIMES in decoded[0]:  # columnar messages: one per run of rows
-            try:
-                times = [int(ns) for d in decoded for ns in d[BATCH_TIMES]]
-                rows = {f: [r for d in decoded for r in d.get(f, [None] * len(d[BATCH_TIMES]))]
-                        for f in decoded[0] if f != BATCH_TIMES}
-            except (KeyError, TypeError, ValueError):
-                raise UsageError(f"{path}: channel {topic} holds columnar messages without a list of "
-                                 f"{BATCH_TIMES!r} times (not an episode written by linn-bench)") from None
-        else:
-            times = [ns for ns, _ in items]
-            rows = {f: [d.get(f) for d in decoded] for f in (decoded[0] if decoded else [])}
-        total += len(times)
-        arrays: dict[str, np.ndarray] = {"t": np.array(times, dtype=np.int64) / 1e9}
-        for field, values in rows.items():
-            arrays[field] = _as_array(values, topic, field, path)
-        channels[topic] = arrays
-
-    if not complete:
-        detail = f" ({problem})" if problem else ""
-        warnings.warn(
-            f"{path} is truncated{detail}: recovered {total} messages from its complete chunks",
-            stacklevel=2,
-        )
-    run = {k: _decode_value(v) for k, v in metadata.get(RUN_METADATA, {}).items()}
-    return Episode(path=path, metadata=run, channels=channels, end=metadata.get(END_METADATA), complete=complete)
-

@@ -1,4 +1,4 @@
-"""Episode recording: MCAP round trip, truncated files, metadata, bad input."""
+"""Episode recording: MCAP round trip, truncated files, metadata, bad input (and tests/test_recording_mcap.py)."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def test_round_trip_values_and_timestamps(tmp_path: Path) -> None:
     np.testing.assert_array_equal(sim["qd"], ref["qd"] * 0.9)
 
 
-def test_log_time_is_simulation_ns_and_schema_is_jsonschema(tmp_path: Path) -> None:
+def test_log_time_is_simulation_ns_and_schema_is_protobuf(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
     path = tmp_path / "episode.mcap"
@@ -64,12 +64,13 @@ def test_log_time_is_simulation_ns_and_schema_is_jsonschema(tmp_path: Path) -> N
         schemas = {s.id: s for s in summary.schemas.values()}
         channels = {c.topic: c for c in summary.channels.values()}
         js = channels["/joint_state"]
-        assert js.message_encoding == "json"
+        assert js.message_encoding == "protobuf"
         schema = schemas[js.schema_id]
-        assert schema.encoding == "jsonschema"
-        assert set(json.loads(schema.data)["properties"]) == {"q", "qd"}
-        times = [m.log_time for _, c, m in reader.iter_messages(topics=["/joint_state"])]
-    assert times == [int(round(k * DT * 1e9)) for k in range(20)]
+        assert schema.encoding == "protobuf" and schema.name == "linn_bench.JointState"
+        times = [(m.log_time, m.publish_time) for _, c, m in reader.iter_messages(topics=["/joint_state"])]
+        sim = [m.log_time for _, c, m in reader.iter_messages(topics=["/simulation"])]
+    assert times == [(int(round(k * DT * 1e9)),) * 2 for k in range(20)]
+    assert sim == [int(round(k * DT * 1e9)) for k in range(20)]  # record_columns: one message per row too
 
 
 def test_metadata_round_trip(tmp_path: Path) -> None:
@@ -143,12 +144,12 @@ def test_exception_still_finishes_and_keeps_it_as_partial(tmp_path: Path) -> Non
     assert ep.end["status"] == "exception" and "plant diverged" in ep.end["error"]
 
 
-def test_non_finite_values_are_strict_json_and_read_as_nan(tmp_path: Path) -> None:
+def test_non_finite_values_read_back(tmp_path: Path) -> None:
     path = tmp_path / "episode.mcap"
     with EpisodeRecorder(path, {}) as rec:
         rec.record("/joint_state", 0.0, {"q": np.array([np.nan, 1.0]), "qd": np.inf})
     js = read_episode(path).channel("/joint_state")
-    assert np.isnan(js["q"][0, 0]) and js["q"][0, 1] == 1.0 and np.isnan(js["qd"][0])
+    assert np.isnan(js["q"][0, 0]) and js["q"][0, 1] == 1.0 and js["qd"][0] == np.inf  # float64 bits, sign kept
 
 
 def test_not_mcap_is_usage_error(tmp_path: Path) -> None:

@@ -17,6 +17,9 @@ from linn_bench.core.assets import mjcf_path
 
 WORLD = "world"
 SCENE_SCHEMA = "foxglove.SceneUpdate"
+_SPHERE, _ELLIPSOID, _BOX, _CYLINDER, _CAPSULE = (int(k) for k in (
+    mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_BOX,
+    mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE))
 
 
 class ArmFrames:
@@ -101,21 +104,21 @@ def _primitives(model: mujoco.MjModel, g: int) -> list[tuple[str, dict]]:
     r, gr, b, a = (float(c) for c in (model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]))
     color = {"r": r, "g": gr, "b": b, "a": a}
     pos, quat = model.geom_pos[g], model.geom_quat[g]
-    kind = model.geom_type[g]
-    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+    kind = int(model.geom_type[g])
+    if kind == _SPHERE:
         return [("spheres", {"pose": _pose(pos, quat), "size": dict.fromkeys("xyz", 2 * float(size[0])),
                              "color": color})]
-    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+    if kind == _ELLIPSOID:
         return [("spheres", {"pose": _pose(pos, quat), "size": dict(zip("xyz", map(float, 2 * size))),
                              "color": color})]
-    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+    if kind == _BOX:
         return [("cubes", {"pose": _pose(pos, quat), "size": dict(zip("xyz", map(float, 2 * size))), "color": color})]
-    if kind not in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE):
+    if kind not in (_CYLINDER, _CAPSULE):
         return []
     radius, half = float(size[0]), float(size[1])
     out = [("cylinders", {"pose": _pose(pos, quat), "size": {"x": 2 * radius, "y": 2 * radius, "z": 2 * half},
                           "bottom_scale": 1.0, "top_scale": 1.0, "color": color})]
-    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+    if kind == _CAPSULE:
         axis = np.empty(9)
         mujoco.mju_quat2Mat(axis, quat)
         z = axis.reshape(3, 3)[:, 2]  # the geom's long axis in the body frame

@@ -58,6 +58,11 @@ def generic_messages(path: Path, topic: str | None = None) -> dict[str, list]:
     return out
 
 
+def _repeated(field) -> bool:
+    repeated = getattr(field, "is_repeated", None)  # newer protobuf; ``label`` before
+    return bool(repeated) if repeated is not None else field.label == field.LABEL_REPEATED
+
+
 @pytest.fixture(scope="module")
 def episode(tmp_path_factory):
     """A 3 s pd tracking episode of two_joint at 10 ms, recorded by the loop's probes."""
@@ -116,7 +121,7 @@ def test_every_channel_schema_validates_its_messages(episode):
             assert len(UnknownFieldSet(decoded)) == 0, channel.topic  # nothing the schema does not describe
             assert cls.FromString(decoded.SerializeToString()) == decoded
             for field in cls.DESCRIPTOR.fields:
-                if field.is_repeated:
+                if _repeated(field):
                     lengths.setdefault((channel.topic, field.name), set()).add(len(getattr(decoded, field.name)))
     assert set(counts) == {c.topic for c in channels.values()}
     assert {"/joint_state", "/reference", "/command", "/sliding", "/model", "/tf", "/scene"} <= set(counts)

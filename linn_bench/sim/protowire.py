@@ -316,6 +316,12 @@ def message_class(name: str, schema: bytes) -> type:
         raise UsageError(f"protobuf schema {name!r} cannot be read ({type(err).__name__}: {err})") from None
 
 
+def _repeated(field) -> bool:
+    """Whether a field descriptor is repeated (``is_repeated`` in newer protobuf releases, ``label`` before)."""
+    repeated = getattr(field, "is_repeated", None)
+    return bool(repeated) if repeated is not None else field.label == field.LABEL_REPEATED
+
+
 def decode(cls: type, messages: Sequence[bytes]) -> tuple[dict[str, list], list[str] | None]:
     """Decode a flat channel's messages: number fields → per-message values, and the joint names.
 
@@ -330,8 +336,8 @@ def decode(cls: type, messages: Sequence[bytes]) -> tuple[dict[str, list], list[
     numeric, names_field = [], None
     for field in descriptor.fields:
         if field.type in (field.TYPE_DOUBLE, field.TYPE_FLOAT):
-            numeric.append((field.name, field.is_repeated))
-        elif field.type == field.TYPE_STRING and field.name == NAMES_FIELD and field.is_repeated:
+            numeric.append((field.name, _repeated(field)))
+        elif field.type == field.TYPE_STRING and field.name == NAMES_FIELD and _repeated(field):
             names_field = field.name
         else:
             raise UsageError(f"{descriptor.full_name}: field {field.name!r} is not numbers (linn-bench "

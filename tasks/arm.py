@@ -132,10 +132,11 @@ class Arm:
         @suite.add("benchmarking")
         def track(reference: dict | None = None, q0=arm.q0, qd0=zeros, perturbation=None,
                   duration: float | None = common.DEFAULT_DURATION, random=None,
-                  control_period: float = common.DEFAULT_CONTROL_PERIOD):
-            """Track the arm's default reference (or an overridden one) from ``q0``."""
+                  control_period: float = common.DEFAULT_CONTROL_PERIOD, sensor_delay_steps: int = 0):
+            """Track the arm's default reference (or an overridden one) from ``q0``; ``sensor_delay_steps``
+            adds delayed joint sensors (:func:`tasks.plant.compile_model`)."""
             return common.track_environment(arm.xml_path(), arm.n_joints, dict(arm.reference), reference, q0, qd0,
-                                            perturbation, duration, random, control_period)
+                                            perturbation, duration, random, control_period, sensor_delay_steps)
 
         @suite.add("data")
         def excite(q0=arm.excite_q0, qd0=zeros, perturbation=None, qd_bound: float | None = None,

@@ -1,5 +1,6 @@
-"""Pieces shared by the arm domains: named physics readers, the sinusoidal reference, plant
-perturbations, and the two task kinds (PRBS excitation and reference tracking).
+"""Pieces shared by the arm domains: named physics readers, the sinusoidal reference, the two task
+kinds (PRBS excitation and reference tracking) and the direct physics stepper. Plant perturbations
+(static, and a real arm's delays and payload step) are in :mod:`tasks.plant`.
 
 This package is physics only: it never imports torch.
 """
@@ -15,6 +16,8 @@ import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
 from dm_env import specs
+
+from tasks.plant import PlantPerturbation, compile_model  # noqa: F401  (PlantPerturbation: kept here for its callers)
 
 DATA_PERIOD = 0.01  # s, the sampling time of the logged data (the paper's)
 DEFAULT_CONTROL_PERIOD = 0.01  # s, a run's control period unless its config says otherwise (control.period)
@@ -93,81 +96,6 @@ class ArmPhysics(mujoco.Physics):
         with self.reset_context():
             self.data.qpos[:] = q
             self.data.qvel[:] = qd
-
-
-@dataclasses.dataclass(frozen=True)
-class PlantPerturbation:
-    """Changes to the nominal plant for robustness studies.
-
-    Attributes:
-        payload_kg: point mass added at the tip site.
-        mass_scale: factor on every moving link's mass and inertia.
-        friction_scale: factor on every joint's Coulomb friction.
-    """
-
-    payload_kg: float = 0.0
-    mass_scale: float = 1.0
-    friction_scale: float = 1.0
-
-    def __post_init__(self) -> None:
-        if not np.isfinite(self.payload_kg) or self.payload_kg < 0:
-            raise ValueError(f"plant.payload_kg must be a finite number >= 0, got {self.payload_kg}")
-        if not np.isfinite(self.mass_scale) or self.mass_scale <= 0:
-            raise ValueError(f"plant.mass_scale must be a finite number > 0, got {self.mass_scale}")
-        if not np.isfinite(self.friction_scale) or self.friction_scale < 0:
-            raise ValueError(f"plant.friction_scale must be a finite number >= 0, got {self.friction_scale}")
-
-    @property
-    def is_nominal(self) -> bool:
-        """True when the perturbation changes nothing."""
-        return self.payload_kg == 0.0 and self.mass_scale == 1.0 and self.friction_scale == 1.0
-
-    def apply(self, physics: ArmPhysics) -> None:
-        """Modify the MuJoCo model in place."""
-        if self.is_nominal:
-            return
-        import mujoco as _mj
-
-        model = physics.model.ptr
-        moving = np.arange(1, model.nbody)
-        model.body_mass[moving] *= self.mass_scale
-        model.body_inertia[moving] *= self.mass_scale
-        model.dof_frictionloss[:] *= self.friction_scale
-        if self.payload_kg > 0:
-            _add_point_mass(model, site_name="tip", mass=self.payload_kg)
-        _mj.mj_setConst(model, physics.data.ptr)
-        physics.forward()
-
-
-def _add_point_mass(model, site_name: str, mass: float) -> None:
-    """Lump a point mass at a site into the inertia of the site's body (parallel-axis theorem)."""
-    import mujoco as _mj
-
-    site = _mj.mj_name2id(model, _mj.mjtObj.mjOBJ_SITE, site_name)
-    body = int(model.site_bodyid[site])
-    m0 = float(model.body_mass[body])
-    c0 = model.body_ipos[body].copy()
-    rot = np.zeros(9)
-    _mj.mju_quat2Mat(rot, model.body_iquat[body])
-    rot = rot.reshape(3, 3)
-    inertia0 = rot @ np.diag(model.body_inertia[body]) @ rot.T  # about c0, in the body frame
-    p = model.site_pos[site].copy()
-    m = m0 + mass
-    c = (m0 * c0 + mass * p) / m
-
-    def shift(inertia: np.ndarray, mass_: float, d: np.ndarray) -> np.ndarray:
-        return inertia + mass_ * (float(d @ d) * np.eye(3) - np.outer(d, d))
-
-    inertia = shift(inertia0, m0, c0 - c) + shift(np.zeros((3, 3)), mass, p - c)
-    eigval, eigvec = np.linalg.eigh(inertia)
-    if np.linalg.det(eigvec) < 0:
-        eigvec[:, 0] *= -1
-    quat = np.zeros(4)
-    _mj.mju_mat2Quat(quat, eigvec.reshape(-1))
-    model.body_mass[body] = m
-    model.body_ipos[body] = c
-    model.body_iquat[body] = quat
-    model.body_inertia[body] = np.maximum(eigval, 1e-12)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -362,9 +290,14 @@ class ExciteTask(ArmTask):
         return 0.0
 
 
-def make_physics(xml_path: str, perturbation: PlantPerturbation) -> ArmPhysics:
-    """Load an arm's MJCF and apply a plant perturbation."""
-    physics = ArmPhysics.from_xml_path(str(xml_path))
+def make_physics(xml_path: str, perturbation: PlantPerturbation, sensor_delay_steps: int = 0) -> ArmPhysics:
+    """Load an arm's MJCF and apply a plant perturbation.
+
+    With an actuator delay (``perturbation.actuator_delay_steps``) or ``sensor_delay_steps > 0`` the
+    model is compiled with MuJoCo's native delays (:func:`tasks.plant.compile_model`).
+    """
+    model = compile_model(xml_path, perturbation.actuator_delay_steps, sensor_delay_steps)
+    physics = ArmPhysics.from_xml_path(str(xml_path)) if model is None else ArmPhysics.from_model(model)
     perturbation.apply(physics)
     return physics
 
@@ -396,12 +329,13 @@ def make_environment(physics: ArmPhysics, task: ArmTask, duration: float | None,
 
 def track_environment(xml_path, n_joints: int, default_reference: dict, reference: dict | None, q0, qd0,
                       perturbation: PlantPerturbation | None, duration: float | None, random,
-                      control_period: float = DEFAULT_CONTROL_PERIOD) -> control.Environment:
+                      control_period: float = DEFAULT_CONTROL_PERIOD, sensor_delay_steps: int = 0) -> control.Environment:
     """The ``track`` task of an arm: its reference (defaults overridden key by key) from ``q0, qd0``,
-    one environment step per ``control_period`` seconds."""
+    one environment step per ``control_period`` seconds; ``sensor_delay_steps > 0`` adds delayed
+    joint sensors (:func:`tasks.plant.compile_model`)."""
     ref = SinusoidReference.build(n_joints, **{**default_reference, **(reference or {})})
     perturbation = perturbation or PlantPerturbation()
-    physics = make_physics(xml_path, perturbation)
+    physics = make_physics(xml_path, perturbation, sensor_delay_steps)
     task = TrackTask(ref, _as_state(q0, n_joints, "q0"), _as_state(qd0, n_joints, "qd0"), perturbation, random=random)
     return make_environment(physics, task, duration, control_period)
 
@@ -417,7 +351,7 @@ def excite_environment(xml_path, n_joints: int, q0, qd0, perturbation: PlantPert
     return make_environment(physics, task, duration, control_period)
 
 
-def physics_stepper(env: control.Environment) -> Callable[[np.ndarray], None]:
+def physics_stepper(env: control.Environment, applied: np.ndarray | None = None) -> Callable[[np.ndarray], None]:
     """``step(tau)``: what ``env.step(tau)`` does to the physics, without its Python layers.
 
     For the tracking loop, which reads ``qpos``/``qvel`` itself: the controls are set and the physics
@@ -431,11 +365,21 @@ def physics_stepper(env: control.Environment) -> Callable[[np.ndarray], None]:
 
     A task that overrides ``before_step`` or ``after_step`` of :class:`ArmTask` (or a physics that is
     not dm-control's MuJoCo physics) gets ``env.step`` itself, its time step discarded.
+
+    ``applied``: external joint torques, one row per physics step of the episode (``(steps, nv)``);
+    row ``j`` is MuJoCo's ``qfrc_applied`` during physics step ``j``, so the physics is then advanced
+    one physics step at a time (the same calls: ``mj_step2`` for the first, ``mj_step`` for each
+    further one, ``mj_step1`` at the end). After its last row the external torque is zero.
     """
     task, physics = env.task, env.physics
     n_sub = int(round(env.control_timestep() / physics.timestep()))
-    if (type(task).before_step is not ArmTask.before_step or type(task).after_step is not ArmTask.after_step
-            or not isinstance(physics, mujoco.Physics)):
+    plain = (type(task).before_step is ArmTask.before_step and type(task).after_step is ArmTask.after_step
+             and isinstance(physics, mujoco.Physics))
+    if applied is not None:
+        if not plain or not physics.legacy_step:
+            raise ValueError("external torques need the direct stepper (an ArmTask on dm-control's legacy step)")
+        return _applied_stepper(env, n_sub, np.asarray(applied, dtype=float))
+    if not plain:
         def env_step(tau: np.ndarray) -> None:
             env.step(tau)
 
@@ -459,6 +403,34 @@ def physics_stepper(env: control.Environment) -> Callable[[np.ndarray], None]:
         if sync:
             step1(model, data)
         if counts.tolist() != before:  # the counters only grow
+            raised = [name for name, new, old in zip(_mujoco.mjtWarning.__members__, counts.tolist(), before)
+                      if new > old]
+            raise control.PhysicsError(f"Physics state is invalid. Warning(s) raised: {', '.join(raised)}")
+
+    return stepper
+
+
+def _applied_stepper(env: control.Environment, n_sub: int, applied: np.ndarray) -> Callable[[np.ndarray], None]:
+    """:func:`physics_stepper` with ``qfrc_applied`` set from ``applied`` before every physics step."""
+    physics = env.physics
+    model, data = physics.model.ptr, physics.data.ptr
+    ctrl, counts, qfrc = data.ctrl, data.warning.number, data.qfrc_applied
+    split = model.opt.integrator != _mujoco.mjtIntegrator.mjINT_RK4
+    step, step1, step2 = _mujoco.mj_step, _mujoco.mj_step1, _mujoco.mj_step2
+    rows = iter(applied)
+    zero = np.zeros(qfrc.shape)
+
+    def stepper(tau: np.ndarray) -> None:
+        before = counts.tolist()
+        ctrl[:] = tau
+        for i in range(n_sub):
+            qfrc[:] = next(rows, zero)
+            if i == 0 and split:  # mj_step1 of this state was the previous step's last call
+                step2(model, data)
+            else:
+                step(model, data)
+        step1(model, data)
+        if counts.tolist() != before:
             raised = [name for name, new, old in zip(_mujoco.mjtWarning.__members__, counts.tolist(), before)
                       if new > old]
             raise control.PhysicsError(f"Physics state is invalid. Warning(s) raised: {', '.join(raised)}")

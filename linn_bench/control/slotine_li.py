@@ -115,6 +115,7 @@ class SlotineLiController:
         self.Gamma = np.broadcast_to(np.asarray(gain, dtype=float), (regressor.n_params,)).copy()
         self.kappa = float(control["kappa"])
         self.adaptive = bool(control["adapt"])
+        self.deadzone = float(control.get("deadzone", 0.0))  # issue 24: no update while ‖s‖ <= deadzone
         self.theta = np.array(theta0, dtype=float)
         if self.theta.shape != (regressor.n_params,):
             raise ValueError(f"theta0 must have {regressor.n_params} entries, got {self.theta.shape}")
@@ -145,6 +146,8 @@ class SlotineLiController:
         if not self.adaptive or self._info is None:
             return
         s = self._info.s
+        if self.deadzone > 0.0 and math.sqrt(float(s @ s)) <= self.deadzone:
+            return  # the dead-zone on s (issue 24)
         step = self._Y.T @ s
         if self.kappa > 0:
             step -= self.kappa * math.sqrt(float(s @ s)) * (self.theta - self._anchor)

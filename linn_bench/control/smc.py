@@ -14,6 +14,8 @@ Explicit Euler at the 10 ms control period turns the update laws into an integra
 about ``f ‖Φ‖²``; with a wide basis (the 64 tanh units of E2) and the paper's ``f`` that discrete loop
 is unstable, although the continuous-time law is not. ``normalize_mu > 0`` divides ``f`` by
 ``1 + μ ‖Φ‖²`` (the normalised-gradient law of discrete-time adaptive control); it is off by default.
+``deadzone > 0`` (``control.deadzone``) is the textbook dead-zone on s: no update while ``‖s‖ ≤
+deadzone``, so that measurement noise alone does not drive the weights; off by default.
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ class SlidingModeController:
         self.kappa = float(control["kappa"])
         self.adaptive = bool(control["adapt"]) and isinstance(model, AdaptiveControlModel)
         self.normalize_mu = float(control.get("normalize_mu", 0.0))
+        self.deadzone = float(control.get("deadzone", 0.0))  # issue 24: no update while ‖s‖ <= deadzone
         self._anchor = None
         if self.adaptive and control["leak"] == "offline":
             self._anchor = model.offline_weights()
@@ -115,6 +118,8 @@ class SlidingModeController:
         """Advance the last-layer weights by one control period with the update laws."""
         if not self.adaptive or self._info is None:
             return
+        if self.deadzone > 0.0 and math.sqrt(float(self._info.s @ self._info.s)) <= self.deadzone:
+            return  # the dead-zone on s (issue 24): both paths below skip the step
         if self._fused is not None:
             self._fused.adapt()
             return

@@ -14,12 +14,13 @@ from linn_bench.core.errors import UsageError
 from linn_bench.methods import builtin
 from linn_bench.methods.protocol import Method
 from linn_bench.methods.registry import all_methods
+from linn_bench.sim import plant_options
 from tasks.arm import Arm
 
 #: Top-level sections that only a learned method uses (its dataset, model and training).
 MODEL_SECTIONS = ("data", "model", "train")
 #: Controller keys of the update law, used only by a run that adapts (``control.adapt = true``).
-ADAPTATION_KEYS = ("f", "kappa", "leak", "normalize_mu")
+ADAPTATION_KEYS = ("f", "kappa", "leak", "normalize_mu", "deadzone")
 #: Controller keys of the robust term ``-v = eps_N sat(s / gamma)``, used only with ``control.robust = true``.
 ROBUST_KEYS = ("eps_N", "gamma")
 
@@ -47,8 +48,13 @@ def _uses_builtin_controller(spec: Method) -> bool:
 
 def check_applies(spec: Method, cfg: dict, keys: set[str]) -> None:
     """Refuse a ``control`` setting the run would ignore: a warm start for a method without a learned
-    model, update-law keys of a run that does not adapt, robust-term keys with the robust term off."""
+    model, update-law keys of a run that does not adapt, robust-term keys with the robust term off, and
+    the late keys of a real arm that would change nothing."""
     control = cfg["control"]
+    plant_options.refuse_unused(cfg, keys, len(cfg["initial"]["q"]))
+    if "sensor.saturation_told" in keys and not control["adapt"]:
+        raise UsageError("sensor.saturation_told does not apply: what the controller does when told of a saturated "
+                         "command is to pause its update law, and this run does not adapt")
     if control.get("init_from") and not spec.learned:
         raise UsageError(f"control.init_from does not apply to {spec.name!r}: it has no learned model to start from "
                          f"(a warm start applies to the learned methods: {', '.join(_learned_methods())})")

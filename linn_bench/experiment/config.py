@@ -1,8 +1,10 @@
 """Resolve the configuration of a run: task defaults, per-method hyperparameters, ``--set`` overrides.
 
 The resolved configuration is a plain JSON dict with the sections ``reference``, ``initial``,
-``plant``, ``data``, ``model``, ``train``, ``control``, ``episode``; it is stored in every
-``result.json`` and MCAP file, and identifies cached datasets and models.
+``plant``, ``data``, ``model``, ``train``, ``control``, ``episode`` (and ``sensor`` when a run sets a
+sensor option); it is stored in every ``result.json`` and MCAP file, and identifies cached datasets
+and models. The keys of a real arm's sensors, actuators and disturbances
+(:mod:`linn_bench.sim.plant_options`) appear in it only where they differ from their defaults.
 """
 
 from __future__ import annotations
@@ -29,13 +31,15 @@ from linn_bench.experiment import applies
 from linn_bench.methods.protocol import Method
 from linn_bench.methods.registry import all_methods, get_method
 from linn_bench.models.base import AdaptiveControlModel
+from linn_bench.sim import plant_options
 from linn_bench.training import warmstart
 from linn_bench.training.train import resolve_train_config
 from tasks.arm import Arm
 
 #: Keys whose value may be one number for all joints or a list with one number per joint.
 PER_JOINT = {"reference.offset", "reference.amplitude", "reference.omega", "reference.phase",
-             "initial.q", "initial.qd", "control.Lambda", "control.Kv", "control.eps_N"}
+             "initial.q", "initial.qd", "control.Lambda", "control.Kv", "control.eps_N",
+             *plant_options.PER_JOINT_KEYS}
 LEAK_MODES = ("zero", "offline")
 
 
@@ -174,6 +178,7 @@ def resolve(task: str | Arm, method: str | Method, overrides: dict[str, Any] | N
     if preset is not None and spec.learned:  # a method's per-preset table, e.g. [three_joint.preset.identifiable.train]
         for section, table in _hyperparams(model_spec, "preset", task).get(preset, {}).items():
             cfg[section] = {**cfg[section], **table}
+    plant_options.add_defaults(cfg, n)  # the late keys, so that --set finds them; left out again below
     errors = []
     for key, value in overrides.items():
         try:
@@ -186,6 +191,7 @@ def resolve(task: str | Arm, method: str | Method, overrides: dict[str, Any] | N
     _check_period(cfg["control"])  # first: the duration check below is in control periods
     model = validate(arm, spec, cfg, build_model=build_model)
     applies.check_applies(spec, cfg, set(overrides))
+    plant_options.strip_defaults(cfg)  # a late key at its default stays out of the config and its hash
     # a warm start's checkpoint: checked whole, its canonical path and SHA-256 enter the config (and its hash)
     warmstart.resolve_init(cfg, task, n, spec.model_method, model.config() if model is not None else None)
     return cfg
@@ -229,7 +235,7 @@ def _check_plant(plant: dict) -> None:
             raise UsageError(f"plant.{key} must be a number, got {_show(plant.get(key))}")
     try:
         tasks.PlantPerturbation(**plant)
-    except ValueError as err:
+    except (ValueError, TypeError) as err:
         raise UsageError(str(err)) from None
     check_range("plant.payload_kg", plant["payload_kg"], 0.0, 1e3)
     check_range("plant.mass_scale", plant["mass_scale"], 0.0, 1e3, lo_closed=False)
@@ -265,10 +271,11 @@ def validate(task: str | Arm, method: str | Method, cfg: dict, build_model: bool
     _check_finite(cfg, "")
     for key in sorted(PER_JOINT):
         section, leaf = key.split(".")
-        if leaf in cfg[section]:
+        if leaf in cfg.get(section, {}):
             check_joints(key, cfg[section][leaf], n)
     _check_control(cfg["control"], n)
     _check_plant(cfg["plant"])
+    plant_options.check(cfg, n)
     _check_reference(cfg)
     applies.check_state(arm, cfg)
     return _check_model(arm.name, spec, cfg, n) if build_model else None

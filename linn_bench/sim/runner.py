@@ -21,6 +21,7 @@ from dm_control.rl.control import PhysicsError
 import tasks
 from linn_bench.sim.actuation import ActuatorLimits, ctrl_saturation
 from linn_bench.sim.probes import default_probes
+from linn_bench.sim.real_arm import RealArm
 
 isfinite = math.isfinite
 Policy = Callable[[float, dict[str, np.ndarray]], np.ndarray]
@@ -122,7 +123,14 @@ class TrackingLog:
     (the command after the actuators' limits, :mod:`linn_bench.sim.actuation`), NaN on the last row
     of an episode that ended because the command could not be applied (non-finite torque, singular
     ``Ĥ``: that step never ran); ``saturated`` marks the (step, joint) entries a limit changed. A log
-    built without them (a stand-in) gets ``tau_applied = tau`` and no saturation.
+    built without them (a stand-in) gets ``tau_applied = tau`` and no saturation. With an actuator
+    delay, ``tau_applied`` is the mean joint torque over the step (the commands of earlier steps).
+
+    A real arm (issue 24, :mod:`linn_bench.sim.real_arm`): ``q``, ``qd``, ``e``, ``s`` are always the
+    true state and error (the metrics use them); ``q_meas``, ``qd_meas`` are what the controller read
+    and ``e_meas``, ``s_meas`` what it computed from them (the same arrays as the true ones when it read
+    the true state); ``disturbance`` is the mean external torque over each step (N m, zeros without
+    one) and ``payload_kg`` the tip's payload during each step.
     """
 
     t: np.ndarray
@@ -151,15 +159,30 @@ class TrackingLog:
     weight_norms: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     tau_applied: np.ndarray | None = None
     saturated: np.ndarray | None = None
+    q_meas: np.ndarray | None = None
+    qd_meas: np.ndarray | None = None
+    e_meas: np.ndarray | None = None
+    s_meas: np.ndarray | None = None
+    disturbance: np.ndarray | None = None
+    payload_kg: np.ndarray | None = None
 
     ROWS = ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "tau", "e", "s", "p_hat", "p", "q_next", "qd_next", "q_pred",
             "qd_pred", "tau_applied")
+    #: The arrays of a real arm (one row per step), cut with the others.
+    REAL_ARM_ROWS = ("q_meas", "qd_meas", "e_meas", "s_meas", "disturbance", "payload_kg")
 
     def __post_init__(self) -> None:
         if self.tau_applied is None:
             self.tau_applied = self.tau
         if self.saturated is None:
             self.saturated = np.zeros(np.shape(self.tau), dtype=bool)
+        for measured, true in (("q_meas", "q"), ("qd_meas", "qd"), ("e_meas", "e"), ("s_meas", "s")):
+            if getattr(self, measured) is None:
+                setattr(self, measured, getattr(self, true))
+        if self.disturbance is None:
+            self.disturbance = np.zeros(np.shape(self.tau))
+        if self.payload_kg is None:
+            self.payload_kg = np.zeros(len(self.t))
 
     @classmethod
     def empty(cls, n_steps: int, n: int, period: float) -> "TrackingLog":
@@ -170,7 +193,7 @@ class TrackingLog:
 
     def cut(self, ran: int) -> None:
         """Keep only the first ``ran`` rows."""
-        for key in ("t", *self.ROWS, "saturated", "step_ns", "lyapunov"):
+        for key in ("t", *self.ROWS, *self.REAL_ARM_ROWS, "saturated", "step_ns", "lyapunov"):
             setattr(self, key, getattr(self, key)[:ran])
         self.weight_norms = {k: v[:ran] for k, v in self.weight_norms.items()}
 
@@ -193,10 +216,14 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
                  probes: Sequence[Probe] | None = None) -> TrackingLog:
     """Run the tracking episode of ``cfg`` with ``controller`` in the dm-control task.
 
-    MuJoCo is the plant; the controller sees only q, qd and the reference. The episode ends early, with
-    status ``diverged``, at a non-finite or out-of-bound state, a non-finite torque, a singular ``Ĥ``,
-    or an unstable simulation. The torque the arm got (``log.tau_applied``, ``log.saturated``) is
-    computed from the commands of each simulated second at once, before the probes see those rows.
+    MuJoCo is the plant; the controller sees only q, qd and the reference: the true state, or the
+    measured one of a real arm's sensors (``sensor.*``, :mod:`linn_bench.sim.real_arm`; the bound
+    below and every metric are on the true state). The episode ends early, with status ``diverged``,
+    at a non-finite or out-of-bound state, a non-finite torque, a singular ``Ĥ``, or an unstable
+    simulation. The torque the arm got (``log.tau_applied``, ``log.saturated``) is computed from the
+    commands of each simulated second at once, before the probes see those rows; a payload step
+    (``plant.payload_step_*``) also closes the rows before it, so that the probes see each row with
+    the plant it ran on.
 
     Args:
         domain: the arm.
@@ -215,9 +242,8 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
         raise ValueError(f"the controller integrates at {controller.dt} s but control.period is {dt} s")
     if probes is None:
         probes = default_probes(controller, recorder=recorder, predictor=predictor)
-    env = tasks.load(domain, "track", seed=seed, reference=cfg["reference"], q0=cfg["initial"]["q"],
-                     qd0=cfg["initial"]["qd"], perturbation=tasks.PlantPerturbation(**cfg["plant"]),
-                     duration=episode["duration"], control_period=dt)
+    real = RealArm(domain, cfg, seed)
+    env = real.load(cfg, episode["duration"])
     n_steps = int(round(episode["duration"] / dt))
     n = env.physics.n_joints
     log = TrackingLog.empty(n_steps, n, dt)
@@ -230,7 +256,7 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
     per_chunk = max(1, int(round(1.0 / dt)))
     q_bound = float(episode["q_bound"])
     status, diverged_at, reason = "ok", None, None
-    Q_ref, QD_ref, QDD_ref, TAU, E, S, P_HAT = log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.e, log.s, log.p_hat
+    Q_ref, QD_ref, QDD_ref, TAU, P_HAT = log.q_ref, log.qd_ref, log.qdd_ref, log.tau, log.p_hat
     step_ns = log.step_ns
     compute, adapt, perf = controller.compute, controller.adapt, time.perf_counter_ns
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -241,19 +267,25 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
     qpos, qvel = data.qpos, data.qvel
     Q[0], QD[0] = ts.observation["q"], ts.observation["qd"]
     Q_ref[...], QD_ref[...], QDD_ref[...] = env.task.reference.sample(tasks.common.observation_times(env, n_steps))
-    step = tasks.common.physics_stepper(env)
-    applied = _AppliedTorque(env, log)
+    QM, QDM = real.start(env, log, Q, QD)  # what the controller reads: Q, QD themselves unless it measures
+    E, S = log.e_meas, log.s_meas
+    measure, told, payload_at = real.measure(), real.told(env), real.payload_at
+    step = tasks.common.physics_stepper(env, applied=real.disturbance(env, log))
+    applied = _AppliedTorque(env, log, real.actuator_delay_steps)
     if applied.reads_mujoco:
         step = applied.reading(step)
     done, k, refused = 0, 0, False
+    if payload_at == 0:
+        real.change_payload()
     for k in range(n_steps):
         t0 = perf()
-        info = compute(Q[k], QD[k], Q_ref[k], QD_ref[k], QDD_ref[k])
+        info = compute(QM[k], QDM[k], Q_ref[k], QD_ref[k], QDD_ref[k])
         t1 = perf()
         for hook in step_hooks:
             hook(k)
         t2 = perf()
-        adapt()
+        if told is None or not told(info.tau):
+            adapt()
         step_ns[k] = (t1 - t0) + (perf() - t2)
         tau = info.tau
         TAU[k], E[k], S[k], P_HAT[k] = tau, info.e, info.s, info.p_hat
@@ -267,6 +299,8 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
                 reason = f"unstable simulation ({err})"
             else:
                 Q[k + 1], QD[k + 1] = qpos, qvel
+                if measure is not None:
+                    measure(k + 1)
                 q1, qd1 = qpos.tolist(), qvel.tolist()
                 if not isfinite(sum(q1) + sum(qd1)) and not all(map(isfinite, q1 + qd1)):  # fast path first
                     reason = "non-finite state"
@@ -275,16 +309,20 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
         if reason is not None:
             status, diverged_at = "diverged", round(k * dt, 6)
             break
-        if k + 1 - done == per_chunk:
+        if k + 1 - done == per_chunk or k + 1 == payload_at:
             applied.rows(done, k + 1)
+            real.true_rows(log, done, k + 1)
             for probe in probes:
                 probe.chunk(log, done, k + 1)
             done = k + 1
+            if k + 1 == payload_at:
+                real.change_payload()
     ran = k + 1 if n_steps else 0
     log.cut(ran)
     log.status, log.diverged_at_s, log.reason = status, diverged_at, reason
     if ran > done:
         applied.rows(done, ran)
+        real.true_rows(log, done, ran)
         if refused:
             log.tau_applied[ran - 1], log.saturated[ran - 1] = np.nan, False
         for probe in probes:
@@ -296,12 +334,22 @@ def run_tracking(domain: str, cfg: dict, controller, seed: int, recorder=None, p
 class _AppliedTorque:
     """Fills ``log.tau_applied`` and ``log.saturated``: from the actuator limits, rows ``a:b`` at once
     (:class:`~linn_bench.sim.actuation.ActuatorLimits`), or, for a model whose actuation that does not
-    cover, from ``qfrc_actuator`` after every step (:meth:`reading`), the mark from the control range."""
+    cover, from ``qfrc_actuator`` after every step (:meth:`reading`), the mark from the control range.
 
-    def __init__(self, env, log: TrackingLog) -> None:
+    With an actuator delay of ``d`` physics steps (``d = q P + r`` for ``P`` physics steps per control
+    step), physics step ``i`` of control step ``m`` gets the command of control step
+    ``m − q − (1 if i < r else 0)`` (none, a zero torque, before the first); the row is the mean of its
+    ``P`` physics steps, ``(r · τ_a[m − q − 1] + (P − r) · τ_a[m − q]) / P`` (exactly ``τ_a[m − q]``
+    when ``r = 0``), and a row is marked saturated when either command was cut.
+    """
+
+    def __init__(self, env, log: TrackingLog, delay_steps: int = 0) -> None:
         self.model, self.data, self.log = env.physics.model.ptr, env.physics.data.ptr, log
         self.limits = ActuatorLimits.of(self.model)
         self.reads_mujoco = self.limits is None
+        n_sub = tasks.control_substeps(log.period, float(self.model.opt.timestep))
+        self.n_sub = n_sub
+        self.lag, self.rest = divmod(int(delay_steps), n_sub)
 
     def reading(self, step: Callable[[np.ndarray], None]) -> Callable[[np.ndarray], None]:
         """``step`` that also copies MuJoCo's ``qfrc_actuator`` into the next row of ``tau_applied``."""
@@ -316,12 +364,37 @@ class _AppliedTorque:
 
         return stepped
 
+    def _commands(self, a: int, b: int, lag: int) -> np.ndarray:
+        """The commands of rows ``a - lag : b - lag`` (zeros for rows before the first)."""
+        tau = self.log.tau
+        if lag == 0:
+            return tau[a:b]
+        out = np.zeros((b - a, tau.shape[1]))
+        first = max(a, lag)
+        out[first - a:] = tau[first - lag:b - lag]
+        return out
+
+    def _clamped(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.limits is not None:
+            return self.limits.apply(commands)
+        return commands, ctrl_saturation(self.model, commands)
+
     def rows(self, a: int, b: int) -> None:
         log = self.log
+        if self.lag == 0 and self.rest == 0:
+            if self.limits is not None:
+                log.tau_applied[a:b], log.saturated[a:b] = self.limits.apply(log.tau[a:b])
+            else:
+                log.saturated[a:b] = ctrl_saturation(self.model, log.tau[a:b])
+            return
+        applied, saturated = self._clamped(self._commands(a, b, self.lag))
+        if self.rest:
+            before, cut = self._clamped(self._commands(a, b, self.lag + 1))
+            applied = (self.rest * before + (self.n_sub - self.rest) * applied) / self.n_sub
+            saturated = saturated | cut
         if self.limits is not None:
-            log.tau_applied[a:b], log.saturated[a:b] = self.limits.apply(log.tau[a:b])
-        else:
-            log.saturated[a:b] = ctrl_saturation(self.model, log.tau[a:b])
+            log.tau_applied[a:b] = applied
+        log.saturated[a:b] = saturated
 
 
 def _check_control(info) -> str | None:

@@ -93,6 +93,15 @@ def late_value(cfg: dict, section: str, key: str, n: int | None = None) -> Any:
     return _default(section, key, n) if n is not None else LATE_DEFAULTS[section][key]
 
 
+def lookup(cfg: dict, key: str) -> Any:
+    """The value of the late key ``key`` (dotted) in ``cfg``, its default when absent (a per-joint key
+    as a list, one entry per joint of ``initial.q``); None for a key that is not a late one."""
+    section, _, leaf = key.partition(".")
+    if leaf not in LATE_DEFAULTS.get(section, {}):
+        return None
+    return late_value(cfg, section, leaf, len((cfg.get("initial") or {}).get("q") or [0]))
+
+
 def sensor_options(cfg: dict, n: int) -> dict[str, Any]:
     """The whole ``sensor`` section of ``cfg``, defaults filled in (per-joint keys as lists of ``n``)."""
     return {key: late_value(cfg, "sensor", key, n) for key in LATE_DEFAULTS["sensor"]}

@@ -21,6 +21,7 @@ from linn_bench.core.errors import UsageError
 from linn_bench.core.failures import metric_failures
 from linn_bench.core.fileio import write_bytes_atomically
 from linn_bench.experiment import config
+from linn_bench.sim import plant_options
 from linn_bench.sweeps.jobs import Job, is_complete, read_result
 from linn_bench.sweeps.spec import SweepSpec, spec_identity
 
@@ -78,11 +79,12 @@ def table_rows(spec: SweepSpec, jobs: list[Job], outcomes: dict[str, dict[str, A
 
 
 def _lookup(cfg: dict[str, Any], key: str) -> Any:
-    """The value at dotted ``key`` of ``cfg``, or None where the path does not exist."""
+    """The value at dotted ``key`` of ``cfg``, or None where the path does not exist; a real arm's key
+    that a configuration leaves out at its default (:mod:`linn_bench.sim.plant_options`) has that default."""
     node: Any = cfg
     for part in key.split("."):
         node = node.get(part) if isinstance(node, dict) else None
-    return node
+    return plant_options.lookup(cfg, key) if node is None else node
 
 
 def _cell_value(value: Any) -> Any:

@@ -205,7 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out-dir", type=Path, default=None)
     p.add_argument("--force", action="store_true", help="replace figures that are there already")
     p.add_argument("--results-dir", type=Path, default=Path("results"), help="root of the results tree (--sweep)")
-    p = sub.add_parser("sweep", help="run a sweep spec (a TOML file or a built-in: benchmark, robustness)")
+    p = sub.add_parser("sweep", help="run a sweep spec (a TOML file or a built-in: benchmark, robustness, arms, "
+                                     "realism, realism-remedies)")
     p.add_argument("spec", help="a sweep TOML file, or the name of a built-in sweep")
     p.add_argument("--executor", choices=("pool", "ray"), default="pool",
                    help="pool: local processes (default); ray: Ray tasks, local or on --address")

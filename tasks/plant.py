@@ -171,7 +171,8 @@ def compile_model(xml_path, actuator_delay_steps: int = 0, sensor_delay_steps: i
         for actuator in spec.actuators:
             actuator.nsample, actuator.delay, actuator.interp = actuator_delay_steps, actuator_delay_steps * step, 0
     if sensor_delay_steps:
-        for kind, prefix in ((mujoco.mjtSensor.mjSENS_JOINTPOS, SENSOR_Q), (mujoco.mjtSensor.mjSENS_JOINTVEL, SENSOR_QD)):
+        kinds = ((mujoco.mjtSensor.mjSENS_JOINTPOS, SENSOR_Q), (mujoco.mjtSensor.mjSENS_JOINTVEL, SENSOR_QD))
+        for kind, prefix in kinds:
             for joint in spec.joints:
                 sensor = spec.add_sensor(name=prefix + joint.name, type=kind, objtype=mujoco.mjtObj.mjOBJ_JOINT,
                                          objname=joint.name)

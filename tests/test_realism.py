@@ -139,7 +139,8 @@ def test_quantisation_steps_are_the_stated_resolution():
     assert np.all(np.abs(log.q_meas[:, 0] - log.q[:, 0]) <= r / 2 + 1e-12)
     steps = np.diff(log.q_meas[:, 0])
     moved = steps[steps != 0]
-    assert moved.size and np.allclose(moved / r, np.round(moved / r), atol=1e-6) and np.min(np.abs(moved)) >= r * (1 - 1e-9)
+    assert moved.size and np.allclose(moved / r, np.round(moved / r), atol=1e-6)
+    assert np.min(np.abs(moved)) >= r * (1 - 1e-9)
     np.testing.assert_array_equal(log.q_meas[:, 1], log.q[:, 1])
 
 

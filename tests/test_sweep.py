@@ -127,7 +127,7 @@ def test_a_bad_job_configuration_names_the_job_before_anything_runs(tmp_path):
 
 @pytest.mark.parametrize("args,needle", [
     (["sweep", "no-such-sweep"], "unknown sweep 'no-such-sweep'"),
-    (["sweep", "missing.toml"], "is not a file; built-in sweeps: arms, benchmark, robustness"),
+    (["sweep", "missing.toml"], "is not a file; built-in sweeps: arms, benchmark, realism, realism-remedies, robustness"),
     (["sweep", "benchmark", "--workers", "0"], "--workers takes a whole number >= 1"),
     (["sweep", "benchmark", "--address", "127.0.0.1:6379"], "--address is for --executor ray"),
     (["plot"], "plot takes a run (PATH) or --sweep NAME"),

@@ -78,7 +78,8 @@ class RealArm:
             log.q_meas, log.qd_meas, log.e_meas, log.s_meas = log.q, log.qd, log.e, log.s
             return Q, QD
         n = self.n
-        source = (data.sensordata[:n], data.sensordata[n:2 * n]) if self.options["delay_steps"] else (data.qpos, data.qvel)
+        delayed = bool(self.options["delay_steps"])
+        source = (data.sensordata[:n], data.sensordata[n:2 * n]) if delayed else (data.qpos, data.qvel)
         self.sensor = sensors.Sensor(self.options, len(Q), self.period, self.seed, *source)
         self.sensor.measure(0)
         log.q_meas, log.qd_meas = self.sensor.q[:-1], self.sensor.qd[:-1]

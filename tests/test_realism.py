@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 
 import tasks
-from linn_bench.control.smc import StepInfo
+from linn_bench.control.smc import SlidingModeController, StepInfo
 from linn_bench.core import paths
 from linn_bench.core.errors import UsageError
 from linn_bench.experiment import config
 from linn_bench.methods import builtin
 from linn_bench.methods.protocol import ControllerContext
 from linn_bench.metrics.episode import episode_metrics
+from linn_bench.models.linn import build as build_linn
 from linn_bench.sim.runner import run_tracking
 
 TWO_JOINT_LIMITS = np.array([510.0, 710.0])  # ctrlrange of assets/mjcf/two_joint.xml
@@ -305,3 +306,23 @@ def test_the_stepper_with_a_zero_external_torque_is_the_plain_one():
         zero(tau)
     np.testing.assert_array_equal(envs[0].physics.data.qpos, envs[1].physics.data.qpos)
     np.testing.assert_array_equal(envs[0].physics.data.qvel, envs[1].physics.data.qvel)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_the_dead_zone_of_the_sliding_mode_controller_on_both_paths(fused):
+    cfg = config.resolve("two_joint", "linn")
+    model = build_linn("two_joint", 2, cfg["model"]).control_model()
+    control = {**cfg["control"], "deadzone": 0.05}
+    ctrl = SlidingModeController(control, model, 0.01, fused=fused)
+    assert ctrl.fused == fused
+    theta = model.theta.copy()
+    q, qd = np.array([0.1, -0.2]), np.array([0.3, 0.1])
+    inside = (q + np.array([0.004, 0.0]), qd + np.array([0.0, 0.02]), np.zeros(2))  # s = (0.02, 0.02): |s| < 0.05
+    ctrl.compute(q, qd, *inside)
+    ctrl.adapt()
+    np.testing.assert_array_equal(model.theta, theta)
+    outside = (q + np.array([0.02, 0.0]), qd, np.zeros(2))  # s = (0.1, 0)
+    info = ctrl.compute(q, qd, *outside)
+    assert np.linalg.norm(info.s) > 0.05
+    ctrl.adapt()
+    assert not np.array_equal(model.theta, theta)

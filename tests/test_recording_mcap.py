@@ -262,3 +262,27 @@ def test_the_foxglove_layout_plots_what_a_recording_holds(episode):
     for wanted in (("/joint_state", "q"), ("/reference", "q"), ("/command", "tau"), ("/sliding", "s"),
                    ("/model", "p"), ("/model", "p_hat")):
         assert sorted(int(j) for topic, field, j in parsed if (topic, field) == wanted) == list(range(largest))
+
+
+def test_a_real_arm_records_what_the_controller_read_and_the_disturbance(tmp_path):
+    cfg = config.resolve("two_joint", "pd", {"episode.duration": 1.0, "control.period": DT,
+                                             "sensor.noise_q": 1e-3, "plant.disturbance": "step",
+                                             "plant.disturbance_nm": [2.0, -1.0], "plant.disturbance_start_s": 0.3})
+    controller = SlidingModeController(cfg["control"], None, DT)
+    path = tmp_path / "episode.mcap"
+    recorder = EpisodeRecorder(path, {"task": "two_joint"})
+    log = run_tracking("two_joint", cfg, controller, 0, probes=default_probes(controller, recorder=recorder))
+    recorder.close()
+    messages = generic_messages(path)
+    measured = np.array([list(m[2].q) for m in messages["/measured"]])
+    assert np.array_equal(measured, log.q_meas) and not np.array_equal(measured, log.q)  # noise: not the truth
+    assert np.array_equal(np.array([list(m[2].s) for m in messages["/measured"]]), log.s_meas)
+    torque = np.array([list(m[2].tau) for m in messages["/disturbance"]])
+    assert np.array_equal(torque, np.where(np.arange(100)[:, None] >= 30, [2.0, -1.0], 0.0))
+    # without sensors or disturbances (the episode fixture): neither channel
+    plain = tmp_path / "plain.mcap"
+    recorder = EpisodeRecorder(plain, {"task": "two_joint"})
+    cfg = config.resolve("two_joint", "pd", {"episode.duration": 1.0, "control.period": DT})
+    run_tracking("two_joint", cfg, controller, 0, probes=default_probes(controller, recorder=recorder))
+    recorder.close()
+    assert not {"/measured", "/disturbance"} & set(generic_messages(plain))

@@ -107,25 +107,49 @@ def _eps(log, a: int, b: int) -> np.ndarray:
     return log.p[a:b] - log.p_hat[a:b]
 
 
+def _always(log) -> bool:
+    return True
+
+
+def _measuring(log) -> bool:
+    """The controller read a measured state (a real arm's sensors, issue 24), not the true one."""
+    measured = getattr(log, "q_meas", None)
+    return measured is not None and not np.may_share_memory(measured, log.q)
+
+
+def _disturbed(log) -> bool:
+    """An external torque acts on the arm, or its payload changes, at some step of the episode."""
+    torque, payload = getattr(log, "disturbance", None), getattr(log, "payload_kg", None)
+    return bool((torque is not None and np.any(torque)) or (payload is not None and np.size(payload)
+                                                             and np.ptp(payload) > 0))
+
+
 Source = str | Callable[[Any, int, int], np.ndarray]
-#: The recorded channels of a tracking episode, one message per control step: topic → its fields,
-#: each (field name, source), a source being a :class:`~linn_bench.sim.runner.TrackingLog` attribute
-#: (rows ``a:b`` are written) or a function of ``(log, a, b)``. A field whose attribute the log does
-#: not have, or holds None, is left out, and a channel with no field left. To record a new array of
-#: the log, add it here (and, for the replay and plots, to their series tables).
-TRACKING_CHANNELS: tuple[tuple[str, tuple[tuple[str, Source], ...]], ...] = (
-    ("/joint_state", (("q", "q"), ("qd", "qd"))),
-    ("/reference", (("q", "q_ref"), ("qd", "qd_ref"), ("qdd", "qdd_ref"))),
-    ("/command", (("tau", "tau"), ("tau_applied", "tau_applied"), ("saturated", "saturated"))),
-    ("/sliding", (("e", "e"), ("s", "s"))),
-    ("/model", (("p_hat", "p_hat"), ("p", "p"), ("eps", _eps))),
+#: The recorded channels of a tracking episode, one message per control step: (topic, its fields, when),
+#: each field (name, source), a source being a :class:`~linn_bench.sim.runner.TrackingLog` attribute
+#: (rows ``a:b`` are written) or a function of ``(log, a, b)``; ``when(log)`` says whether the episode
+#: records the channel (decided from arrays that hold every step from the start). A field whose
+#: attribute the log does not have, or holds None, is left out, and a channel with no field left. To
+#: record a new array of the log, add it here (and, for the replay and plots, to their series tables).
+TRACKING_CHANNELS: tuple[tuple[str, tuple[tuple[str, Source], ...], Callable[[Any], bool]], ...] = (
+    ("/joint_state", (("q", "q"), ("qd", "qd")), _always),
+    ("/reference", (("q", "q_ref"), ("qd", "qd_ref"), ("qdd", "qdd_ref")), _always),
+    ("/command", (("tau", "tau"), ("tau_applied", "tau_applied"), ("saturated", "saturated")), _always),
+    ("/sliding", (("e", "e"), ("s", "s")), _always),
+    ("/model", (("p_hat", "p_hat"), ("p", "p"), ("eps", _eps)), _always),
+    # a real arm (issue 24): what the controller read and computed from it, and what acted on the arm
+    ("/measured", (("q", "q_meas"), ("qd", "qd_meas"), ("e", "e_meas"), ("s", "s_meas")), _measuring),
+    ("/disturbance", (("tau", "disturbance"), ("payload_kg", "payload_kg")), _disturbed),
 )
 
 
 def channel_rows(log, a: int, b: int) -> list[tuple[str, dict[str, Any]]]:
-    """The rows ``a:b`` of every channel of :data:`TRACKING_CHANNELS`, and ``/adaptation`` (the weight norms)."""
+    """The rows ``a:b`` of the channels of :data:`TRACKING_CHANNELS` that the episode records, and
+    ``/adaptation`` (the weight norms)."""
     out: list[tuple[str, dict[str, Any]]] = []
-    for topic, fields in TRACKING_CHANNELS:
+    for topic, fields, when in TRACKING_CHANNELS:
+        if not when(log):
+            continue
         payload: dict[str, Any] = {}
         for name, source in fields:
             if callable(source):

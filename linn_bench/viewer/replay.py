@@ -63,10 +63,16 @@ SERIES = {
     ("/model", "eps"): ("ε = p − p̂", "N m"),
     ("/simulation", "q"): ("q (simulated)", "rad"),
     ("/simulation", "qd"): ("q̇ (simulated)", "rad/s"),
+    ("/measured", "q"): ("q (measured)", "rad"),
+    ("/measured", "qd"): ("q̇ (measured)", "rad/s"),
+    ("/measured", "e"): ("e (measured)", "rad"),
+    ("/measured", "s"): ("s (measured)", "rad/s"),
+    ("/disturbance", "tau"): ("τ disturbance", "N m"),
+    ("/disturbance", "payload_kg"): ("payload", "kg"),
 }
 # the counterpart series (drawn in the light tint of the joint's colour)
 COUNTERPARTS = {("/reference", "q"), ("/reference", "qd"), ("/reference", "qdd"), ("/model", "p_hat"),
-                ("/simulation", "q"), ("/simulation", "qd")}
+                ("/simulation", "q"), ("/simulation", "qd"), ("/measured", "q"), ("/measured", "qd")}
 _SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
 
 # (channel, field) pairs compared per joint in one view: (title, actual, desired)

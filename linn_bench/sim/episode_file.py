@@ -179,8 +179,8 @@ def read_episode(path: Path) -> Episode:
                 joint_names = names
         else:
             raise UsageError(f"{path}: channel {topic} holds {encoding or 'unnamed'}-encoded messages"
-                             f"{'' if schema is None else f' of schema {schema.name!r}'}; linn-bench reads "
-                             f"its own recordings: {_FORMATS}")
+                             f"{'' if schema is None else f' (schema {schema.name!r})'}, not JSON or protobuf: "
+                             f"linn-bench reads only its own recordings ({_FORMATS})")
         total += len(times)
         arrays: dict[str, np.ndarray] = {"t": np.array(times, dtype=np.int64) / 1e9}
         for field, values in rows.items():

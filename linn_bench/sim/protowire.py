@@ -139,6 +139,10 @@ class RowLayout:
             offset += len(head) + 8 * field.size
         self.template = np.frombuffer(b"".join(parts), dtype=np.uint8)
         self.size = int(self.template.size)
+        numbers = [f for f in self.fields if f.strings is None]  # one message as a record of its numbers
+        self.dtype = np.dtype({"names": [f.name for f in numbers], "offsets": [self.slots[f.name][0] for f in numbers],
+                               "formats": [("<f8", f.shape) if f.shape else "<f8" for f in numbers],
+                               "itemsize": max(self.size, 1)})
 
     @classmethod
     def of(cls, topic: str, shapes: Mapping[str, tuple[int, ...]],
@@ -172,6 +176,7 @@ class RowLayout:
         """
         out = np.empty((rows, self.size), dtype=np.uint8)
         out[:] = self.template
+        record = out.view(self.dtype)[:, 0] if self.size else None  # the numbers' places in each message
         for field in self.fields:
             if field.strings is not None:
                 continue
@@ -182,9 +187,7 @@ class RowLayout:
             if values.shape != (rows, *field.shape):
                 raise UsageError(f"{self.full_name}: field {field.name!r} has rows of shape {values.shape[1:]}, "
                                  f"the channel's is {field.shape} (a field keeps its shape)")
-            start, n = self.slots[field.name]
-            flat = np.ascontiguousarray(values, dtype="<f8").reshape(rows, n)
-            out[:, start:start + 8 * n] = flat.view(np.uint8)
+            record[field.name] = values
         return out
 
     def descriptor_set(self) -> bytes:

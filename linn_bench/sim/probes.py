@@ -175,7 +175,12 @@ class RecordingProbe:
 
     def chunk(self, log, a: int, b: int) -> None:
         rec, t = self.recorder, log.t[a:b]
-        rec.record_rows(t, dict(channel_rows(log, a, b)))
+        rows = dict(channel_rows(log, a, b))
+        if hasattr(rec, "record_rows"):
+            rec.record_rows(t, rows)
+        else:  # a recorder of its own with one topic at a time
+            for topic, payload in rows.items():
+                rec.record_batch(topic, t, payload)
         if log.status != "ok" and hasattr(rec, "note_end"):  # the last rows: say where the episode diverged
             rec.note_end(diverged_at_s=log.diverged_at_s, diverge_reason=log.reason)
         rec.flush()

@@ -1,14 +1,35 @@
-"""Why a baseline tracks worse than ``pd`` (no model at all), for the leaderboard's footnotes.
+"""Why a method tracks some joint worse than ``pd`` (no model at all): the causes, as data.
 
-Keys are ``(task, method)``; :func:`linn_bench.reports.render.worse_than_pd_notes` prints the text under
-the table for every row whose final tracking RMSE exceeds ``pd``'s on some joint. Each text names the
-cause and the measurement behind it (details in the README, "Baselines in the loop").
+:data:`CAUSES` maps a cause id to its :class:`Cause` (a short title and the text with the measurement
+behind it); :data:`WORSE_THAN_PD` maps a ``(task, method)`` to the id of the cause that explains its
+row. :mod:`linn_bench.reports.causes` writes each cause once, in the leaderboard's "Causes" section,
+and links every row it explains to it. A cause with ``measured = False`` is not an explanation: its
+text says what was measured and tried. Details of the three_joint cause: docs/baselines.md,
+"Baselines in the loop".
 """
 
 from __future__ import annotations
 
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Cause:
+    """One cause of tracking worse than pd.
+
+    Attributes:
+        title: a few words, the link text of the rows it explains.
+        text: what was measured (and how), in a paragraph.
+        measured: False when no cause is established yet and ``text`` says what was measured and tried.
+    """
+
+    title: str
+    text: str
+    measured: bool = True
+
+
 _THREE_JOINT_OFF_CURVE = (
-    "the three_joint training data move the three joints in phase along one curve (five closed-loop "
+    "The three_joint training data move the three joints in phase along one curve (five closed-loop "
     "periods of in-phase sinusoids: pairwise correlations of q ≥ 0.9998 in `paper`, ≥ 0.9995 in "
     "`identifiable`; q₃ is an affine function of q₂ to within 0.002 rad, 0.010 with the dither), so a "
     "black-box network cannot tell a torque's dependence on q₁ from its dependence on q₂, q₃. The loop's "
@@ -29,7 +50,12 @@ _THREE_JOINT_OFF_CURVE = (
     "are the fix (details: README, \"Baselines in the loop\")."
 )
 
+CAUSES: dict[str, Cause] = {
+    "three-joint-off-curve": Cause("three_joint: training data on one curve, the reference off it",
+                                   _THREE_JOINT_OFF_CURVE),
+}
+
 WORSE_THAN_PD: dict[tuple[str, str], str] = {
-    ("three_joint", "delan"): _THREE_JOINT_OFF_CURVE,
-    ("three_joint", "lnn"): _THREE_JOINT_OFF_CURVE,
+    ("three_joint", "delan"): "three-joint-off-curve",
+    ("three_joint", "lnn"): "three-joint-off-curve",
 }

@@ -135,6 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--seed", type=_seed, default=0, help="seed of every random draw (default 0)")
         p.add_argument("--results-dir", type=Path, default=Path("results"), help="root of the results tree")
 
+    def into(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--into", choices=("yours", "reference"), default="yours",
+                       help="yours: RESULTS_DIR/runs/ (default); reference: RESULTS_DIR/reference/runs/, the "
+                            "committed reference (the maintainer's step that rebuilds it)")
+
     sub.add_parser("list", help="tasks and methods")
     p = sub.add_parser("collect", help="collect (or reuse) a task's dataset")
     p.add_argument("task", choices=TASKS)
@@ -174,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config key, VALUE as JSON (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    into(p)
     common(p)
     p = sub.add_parser("identify", help="system identification on an external dataset")
     p.add_argument("dataset", choices=IDENTIFY_DATASETS)
@@ -198,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--sweep", metavar="NAME", default=None, help="the table of a sweep (sweeps/NAME/LEADERBOARD.md)")
     p.add_argument("--arm", metavar="NAME", default=None, help="only this arm's rows (LEADERBOARD.arm-NAME.md)")
     p.add_argument("--method", metavar="NAME", default=None, help="only this method's rows (LEADERBOARD.method-NAME.md)")
+    p.add_argument("--reference", action="store_true",
+                   help="only the reference's runs (the committed LEADERBOARD.md), leaving yours out")
     common(p, seed=False)
     p = sub.add_parser("plot", help="PNG figures of a run in the paper's style, or of a sweep (--sweep)")
     p.add_argument("path", type=Path, nargs="?", default=None, help="an episode.mcap or a run directory")
@@ -218,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace the table of a sweep of the same name that a different spec made")
     p.add_argument("--max-jobs", type=_max_jobs, default=MAX_JOBS,
                    help=f"refuse a spec of more jobs than this (default {MAX_JOBS:,})")
+    into(p)
     common(p, seed=False)
     return parser
 
@@ -307,13 +316,18 @@ def _cmd_config(args: argparse.Namespace) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> None:
     spec = api.spec(args.task, args.method, args.seed, config.parse_set(args.set), args.duration, args.name)
-    result = api.run(spec, args.results_dir, progress=not args.quiet).raw
+    reference = args.into == "reference"
+    if reference:  # the maintainer's step: the committed reference tree
+        result = experiment.run_spec(spec, args.results_dir, progress=not args.quiet, reference=True)
+    else:
+        result = api.run(spec, args.results_dir, progress=not args.quiet).raw
     print(experiment.format_summary(result))
     cache = result.get("model_cache")
     if cache is not None:
         print(f"model {'reused from the cache' if cache['reused'] else 'trained and cached'}: "
               f"{Path(args.results_dir) / cache['dir']}/")
-    print(f"wrote {Path(args.results_dir) / result['run_dir']}/ (configuration {result['config_hash']})")
+    root = paths.tree_root(args.results_dir, reference)
+    print(f"wrote {root / result['run_dir']}/ (configuration {result['config_hash']})")
 
 
 def _cmd_identify(args: argparse.Namespace) -> None:
@@ -358,11 +372,15 @@ def _cmd_leaderboard(args: argparse.Namespace) -> None:
             raise UsageError("--arm and --method narrow the main leaderboard, not a sweep's (--sweep)")
         print(f"wrote {sweep_report.write_leaderboard(args.results_dir, args.sweep, _command_line())}")
         return
-    leaderboard.write_leaderboard(args.results_dir, _command_line(), every=args.all, config=args.config,
-                                  arm=args.arm, method=args.method)
-    out = leaderboard.outputs(args.results_dir, leaderboard.view_suffix(args.all, args.config, args.arm, args.method))
-    filtered = args.all or args.config is not None or args.arm is not None or args.method is not None
-    note = " (a filtered view; the main LEADERBOARD.md is left as it was)" if filtered else ""
+    md, _ = leaderboard.write_leaderboard(args.results_dir, _command_line(), every=args.all, config=args.config,
+                                          arm=args.arm, method=args.method, reference=args.reference)
+    suffix = md.name[len("LEADERBOARD"):-len(".md")]
+    out = leaderboard.outputs(args.results_dir, suffix)
+    note = ""
+    if suffix.startswith(".yours"):
+        note = " (your runs beside the reference; the reference's LEADERBOARD.md is left as it was)"
+    elif suffix:
+        note = " (a filtered view; the main LEADERBOARD.md is left as it was)"
     print(f"wrote {out.md}, {out.csv}, {out.joints} and {out.png}{note}")
 
 
@@ -388,7 +406,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     check_writable_dir(args.results_dir)
     if not args.force:
         check_same_spec(spec, args.results_dir)  # another spec's table of the same name is never replaced
-    jobs = expand(spec, args.results_dir, args.max_jobs)  # every job's configuration checked before a worker starts
+    # every job's configuration checked before a worker starts
+    jobs = expand(spec, args.results_dir, args.max_jobs, reference=args.into == "reference")
     executor = executors.make_executor(args.executor, args.workers, args.address, args.storage)
     try:
         report = run_sweep(spec, args.results_dir, executor, progress=not args.quiet, command=_command_line(),

@@ -113,33 +113,38 @@ def _put_new(root: Path, result: dict, chash: str) -> None:
     (folder / "result.json").write_text(json.dumps({**result, "config_hash": chash}))
 
 
-def test_configurations_are_never_averaged_and_the_default_view_shows_the_defaults(tmp_path: Path) -> None:
+def test_configurations_are_never_averaged_and_the_default_view_shows_yours_and_the_reference_defaults(
+        tmp_path: Path) -> None:
     from linn_bench.core import paths
     from linn_bench.experiment import config
 
     default = paths.config_hash(config.resolve("two_joint", "linn"))
     for seed, rmse in enumerate((0.001, 0.003)):
         _put_new(tmp_path, _result("two_joint", "linn", seed, rmse=[rmse, rmse]), default)
-    for seed in range(2):
+    for seed in range(2):  # runs of yours of another configuration: shown, never averaged with the default
         _put_new(tmp_path, _result("two_joint", "linn", seed, rmse=[0.5, 0.5]), "0123456789")
+    # the reference's runs of another configuration: left out of the default view
+    _put_new(tmp_path / "reference", _result("two_joint", "linn", 0, rmse=[0.7, 0.7]), "fedcba9876")
     # the earlier layout, with a stored config equal to the default: the same group
     old = _result("two_joint", "linn", 2, rmse=[0.002, 0.002])
     old["config"] = config.resolve("two_joint", "linn")
     _put(tmp_path, old)
     md, table = write_leaderboard(tmp_path, "linn-bench leaderboard")
-    rows = list(csv.DictReader(open(table)))
-    assert len(rows) == 1 and rows[0]["config_hash"] == default and rows[0]["n_seeds"] == "3"
-    assert float(rows[0]["tracking_rmse_final_j1_mean"]) == pytest.approx(0.002)
+    rows = {r["config_hash"]: r for r in csv.DictReader(open(table))}
+    assert set(rows) == {default, "0123456789"} and rows[default]["n_seeds"] == "3"
+    assert float(rows[default]["tracking_rmse_final_j1_mean"]) == pytest.approx(0.002)
+    assert float(rows["0123456789"]["tracking_rmse_final_j1_mean"]) == pytest.approx(0.5)
+    assert {r["origin"] for r in rows.values()} == {"yours"}
     text = md.read_text()
-    assert default in text and "Not shown: 1 other configuration" in text
+    assert default in text and "Not shown: 1 other configuration(s) of the reference" in text
     _, table = write_leaderboard(tmp_path, "linn-bench leaderboard --all", every=True)
     rows = {r["config_hash"]: r for r in csv.DictReader(open(table))}
-    assert set(rows) == {default, "0123456789"}
-    assert float(rows["0123456789"]["tracking_rmse_final_j1_mean"]) == pytest.approx(0.5)
+    assert set(rows) == {default, "0123456789", "fedcba9876"}
+    assert rows["fedcba9876"]["origin"] == "reference"
     _, table = write_leaderboard(tmp_path, "x", config="0123456789")
     assert [r["config_hash"] for r in csv.DictReader(open(table))] == ["0123456789"]
     with pytest.raises(UsageError, match="no result files of configuration"):
-        write_leaderboard(tmp_path, "x", config="fedcba9876")
+        write_leaderboard(tmp_path, "x", config="0000000000")
 
 
 def test_seed_independent_methods_show_one_value(tmp_path: Path) -> None:

@@ -155,12 +155,12 @@ def test_the_same_spec_resumes_and_the_committed_spec_is_recognised(tmp_path, ca
 def test_a_filtered_leaderboard_is_written_beside_the_main_table(tmp_path, capsys, view):
     results = tmp_path / "results"
     results.mkdir()
-    shutil.copytree(COMMITTED / "runs", results / "runs")
+    shutil.copytree(COMMITTED / "reference", results / "reference")
     for name in ("LEADERBOARD.md", "leaderboard.csv"):
         shutil.copy(COMMITTED / name, results / name)
     main_md, main_csv = sha(results / "LEADERBOARD.md"), sha(results / "leaderboard.csv")
     n_lines = len((results / "LEADERBOARD.md").read_text().splitlines())
-    chash = sorted(p.name for p in (results / "runs" / "two_joint" / "pd").iterdir())[0]
+    chash = sorted(p.name for p in (results / "reference" / "runs" / "two_joint" / "pd").iterdir())[0]
     args = ["--config", chash] if view == "--config" else ["--all"]
     assert main(["leaderboard", *args, "--results-dir", str(results)]) == 0
     out = capsys.readouterr().out

@@ -2,9 +2,11 @@
 
 Layout under a results directory (``results/`` by default)::
 
-    runs/<task>/<method>/<config hash or --name>/seed<k>/     one tracking run: result.json, episode.mcap
+    runs/<task>/<method>/<config hash or --name>/seed<k>/     one tracking run of yours: result.json, episode.mcap
     runs/<task>/<method>/<config hash or --name>/seed<k>.partial/
                                                            the recording of the last run that failed
+    reference/runs/<task>/<method>/<config hash>/seed<k>/  the reference: the committed runs the
+                                                           leaderboard compares yours with
     models/<task>/<model method>/<hash of data+model+train>/seed<k>/
                                                            a trained model: model.safetensors, model.json, train.json
     datasets/<task>/<preset>-seed<k>-<data hash>.npz (+ .json, + a folder of collection MCAPs)
@@ -13,6 +15,13 @@ The configuration hash is the first 10 hex digits of the SHA-256 of the canonica
 no spaces) of the resolved configuration, without the keys in :data:`COSMETIC` (they change which
 files a run writes, not its numbers). The seed is not part of the configuration, so the seeds of one
 configuration sit side by side under one hash.
+
+Two trees of runs, one layout: ``runs/`` holds the runs of whoever uses this checkout (git-ignored;
+every ``linn-bench run``, sweep and reproduction writes there), ``reference/runs/`` the committed
+reference, which no run rewrites unless it is asked to in so many words (``linn-bench run|sweep
+--into reference``, the maintainer's step that rebuilds it: ``reference=True`` below). Each tree's
+root (:func:`tree_root`) is what a run's ``result.json`` names its ``run_dir`` relative to. Models and
+datasets are one cache for both.
 """
 
 from __future__ import annotations
@@ -36,8 +45,15 @@ PARTIAL_SUFFIX = ".partial"
 DATASET_FORMAT = 1
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 _HASH = re.compile(rf"^[0-9a-f]{{{HASH_LENGTH}}}$")
-#: Where result files are found: this layout, and the one before run identity (runs/<task>/<method>/seed<k>/).
+#: Where result files are found under a tree's root: this layout, and the one before run identity
+#: (runs/<task>/<method>/seed<k>/).
 RESULT_GLOBS = ("runs/*/*/*/seed*/result.json", "runs/*/*/seed*/result.json")
+#: The folder of the reference tree under a results directory.
+REFERENCE = "reference"
+#: The two origins of a run: the reference's and the user's (``yours``).
+ORIGINS = ("reference", "yours")
+#: The file in the reference tree that names the machine its runs without a ``machine`` record were made on.
+REFERENCE_MACHINE_FILE = "machine.json"
 
 
 def canonical_json(obj: Any) -> str:
@@ -95,15 +111,55 @@ def check_name(name: str) -> str:
     return name
 
 
-def run_group(results_dir: Path, task: str, method: str, cfg: dict, name: str | None = None) -> Path:
-    """``<results_dir>/runs/<task>/<method>/<name or config_hash(cfg)>/``: the seeds of one configuration."""
+def reference_dir(results_dir: Path) -> Path:
+    """``<results_dir>/reference/``: the root of the reference tree."""
+    return Path(results_dir) / REFERENCE
+
+
+def tree_root(results_dir: Path, reference: bool = False) -> Path:
+    """The root of the runs tree a run writes into: ``results_dir`` itself, or its reference tree."""
+    return reference_dir(results_dir) if reference else Path(results_dir)
+
+
+def run_group(results_dir: Path, task: str, method: str, cfg: dict, name: str | None = None,
+              reference: bool = False) -> Path:
+    """``<results_dir>[/reference]/runs/<task>/<method>/<name or config_hash(cfg)>/``: the seeds of one
+    configuration, in the user's tree or (``reference``) the reference's."""
     label = check_name(name) if name is not None else config_hash(cfg)
-    return Path(results_dir) / "runs" / task / method / label
+    return tree_root(results_dir, reference) / "runs" / task / method / label
 
 
-def run_dir(results_dir: Path, task: str, method: str, seed: int, cfg: dict, name: str | None = None) -> Path:
-    """``<results_dir>/runs/<task>/<method>/<name or config_hash(cfg)>/seed<k>/``."""
-    return run_group(results_dir, task, method, cfg, name) / f"seed{check_seed(seed)}"
+def run_dir(results_dir: Path, task: str, method: str, seed: int, cfg: dict, name: str | None = None,
+            reference: bool = False) -> Path:
+    """``<results_dir>[/reference]/runs/<task>/<method>/<name or config_hash(cfg)>/seed<k>/``."""
+    return run_group(results_dir, task, method, cfg, name, reference) / f"seed{check_seed(seed)}"
+
+
+def find_run_dir(results_dir: Path, task: str, method: str, seed: int, cfg: dict,
+                 name: str | None = None) -> Path | None:
+    """Where a finished run of this configuration and seed is to be read: the user's run directory if
+    it holds a ``result.json``, else the reference's if that does, else None. For reading only: a run
+    writes into :func:`run_dir` (the user's tree)."""
+    for reference in (False, True):
+        folder = run_dir(results_dir, task, method, seed, cfg, name, reference)
+        if (folder / "result.json").is_file():
+            return folder
+    return None
+
+
+def reference_machine_file(results_dir: Path) -> Path:
+    """``<results_dir>/reference/machine.json``: the machine of the reference's runs that do not record one."""
+    return reference_dir(results_dir) / REFERENCE_MACHINE_FILE
+
+
+def result_files(results_dir: Path) -> list[tuple[Path, str]]:
+    """Every ``result.json`` under ``results_dir``, with its origin (:data:`ORIGINS`): the reference's
+    (``reference/runs/…``) first, then the user's (``runs/…``), each sorted by path."""
+    out = []
+    for origin, root in (("reference", reference_dir(results_dir)), ("yours", Path(results_dir))):
+        found = sorted({p for pattern in RESULT_GLOBS for p in root.glob(pattern)})
+        out += [(p, origin) for p in found]
+    return out
 
 
 def partial_dir(run_directory: Path) -> Path:

@@ -23,6 +23,7 @@ from linn_bench.core.fileio import (
 )
 from linn_bench.experiment.spec import RunSpec
 from linn_bench.experiment.summary import format_summary  # noqa: F401  (the run summary lives there)
+from linn_bench.experiment.summary import machine_record
 from linn_bench.methods import builtin
 from linn_bench.methods.protocol import ControllerContext
 from linn_bench.metrics.episode import (  # noqa: F401
@@ -129,11 +130,13 @@ def check_writable_dir(directory: Path, option: str = "--results-dir") -> None:
 
 def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None = None,
         duration: float | None = None, results_dir: Path = Path("results"), progress: bool = True,
-        name: str | None = None) -> dict:
+        name: str | None = None, reference: bool = False) -> dict:
     """Run one tracking episode of ``method`` on ``task`` and write its run directory.
 
     The whole configuration is resolved and checked first. The run directory is
-    ``runs/<task>/<method>/<name or config hash>/seed<k>/`` (:mod:`linn_bench.core.paths`); the run is
+    ``runs/<task>/<method>/<name or config hash>/seed<k>/`` (:mod:`linn_bench.core.paths`), in the user's
+    tree (``results_dir``) or, with ``reference``, in the reference tree (``results_dir/reference``,
+    the committed results: only the maintainer's ``--into reference`` writes there); the run is
     written into a temporary directory beside it and swapped in whole when it is complete, so the
     directory only ever holds one run's files and a run that fails or is interrupted never replaces
     a complete one. The recording of such a run is kept as ``seed<k>.partial/episode.partial.mcap``,
@@ -147,22 +150,26 @@ def run(task: str, method: str, seed: int = 0, overrides: dict[str, Any] | None 
         results_dir: root of the results tree.
         progress: progress output on stderr.
         name: a name for the run's configuration folder instead of its hash.
+        reference: write into the reference tree instead of the user's.
 
     Returns:
         The result dictionary also written to ``result.json``; it carries ``config_hash``,
-        ``run_dir`` (relative to ``results_dir``), ``name`` and ``model_cache`` (learned methods:
-        the model's cache folder and whether it was reused).
+        ``run_dir`` (relative to its tree's root: ``results_dir``, or ``results_dir/reference``),
+        ``name``, ``model_cache`` (learned methods: the model's cache folder and whether it was
+        reused) and ``machine`` (what the timings were measured on).
     """
     spec = RunSpec.build(task, method, seed, overrides, duration, name)
-    return run_spec(spec, results_dir, progress)
+    return run_spec(spec, results_dir, progress, reference)
 
 
-def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool = True) -> dict:
+def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool = True,
+             reference: bool = False) -> dict:
     """Run one tracking episode of a checked :class:`~linn_bench.experiment.spec.RunSpec` (see :func:`run`)."""
     task, method, seed, name = spec.task, spec.method.name, spec.seed, spec.name
     cfg = spec.config_dict()
     results_dir = Path(results_dir)
-    final = paths.run_dir(results_dir, task, method, seed, cfg, name)
+    root = paths.tree_root(results_dir, reference)
+    final = paths.run_dir(results_dir, task, method, seed, cfg, name, reference)
     created = _missing_dirs(final.parent)
     check_writable_dir(results_dir)
     if final.exists() and not final.is_dir():
@@ -196,7 +203,7 @@ def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool 
             "seed": seed,
             "config_hash": config_hash,
             "name": name,
-            "run_dir": paths.relative(final, results_dir),
+            "run_dir": paths.relative(final, root),
             "status": log.status,
             "diverged_at_s": log.diverged_at_s,
             "diverge_reason": log.reason,
@@ -208,6 +215,7 @@ def run_spec(spec: RunSpec, results_dir: Path = Path("results"), progress: bool 
                 "control_step_us_median": float(np.median(log.step_ns) / 1e3),
                 "control_step_us_p99": float(np.percentile(log.step_ns, 99) / 1e3),
             },
+            "machine": machine_record(),  # what the timings were measured on
             "model_cache": ({"dir": report["model_dir"], "reused": report["model_reused"]}
                             if "model_dir" in report else None),
             # the offline test scores (nmse) of the model the run started from: the cached model's, or a

@@ -7,12 +7,45 @@ steps whose torque the actuators' limits cut (``saturated_fraction``) is shown o
 
 from __future__ import annotations
 
+import os
+import platform
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from linn_bench.core.failures import FAILURES_KEY, describe, metric_failures
 from linn_bench.core.text import DASH
 from linn_bench.methods.registry import get_method
+
+def _cpu_model() -> str:
+    """The CPU's model name (Linux: ``/proc/cpuinfo``), else what :mod:`platform` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def machine_record() -> dict[str, Any]:
+    """The machine a run's timings were measured on, as ``result.json`` stores it under ``machine``:
+    the CPU model, its logical core count, the OS and its release, and Python's version."""
+    return {"cpu": _cpu_model(), "cores": os.cpu_count(), "platform": f"{platform.system()} {platform.release()}",
+            "python": platform.python_version()}
+
+
+def describe_machine(record: Mapping[str, Any] | None) -> str:
+    """One line naming a :func:`machine_record` (``AMD EPYC, 2 cores, Linux 6.1``); "not recorded" for None."""
+    if not isinstance(record, Mapping) or not record:
+        return "not recorded"
+    parts = [str(record.get("cpu") or "unknown CPU")]
+    if record.get("cores"):
+        parts.append(f"{record['cores']} cores")
+    if record.get("platform"):
+        parts.append(str(record["platform"]))
+    return ", ".join(parts)
+
 
 # metric → (label, number format); metrics not listed here are shown after these, generically
 _KNOWN: tuple[tuple[str, str, str], ...] = (

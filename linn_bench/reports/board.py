@@ -1,17 +1,22 @@
-"""The leaderboard's data: every run's ``result.json`` grouped into one row per task × method × configuration.
+"""The leaderboard's data: every run's ``result.json`` grouped into one row per task × method ×
+configuration × origin.
 
-Reads ``<results_dir>/runs/<task>/<method>/<config hash or name>/seed<k>/result.json`` (and result
-files of the earlier layout, ``runs/<task>/<method>/seed<k>/result.json``, whose configuration hash
-is computed from the configuration they store) and computes each row's statistics; rendering them
-is :mod:`linn_bench.reports.render`'s job.
+Reads the result files of both runs trees (:func:`linn_bench.core.paths.result_files`): the reference
+(``<results_dir>/reference/runs/<task>/<method>/<config>/seed<k>/result.json``, the committed runs)
+and yours (``<results_dir>/runs/…``), and result files of the earlier layout
+(``runs/<task>/<method>/seed<k>/result.json``, whose configuration hash is computed from the
+configuration they store). It computes each row's statistics; rendering them is
+:mod:`linn_bench.reports.render`'s job.
 
-Runs are grouped by task, method and configuration hash: different configurations are never
-averaged. The default view keeps, for each task × method, only the runs of its default configuration
-(the hash of ``config.resolve(task, method)`` with no overrides); ``every=True`` (``leaderboard
---all``) keeps every configuration, ``config=HASH`` (``--config``) one. A result file that cannot be
-read or is not a result is skipped with a one-line warning on stderr. Methods that ignore the seed
-(``Method.seed_independent``: pd, oracle, slotine-li) are marked so, for one value instead of a
-spread over seeds.
+Runs are grouped by task, method, configuration hash and origin: different configurations are never
+averaged, and your runs never join (or replace) the reference's. The default view keeps the
+reference's runs of each task × method's default configuration (the hash of ``config.resolve(task,
+method)`` with no overrides) and every run of yours, each of your rows labelled with what its
+configuration overrides, in words (:mod:`linn_bench.reports.provenance`); ``every=True``
+(``leaderboard --all``) keeps every configuration, ``config=HASH`` (``--config``) one. A result file
+that cannot be read or is not a result is skipped with a one-line warning on stderr. Methods that
+ignore the seed (``Method.seed_independent``: pd, oracle, slotine-li) are marked so, for one value
+instead of a spread over seeds.
 
 Each statistic is the mean, sample standard deviation (ddof = 1) and count over the seeds that did
 not diverge; a diverged run is counted but its metrics are left out. Per-joint metrics are kept joint
@@ -35,8 +40,8 @@ from linn_bench.core.checks import is_num as _is_num
 from linn_bench.core.errors import UsageError
 from linn_bench.core.failures import Failure, metric_failures
 from linn_bench.core.text import warn
-from linn_bench.experiment import config
 from linn_bench.methods.registry import all_methods
+from linn_bench.reports import provenance
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +92,13 @@ class Row:
         samples: column key → one list of values (per joint, or a single one) per run that did not
             diverge and has the metric: what the statistics and the bootstrap intervals
             (:mod:`linn_bench.reports.scores`) are computed from.
+        sample_seeds: column key → the seed of each entry of ``samples`` (for paired comparisons).
+        diverged_seeds: the seeds that diverged.
+        origin: ``reference`` (the committed runs) or ``yours`` (:data:`linn_bench.core.paths.ORIGINS`).
+        overrides: what the configuration changes against the default, in words (empty for the default).
+        machines: the machine(s) its runs' timings were measured on, in words.
+        label: the row's name in the tables: the method, ``· yours`` for a run of yours beside the
+            reference, and its ``--name`` or configuration hash when that is not the default.
     """
 
     task: str
@@ -100,6 +112,16 @@ class Row:
     seed_independent: bool = False
     failures: dict[str, list[Failure]] = dataclasses.field(default_factory=dict)
     samples: dict[str, list[list[float]]] = dataclasses.field(default_factory=dict)
+    sample_seeds: dict[str, list[int]] = dataclasses.field(default_factory=dict)
+    diverged_seeds: tuple[int, ...] = ()
+    origin: str = "reference"
+    overrides: tuple[str, ...] = ()
+    machines: tuple[str, ...] = ()
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.label:
+            self.label = self.method if self.default else f"{self.method} ({self.config_hash})"
 
     @property
     def n_kept(self) -> int:
@@ -113,16 +135,26 @@ class Board:
 
     Attributes:
         rows: the rows shown, in task, method order.
-        hidden: configuration groups left out of the view (not default / not the one asked for).
+        hidden: configuration groups left out of the view (not default / not the one asked for):
+            task, method, configuration hash, runs, origin.
         skipped: result files skipped as unreadable, with the reason.
         every, config: the view asked for.
+        files: result files read, by origin.
+        reference_machine: the machine ``reference/machine.json`` names (None without one).
     """
 
     rows: list[Row]
-    hidden: list[tuple[str, str, str, int]]
+    hidden: list[tuple[str, str, str, int, str]]
     skipped: list[tuple[Path, str]]
     every: bool = False
     config: str | None = None
+    files: dict[str, int] = dataclasses.field(default_factory=dict)
+    reference_machine: dict[str, Any] | None = None
+
+    @property
+    def mixed(self) -> bool:
+        """Whether the view holds runs of yours beside the reference's."""
+        return len({r.origin for r in self.rows}) > 1
 
 
 def check_result(result: Any) -> str:
@@ -175,10 +207,8 @@ def _load(path: Path) -> dict[str, Any] | None:
 
 def default_hash(task: str, method: str) -> str | None:
     """The configuration hash of ``task`` × ``method`` with no overrides; None if they are not registered."""
-    try:
-        return paths.config_hash(config.resolve(task, method, build_model=False))
-    except (UsageError, KeyError):
-        return None
+    cfg = provenance.default_config(task, method)
+    return None if cfg is None else paths.config_hash(cfg)
 
 
 def seed_independent(method: str) -> bool:
@@ -196,10 +226,12 @@ def _values(result: dict[str, Any], column: Column) -> list[float] | None:
     return [np.nan if v is None else float(v) for v in items]
 
 
-def column_samples(results: Sequence[dict[str, Any]], column: Column) -> tuple[list[list[float]], list[Failure]]:
+def column_samples(results: Sequence[dict[str, Any]], column: Column,
+                   seeds: list[int] | None = None) -> tuple[list[list[float]], list[Failure]]:
     """The column's values over ``results`` and the failures of the runs where it could not be computed.
 
     A failed metric contributes no value, whatever number an older result file stored for it.
+    ``seeds``, when given, receives the seed of each value list.
     """
     samples, failures = [], []
     for result in results:
@@ -210,6 +242,8 @@ def column_samples(results: Sequence[dict[str, Any]], column: Column) -> tuple[l
         values = _values(result, column)
         if values is not None:
             samples.append(values)
+            if seeds is not None:
+                seeds.append(int(result["seed"]))
     return samples, failures
 
 
@@ -236,58 +270,85 @@ def _method_order(method: str) -> tuple[int, str]:
     return (names.index(method), "") if method in names else (len(names), method)
 
 
+def row_label(method: str, default: bool, chash: str, names: tuple[str, ...], origin: str, mixed: bool) -> str:
+    """A row's name in the tables (see :attr:`Row.label`)."""
+    label = method + (" · yours" if mixed and origin == "yours" else "")
+    tag = ", ".join(names) if names else ("" if default else chash)
+    return f"{label} ({tag})" if tag else label
+
+
 def collect(results_dir: Path, every: bool = False, config: str | None = None) -> Board:
-    """Aggregate the result files under ``results_dir`` into rows of one task × method × configuration.
+    """Aggregate the result files under ``results_dir`` (both trees) into rows of one task × method ×
+    configuration × origin.
 
     Args:
-        results_dir: the folder holding ``runs/``.
-        every: show every configuration, not only each task × method's default.
+        results_dir: the folder holding ``runs/`` (yours) and ``reference/runs/`` (the reference).
+        every: show every configuration, not only the reference's defaults and your runs.
         config: show only this configuration hash (or ``--name``).
 
     Raises:
         UsageError: when there is no readable result file, or none in the view asked for.
     """
-    files = sorted({p for pattern in paths.RESULT_GLOBS for p in Path(results_dir).glob(pattern)})
+    files = paths.result_files(results_dir)
     if not files:
         raise UsageError(
-            f"no result files under {results_dir}/runs/<task>/<method>/<config>/seed<k>/result.json; "
+            f"no result files under {results_dir}/runs/ or {results_dir}/reference/runs/ "
+            "(<task>/<method>/<config>/seed<k>/result.json); "
             "run `linn-bench run TASK --method METHOD` first or pass --results-dir"
         )
-    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
-    skipped = []
-    for path in files:
+    groups: dict[tuple[str, str, str, str], list[dict[str, Any]]] = {}
+    skipped, counts = [], {}
+    for path, origin in files:
         result = _load(path)
         if result is None:
             skipped.append((path, "unreadable"))
             continue
-        groups.setdefault((result["task"], result["method"], result["config_hash"]), []).append(result)
+        counts[origin] = counts.get(origin, 0) + 1
+        groups.setdefault((result["task"], result["method"], result["config_hash"], origin), []).append(result)
     if not groups:
-        raise UsageError(f"none of the {len(files)} result files under {results_dir}/runs is readable")
+        raise UsageError(f"none of the {len(files)} result files under {results_dir} is readable")
 
-    defaults = {key[:2]: default_hash(*key[:2]) for key in groups}
-    rows, hidden = [], []
-    for key in sorted(groups, key=lambda k: (k[0], _method_order(k[1]), k[2] != defaults[k[:2]], k[2])):
-        task, method, chash = key
-        results = groups[key]
-        names = tuple(sorted({r["name"] for r in results if isinstance(r.get("name"), str)}))
-        is_default = chash == defaults[(task, method)]
-        shown = (chash == config or config in names) if config is not None else (every or is_default)
-        if not shown:
-            hidden.append((task, method, chash, len(results)))
-            continue
+    defaults = {key[:2]: provenance.default_config(*key[:2]) for key in groups}
+    default_hashes = {k: (paths.config_hash(v) if v is not None else None) for k, v in defaults.items()}
+    machine = provenance.reference_machine(results_dir)
+    shown_keys, hidden = [], []
+    for key in sorted(groups, key=lambda k: (k[0], _method_order(k[1]), k[3] != "reference",
+                                             k[2] != default_hashes[k[:2]], k[2])):
+        task, method, chash, origin = key
+        names = tuple(sorted({r["name"] for r in groups[key] if isinstance(r.get("name"), str)}))
+        is_default = chash == default_hashes[(task, method)]
+        if config is not None:
+            shown = chash == config or config in names
+        else:
+            shown = every or is_default or origin == "yours"
+        if shown:
+            shown_keys.append((key, names, is_default))
+        else:
+            hidden.append((task, method, chash, len(groups[key]), origin))
+    mixed = len({key[3] for key, _, _ in shown_keys}) > 1
+    rows = []
+    for (task, method, chash, origin), names, is_default in shown_keys:
+        results = groups[(task, method, chash, origin)]
         ok = [r for r in results if r.get("status") != "diverged"]
-        stats, failed, kept = {}, {}, {}
+        stats, failed, kept, seeds_of = {}, {}, {}, {}
         for column in COLUMNS:
-            kept[column.key], failed[column.key] = column_samples(ok, column)
+            seeds_of[column.key] = []
+            kept[column.key], failed[column.key] = column_samples(ok, column, seeds_of[column.key])
             stats[column.key] = _stats(kept[column.key]) or ([] if column.per_joint else [(np.nan, np.nan, 0)])
+        words = () if is_default else tuple(provenance.overrides(results[0].get("config"), defaults[(task, method)]))
+        machines = tuple(sorted({provenance.machine_of(r, origin, machine) for r in results}))
         rows.append(Row(task, method, sorted(int(r["seed"]) for r in results), len(results) - len(ok), stats,
                         config_hash=chash, names=names, default=is_default,
-                        seed_independent=seed_independent(method), failures=failed, samples=kept))
+                        seed_independent=seed_independent(method), failures=failed, samples=kept,
+                        sample_seeds=seeds_of,
+                        diverged_seeds=tuple(sorted(int(r["seed"]) for r in results if r.get("status") == "diverged")),
+                        origin=origin, overrides=words, machines=machines,
+                        label=row_label(method, is_default, chash, names, origin, mixed)))
     if not rows:
         which = f"configuration {config!r}" if config is not None else "a default configuration"
-        raise UsageError(f"no result files of {which} under {results_dir}/runs; "
+        raise UsageError(f"no result files of {which} under {results_dir}; "
                          "`linn-bench leaderboard --all` lists every configuration")
-    return Board(rows, hidden, skipped, every, config)
+    return Board(rows, hidden, skipped, every, config, counts, machine)
 
 
 def status_of(stats: list[tuple[float, float, int]], failures: Sequence[Failure]) -> str:

@@ -1,6 +1,11 @@
 """The leaderboard: every run's ``result.json`` aggregated and written as ``LEADERBOARD.md``, ``leaderboard.csv``,
 ``leaderboard_joints.csv`` and ``leaderboard.png``.
 
+The main files are the reference's leaderboard (committed with the reference runs). Once the
+results directory holds runs of yours beside the reference, the view that shows both is written as
+``LEADERBOARD.yours.md`` (and ``leaderboard.yours.csv``, …), so a run of yours never rewrites the
+reference's files either; ``--reference`` shows the reference alone, under the main names.
+
 :func:`write_leaderboard` collects the rows (:mod:`linn_bench.reports.board`: grouping by task ×
 method × configuration and the statistics over seeds), scores them (:mod:`linn_bench.reports.scores`)
 and writes them, rendered (:mod:`linn_bench.reports.render`, :mod:`linn_bench.reports.figure`), into
@@ -20,7 +25,7 @@ from pathlib import Path
 
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import write_bytes_atomically
-from linn_bench.reports.board import collect
+from linn_bench.reports.board import Board, collect, row_label
 from linn_bench.reports.figure import render_png
 from linn_bench.reports.render import render_csv, render_joints_csv, render_markdown
 from linn_bench.reports.scores import score_rows
@@ -46,10 +51,12 @@ def _safe(name: str) -> str:
 
 
 def view_suffix(every: bool = False, config: str | None = None, arm: str | None = None,
-                method: str | None = None) -> str:
-    """What a view adds to the file names: ``""`` (the main table), ``".all"`` or ``".config-<HASH>"``,
-    then ``".arm-<NAME>"`` and ``".method-<NAME>"`` (characters unfit for a file name replaced by ``_``)."""
-    suffix = ".config-" + _safe(config) if config is not None else ".all" if every else ""
+                method: str | None = None, yours: bool = False) -> str:
+    """What a view adds to the file names: ``".yours"`` when it shows runs of yours beside the reference,
+    then ``""`` (the main table), ``".all"`` or ``".config-<HASH>"``, then ``".arm-<NAME>"`` and
+    ``".method-<NAME>"`` (characters unfit for a file name replaced by ``_``)."""
+    suffix = ".yours" if yours else ""
+    suffix += ".config-" + _safe(config) if config is not None else ".all" if every else ""
     if arm is not None:
         suffix += ".arm-" + _safe(arm)
     if method is not None:
@@ -70,17 +77,18 @@ def _pick(found: list[str], wanted: str | None, what: str) -> None:
 
 
 def write_leaderboard(results_dir: Path, command: str, every: bool = False, config: str | None = None,
-                      arm: str | None = None, method: str | None = None) -> tuple[Path, Path]:
+                      arm: str | None = None, method: str | None = None, reference: bool = False) -> tuple[Path, Path]:
     """Write ``LEADERBOARD.md``, ``leaderboard.csv``, ``leaderboard_joints.csv`` and ``leaderboard.png`` into
-    ``results_dir`` (atomically); a filtered view under its own names (:func:`view_suffix`), so it never
-    replaces the main files.
+    ``results_dir`` (atomically); a filtered view, or one with runs of yours beside the reference, under
+    its own names (:func:`view_suffix`), so it never replaces the main files.
 
     Args:
-        results_dir: the folder holding ``runs/``.
+        results_dir: the folder holding ``runs/`` (yours) and ``reference/runs/`` (the reference).
         command: the command line that made the table, quoted in its header.
         every, config: the configurations shown (see :func:`collect`).
         arm, method: show only this arm (task) or method. The tracking scores are still computed
             against the arm's pd and oracle rows when those are filtered out.
+        reference: show only the reference's runs.
 
     Returns:
         The paths of the Markdown and the CSV file (:func:`outputs` gives all four).
@@ -92,6 +100,8 @@ def write_leaderboard(results_dir: Path, command: str, every: bool = False, conf
     if results_dir.exists() and not results_dir.is_dir():
         raise UsageError(f"{results_dir} is a file, but --results-dir needs a directory")
     board = collect(results_dir, every=every, config=config)
+    if reference:
+        board = only_reference(board, results_dir)
     _pick([r.task for r in board.rows], arm, "arm")
     _pick([r.method for r in board.rows], method, "method")
     scored = list(zip(board.rows, score_rows(board.rows)))  # pd and the oracle of every arm are the reference
@@ -100,9 +110,23 @@ def write_leaderboard(results_dir: Path, command: str, every: bool = False, conf
         raise UsageError(f"no row of method {method!r} on arm {arm!r}")
     rows, scores = [r for r, _ in kept], [s for _, s in kept]
     when = datetime.datetime.now(datetime.timezone.utc)
-    out = outputs(results_dir, view_suffix(every, config, arm, method))
+    out = outputs(results_dir, view_suffix(every, config, arm, method, yours=board.mixed))
     write_bytes_atomically(out.md, render_markdown(rows, command, when, board, scores, out.png.name).encode())
     write_bytes_atomically(out.csv, render_csv(rows, scores).encode())
     write_bytes_atomically(out.joints, render_joints_csv(rows).encode())
-    write_bytes_atomically(out.png, render_png(scores))
+    write_bytes_atomically(out.png, render_png([s for s in scores if s.default] or scores))
     return out.md, out.csv
+
+
+def only_reference(board: Board, results_dir: Path) -> Board:
+    """``board`` without the rows of yours (``leaderboard --reference``).
+
+    Raises:
+        UsageError: when no row is the reference's.
+    """
+    rows = [r for r in board.rows if r.origin == "reference"]
+    if not rows:
+        raise UsageError(f"--reference: no reference runs in the view under {results_dir}/reference/runs/")
+    for r in rows:  # the labels were made beside your rows
+        r.label = row_label(r.method, r.default, r.config_hash, r.names, r.origin, mixed=False)
+    return dataclasses.replace(board, rows=rows, files={"reference": board.files.get("reference", 0)})

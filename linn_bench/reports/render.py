@@ -14,10 +14,7 @@ from __future__ import annotations
 import csv
 import datetime
 import io
-import os
-import platform
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,11 +23,13 @@ from linn_bench.core.failures import Failure, describe_many
 from linn_bench.core.fileio import package_versions
 from linn_bench.core.text import DASH
 from linn_bench.core.text import fmt_number as _fmt
+from linn_bench.experiment.summary import describe_machine, machine_record
 from linn_bench.reports.board import COLUMNS, Board, Row, status_of
-from linn_bench.reports.headline import render_arms, render_headline, score_definitions, worse_than_pd_notes
+from linn_bench.reports.headline import machine_lines, render_arms, render_headline, score_definitions
+from linn_bench.reports.provenance import in_words
 from linn_bench.reports.scores import NONE, Estimate, MethodScores, arm_order, joint_estimates, score_rows
 
-__all__ = ["cell", "machine_description", "render_csv", "render_joints_csv", "render_markdown", "worse_than_pd_notes"]
+__all__ = ["cell", "machine_description", "render_csv", "render_joints_csv", "render_markdown"]
 
 
 def _escape(text: str) -> str:
@@ -71,20 +70,10 @@ def _cell(stats: list[tuple[float, float, int]], single: bool = False) -> str:
     return " / ".join(parts)
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown CPU"
-
-
 def machine_description() -> str:
-    """One line naming the CPU, core count, OS and the versions results depend on."""
+    """One line naming this machine's CPU, core count, OS and the versions results depend on."""
     versions = ", ".join(f"{k} {v}" for k, v in package_versions().items())
-    return f"{_cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; {versions}"
+    return f"{describe_machine(machine_record())}; {versions}"
 
 
 def _configurations(rows: Sequence[Row], board: Board | None) -> list[str]:
@@ -92,11 +81,12 @@ def _configurations(rows: Sequence[Row], board: Board | None) -> list[str]:
     if board is None:
         return []
     view = ("every configuration" if board.every else f"configuration {board.config}" if board.config
-            else "each task × method's default configuration (`config.resolve` with no overrides)")
-    used = ", ".join(f"{r.task}/{r.method} `{r.config_hash}`" for r in rows)
+            else "the reference's default configuration of each task × method (`config.resolve` with no "
+                 "overrides) and every run of yours")
+    used = ", ".join(f"{r.task}/{r.label} `{r.config_hash}`" for r in rows)
     lines = [f"- Configurations: {view}; rows use {used}."]
     if board.hidden:
-        lines.append(f"- Not shown: {len(board.hidden)} other configuration(s) "
+        lines.append(f"- Not shown: {len(board.hidden)} other configuration(s) of the reference "
                      f"({sum(h[3] for h in board.hidden)} runs); `linn-bench leaderboard --all` lists them "
                      "(in LEADERBOARD.all.md).")
     if board.skipped:
@@ -113,12 +103,29 @@ def _detail_table(rows: Sequence[Row]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + " |"]
     for row in rows:
         label = row.config_hash + (f" ({', '.join(row.names)})" if row.names else "")
+        if row.overrides:
+            label += f": {in_words(row.overrides)}"
         seeds = f"{len(row.seeds)}, seed-independent" if row.seed_independent else str(len(row.seeds))
-        cells = [row.task, row.method, label, seeds, str(row.diverged)]
+        method = row.method + (" · yours" if "· yours" in row.label else "")
+        cells = [row.task, method, label, seeds, str(row.diverged)]
         cells += [_escape(cell(row.stats[c.key], row.failures.get(c.key, ()), row.n_kept,
                                row.seed_independent and c.section == "metrics")) for c in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
+
+
+def _sources(rows: Sequence[Row]) -> str:
+    """The header line saying how many result files of each origin the rows hold."""
+    ref = sum(len(r.seeds) for r in rows if r.origin == "reference")
+    yours = sum(len(r.seeds) for r in rows if r.origin != "reference")
+    files = "<task>/<method>/<config>/seed<k>/result.json"
+    if ref and yours:
+        return (f"- From {ref + yours} result files: {ref} of the reference (`reference/runs/{files}`, the committed "
+                f"runs) and {yours} of yours (`runs/{files}`; their rows are marked `· yours`, beside the "
+                "reference's, with what their configuration overrides in words).")
+    n = ref + yours
+    where = f"`reference/runs/{files}`, the committed reference" if ref else f"`runs/{files}`"
+    return f"- From {n} result file{'' if n == 1 else 's'} ({where})."
 
 
 DETAIL_LEGEND = [
@@ -160,19 +167,17 @@ def render_markdown(rows: Sequence[Row], command: str, when: datetime.datetime, 
         figure: the file name of the figure the headline links to.
     """
     scores = list(score_rows(rows) if scores is None else scores)
-    n_runs = sum(len(r.seeds) for r in rows)
-    machine = machine_description()
     lines = [
         "# linn-bench leaderboard",
         "",
         f"- Made by: `{command}`",
         f"- Date: {when.isoformat(timespec='seconds')}",
-        f"- Machine: {machine}",
-        f"- From {n_runs} result file{'' if n_runs == 1 else 's'} (`runs/<task>/<method>/<config>/seed<k>/result.json`).",
+        _sources(rows),
+        *machine_lines(scores),
         *score_definitions(),
         "",
     ]
-    lines += [line.replace("(leaderboard.png)", f"({figure})") for line in render_headline(scores, machine)]
+    lines += [line.replace("(leaderboard.png)", f"({figure})") for line in render_headline(scores)]
     lines += render_arms(scores, rows)
     lines += ["## Per-joint detail", "", *_configurations(rows, board), *DETAIL_LEGEND, ""]
     for arm in arm_order(r.task for r in rows):
@@ -210,8 +215,8 @@ def render_csv(rows: Sequence[Row], scores: Sequence[MethodScores] | None = None
     # metric that failed everywhere keeps its (empty) columns
     joints = max((len(r.stats[c.key]) for r in rows for c in COLUMNS if c.per_joint), default=0)
     width = {c.key: joints if c.per_joint else 1 for c in COLUMNS}
-    fields = ["task", "method", "config_hash", "names", "default", "seed_independent", "n_seeds", "n_diverged",
-              "seeds"]
+    fields = ["task", "method", "config_hash", "names", "default", "origin", "overrides", "machine",
+              "seed_independent", "n_seeds", "n_diverged", "seeds"]
     for c in COLUMNS:
         fields += [f"{c.key}_status", f"{c.key}_n_failed", f"{c.key}_failure"]
         if c.per_joint:
@@ -227,8 +232,9 @@ def render_csv(rows: Sequence[Row], scores: Sequence[MethodScores] | None = None
     writer.writeheader()
     for row, score in zip(rows, scores):
         record: dict[str, Any] = {"task": row.task, "method": row.method, "config_hash": row.config_hash,
-                                  "names": " ".join(row.names), "default": row.default,
-                                  "seed_independent": row.seed_independent, "n_seeds": len(row.seeds),
+                                  "names": " ".join(row.names), "default": row.default, "origin": row.origin,
+                                  "overrides": in_words(row.overrides) if row.overrides else "",
+                                  "machine": " | ".join(row.machines), "seed_independent": row.seed_independent, "n_seeds": len(row.seeds),
                                   "n_diverged": row.diverged, "seeds": " ".join(map(str, row.seeds))}
         record.update({f: 0 for f in fields if f.endswith("_n")})
         for c in COLUMNS:
@@ -256,7 +262,8 @@ def render_joints_csv(rows: Sequence[Row]) -> str:
     seed-independent method, see :mod:`linn_bench.reports.scores`).
     """
     per_joint = [c for c in COLUMNS if c.per_joint]
-    fields = ["task", "method", "config_hash", "default", "seed_independent", "n_seeds", "n_diverged", "joint"]
+    fields = ["task", "method", "config_hash", "default", "origin", "seed_independent", "n_seeds", "n_diverged",
+              "joint"]
     for c in per_joint:
         fields += [f"{c.key}_status", f"{c.key}_mean", f"{c.key}_lo", f"{c.key}_hi", f"{c.key}_n"]
     buf = io.StringIO()
@@ -268,7 +275,8 @@ def render_joints_csv(rows: Sequence[Row]) -> str:
         joints = max((len(row.stats[c.key]) for c in per_joint), default=0)
         for j in range(joints):
             record: dict[str, Any] = {"task": row.task, "method": row.method, "config_hash": row.config_hash,
-                                      "default": row.default, "seed_independent": row.seed_independent,
+                                      "default": row.default, "origin": row.origin,
+                                      "seed_independent": row.seed_independent,
                                       "n_seeds": len(row.seeds), "n_diverged": row.diverged, "joint": j + 1}
             for c in per_joint:
                 record[f"{c.key}_status"] = status_of(row.stats[c.key], row.failures.get(c.key, []))

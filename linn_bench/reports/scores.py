@@ -83,6 +83,12 @@ class MethodScores:
         bfr: the joint mean of the final model's one-step BFR q̇ (%).
         nmse: the joint mean of the offline test τ nMSE.
         train_s, control_us: mean training time (s) and median controller time per step (µs).
+        row_label: the row's name in the tables (:attr:`linn_bench.reports.board.Row.label`).
+        origin: ``reference`` or ``yours``.
+        overrides: what its configuration changes against the default, in words.
+        machines: the machine(s) its timings were measured on.
+        tracking_by_seed: each seed's tracking score (a diverged seed at :data:`FLOOR`), for the paired
+            comparisons (:mod:`linn_bench.reports.paired`); one entry for a seed-independent method.
     """
 
     task: str
@@ -98,11 +104,17 @@ class MethodScores:
     nmse: Estimate
     train_s: float
     control_us: float
+    row_label: str = ""
+    origin: str = "reference"
+    overrides: tuple[str, ...] = ()
+    machines: tuple[str, ...] = ()
+    tracking_by_seed: dict[int, float] = dataclasses.field(default_factory=dict)
 
     @property
     def label(self) -> str:
-        """The method's name, with its configuration hash when that is not the default one."""
-        return self.method if self.default else f"{self.method} ({self.config_hash})"
+        """The row's name: the method, with its configuration hash when that is not the default one
+        (and ``· yours`` for a run of yours beside the reference)."""
+        return self.row_label or (self.method if self.default else f"{self.method} ({self.config_hash})")
 
 
 def bootstrap(values: Sequence[float], n_resamples: int = N_RESAMPLES, seed: int = RNG_SEED,
@@ -165,20 +177,34 @@ def _row_rmse(row: Row) -> list[float]:
     return [joint_geomean(s) for s in row.samples.get("tracking_rmse_final", [])]
 
 
+def _preference(row: Row) -> tuple[bool, bool]:
+    """Which pd (or oracle) row sets a task's reference: the default configuration first, then the
+    reference's runs before yours."""
+    return row.default, row.origin == "reference"
+
+
+def bound_rows(rows: Iterable[Row]) -> dict[tuple[str, str], Row]:
+    """Each task's pd and oracle row that the scores are measured against (``(task, method)`` →
+    row): the default configuration's, the reference's before yours."""
+    found: dict[tuple[str, str], Row] = {}
+    for row in rows:
+        if row.method not in (LOWER, UPPER) or not any(math.isfinite(r) for r in _row_rmse(row)):
+            continue
+        key = (row.task, row.method)
+        if key not in found or _preference(row) > _preference(found[key]):
+            found[key] = row
+    return found
+
+
 def references(rows: Iterable[Row]) -> dict[str, tuple[float, float]]:
     """Each task's ``(r_pd, r_oracle)``: the joint-aggregated RMSE of pd and of the oracle.
 
-    The default configuration's row is used when there is one. A task without both, or whose oracle
-    does not track better than pd, has no reference (and no tracking score).
+    The rows of :func:`bound_rows` are used. A task without both, or whose oracle does not track
+    better than pd, has no reference (and no tracking score).
     """
     found: dict[tuple[str, str], tuple[bool, float]] = {}
-    for row in rows:
-        if row.method not in (LOWER, UPPER):
-            continue
-        values = [r for r in _row_rmse(row) if math.isfinite(r)]
-        key = (row.task, row.method)
-        if values and (key not in found or (row.default and not found[key][0])):
-            found[key] = (row.default, float(np.mean(values)))
+    for key, row in bound_rows(rows).items():
+        found[key] = (row.default, float(np.mean([r for r in _row_rmse(row) if math.isfinite(r)])))
     out = {}
     for (task, method), (_, lower) in found.items():
         if method == LOWER and (task, UPPER) in found:
@@ -196,17 +222,23 @@ def score_row(row: Row, reference: tuple[float, float] | None) -> MethodScores:
     """The scores of one row, given its task's ``(r_pd, r_oracle)`` (None: no tracking score)."""
     rmse = _row_rmse(row)
     fixed = row.seed_independent
+    by_seed: dict[int, float] = {}
     if reference is None:
         tracking = NONE
     else:
         per_seed = [tracking_score(r, *reference) for r in rmse if math.isfinite(r)]
         per_seed += [FLOOR] * row.diverged
         tracking = estimate(per_seed, row.diverged, fixed and not row.diverged)
+        seeds = row.sample_seeds.get("tracking_rmse_final", [])
+        if len(seeds) == len(rmse):
+            by_seed = {seed: tracking_score(r, *reference) for seed, r in zip(seeds, rmse) if math.isfinite(r)}
+        by_seed.update({seed: FLOOR for seed in row.diverged_seeds})
     bfr = [joint_mean(s) for s in row.samples.get("bfr_qd_onestep_final", [])]
     nmse = [joint_mean(s) for s in row.samples.get("test_tau_nmse", [])]
     return MethodScores(row.task, row.method, row.config_hash, row.default, len(row.seeds), row.diverged,
                         fixed, tracking, estimate(rmse, fixed=fixed), estimate(bfr, fixed=fixed), estimate(nmse),
-                        _mean(row.stats.get("train_s", [])), _mean(row.stats.get("control_step_us_median", [])))
+                        _mean(row.stats.get("train_s", [])), _mean(row.stats.get("control_step_us_median", [])),
+                        row.label, row.origin, row.overrides, row.machines, by_seed)
 
 
 def score_rows(rows: Sequence[Row]) -> list[MethodScores]:

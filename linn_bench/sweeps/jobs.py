@@ -33,6 +33,7 @@ class Job:
         config_hash: :func:`linn_bench.core.paths.config_hash` of ``cfg``.
         run_dir: the run directory, relative to the results directory.
         train_key: the model cache entry it needs (relative path), or None for a method without a model.
+        reference: the run goes into the reference tree (``sweep --into reference``), not the user's.
     """
 
     task: str
@@ -44,6 +45,7 @@ class Job:
     config_hash: str
     run_dir: str
     train_key: str | None
+    reference: bool = False
 
     @property
     def label(self) -> str:
@@ -54,7 +56,8 @@ class Job:
     def payload(self) -> dict[str, Any]:
         """What a worker needs to run it."""
         # the method's ref, not its name: a worker finds a plugin given as package.module:attribute by it
-        return {"task": self.task, "method": get_method(self.method).ref, "seed": self.seed, "overrides": self.overrides}
+        out = {"task": self.task, "method": get_method(self.method).ref, "seed": self.seed, "overrides": self.overrides}
+        return {**out, "reference": True} if self.reference else out
 
 
 #: The most jobs a spec may expand to unless the caller raises it (``sweep --max-jobs``): resolving
@@ -90,7 +93,7 @@ def check_job_count(spec: SweepSpec, max_jobs: int | None = MAX_JOBS) -> int:
     return n
 
 
-def expand(spec: SweepSpec, results_dir: Path, max_jobs: int | None = MAX_JOBS) -> list[Job]:
+def expand(spec: SweepSpec, results_dir: Path, max_jobs: int | None = MAX_JOBS, reference: bool = False) -> list[Job]:
     """Every job of ``spec``, each configuration resolved (and so validated) now.
 
     Args:
@@ -98,6 +101,7 @@ def expand(spec: SweepSpec, results_dir: Path, max_jobs: int | None = MAX_JOBS) 
         results_dir: root of the results tree the run directories and model cache entries are under.
         max_jobs: refuse a spec of more jobs than this (:func:`check_job_count`) before resolving any;
             None: no limit.
+        reference: the runs go into the reference tree (:func:`linn_bench.core.paths.run_dir`).
 
     Returns:
         One job per task, grid point, method and seed, in that order; a job whose configuration
@@ -135,12 +139,13 @@ def expand(spec: SweepSpec, results_dir: Path, max_jobs: int | None = MAX_JOBS) 
                         if (task, method, seed, chash) in seen:
                             continue
                         seen.add((task, method, seed, chash))
-                        run = paths.relative(paths.run_dir(results_dir, task, method, seed, cfg), results_dir)
+                        run = paths.relative(paths.run_dir(results_dir, task, method, seed, cfg, reference=reference),
+                                             results_dir)
                         train_key = None
                         if m.learned:
                             model = paths.model_dir(results_dir, task, m.model_method, seed, cfg)
                             train_key = paths.relative(model, results_dir)
-                        jobs.append(Job(task, method, seed, overrides, point, cfg, chash, run, train_key))
+                        jobs.append(Job(task, method, seed, overrides, point, cfg, chash, run, train_key, reference))
     return jobs
 
 

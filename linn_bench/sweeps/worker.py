@@ -45,7 +45,8 @@ def execute(kind: str, payload: dict[str, Any], results_dir: str) -> dict[str, A
                        epochs=(train_json.get("training") or {}).get("epochs"))
         elif kind == "run":
             result = experiment.run(payload["task"], payload["method"], payload["seed"], payload["overrides"],
-                                    results_dir=Path(results_dir), progress=False)
+                                    results_dir=Path(results_dir), progress=False,
+                                    reference=bool(payload.get("reference", False)))
             out.update(ok=True, status=result["status"], config_hash=result.get("config_hash"),
                        run_dir=result.get("run_dir"))
         else:

@@ -69,7 +69,10 @@ def test_nmse_of_a_constant_joint_is_nan():
 
 
 def _result(task, method, seed, rmse, nmse=None):
+    from linn_bench.reports.board import default_hash
+
     return {"task": task, "method": method, "seed": seed, "status": "ok", "config": {},
+            "config_hash": default_hash(task, method),
             "metrics": {"tracking_rmse_final": rmse}, "timing": {"train_s": 1.0},
             "identification": None if nmse is None else {"test_tau_mse": [10 * x for x in nmse], "test_tau_nmse": nmse}}
 
@@ -77,7 +80,8 @@ def _result(task, method, seed, rmse, nmse=None):
 def test_leaderboard_shows_nmse_beside_mse_and_explains_a_baseline_worse_than_pd(tmp_path: Path, monkeypatch):
     from baselines import explanations
 
-    monkeypatch.setattr(explanations, "WORSE_THAN_PD", {("three_joint", "delan"): "because of X."})
+    monkeypatch.setattr(explanations, "CAUSES", {"x": explanations.Cause("the X effect", "because of X.")})
+    monkeypatch.setattr(explanations, "WORSE_THAN_PD", {("three_joint", "delan"): ("x",)})
     for r in (_result("three_joint", "pd", 0, [0.01, 0.05, 0.2]),
               _result("three_joint", "delan", 0, [0.08, 0.002, 0.04], [0.01, 0.02, 0.03]),
               _result("three_joint", "delan", 1, [0.06, 0.002, 0.04], [0.03, 0.02, 0.03]),
@@ -94,15 +98,18 @@ def test_leaderboard_shows_nmse_beside_mse_and_explains_a_baseline_worse_than_pd
     assert rows[("three_joint", "pd")]["test_tau_nmse_j1_mean"] == ""
     text = md.read_text()
     assert "τ nMSE" in text and "τ MSE" in text
-    assert "delan on three_joint tracks joint 1 worse than pd** (final RMSE): because of X." in text
-    assert "lnn on three_joint tracks joint 3 worse than pd** (final RMSE): not explained yet." in text
-    assert "linn on three_joint" not in text
+    assert "- **delan** tracks joint 1 worse than pd (final RMSE): [cause: the X effect](#cause-x)." in text
+    assert text.count("because of X.") == 1 and '<a id="cause-x"></a>' in text  # written once, under its anchor
+    assert "- **lnn** tracks joint 3 worse than pd (final RMSE): no cause recorded" in text
+    assert "- **linn**" not in text
 
 
-def test_every_explanation_names_a_registered_method_and_task():
+def test_every_explanation_names_a_registered_method_and_task_and_a_cause():
     import tasks
-    from baselines.explanations import WORSE_THAN_PD
-    from linn_bench.methods.registry import METHODS
+    from baselines.explanations import CAUSES, WORSE_THAN_PD
+    from linn_bench.methods.registry import all_methods
 
-    assert all(t in tasks.DOMAINS and m in METHODS and m not in ("pd", "oracle") and text.strip()
-               for (t, m), text in WORSE_THAN_PD.items())
+    methods = all_methods()  # the built-in methods and the installed plugins (ffnn)
+    assert all(t in tasks.DOMAINS and m in methods and m not in ("pd", "oracle") and ids
+               and all(c in CAUSES for c in ids) for (t, m), ids in WORSE_THAN_PD.items())
+    assert all(c.title.strip() and c.text.strip() for c in CAUSES.values())

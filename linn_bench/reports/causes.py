@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from baselines import explanations
 from linn_bench.reports.board import Row
-from linn_bench.reports.scores import LOWER, UPPER, bound_rows
+from linn_bench.reports.scores import LOWER, UPPER, arm_order, bound_rows
 
 #: The note of a row of another configuration than the default (the causes were measured on those).
 OTHER_CONFIGURATION = ("not examined: the causes in `baselines/explanations.py` were measured on the default "
@@ -44,9 +44,14 @@ def worse_joints(rows: Sequence[Row]) -> list[tuple[Row, list[int]]]:
     return out
 
 
-def cause_of(row: Row) -> str | None:
-    """The id of the cause that explains ``row`` (a default configuration's), or None."""
-    return explanations.WORSE_THAN_PD.get((row.task, row.method)) if row.default else None
+def causes_of(row: Row) -> tuple[str, ...]:
+    """The ids of the causes that explain ``row`` (a default configuration's); empty without one."""
+    return tuple(explanations.WORSE_THAN_PD.get((row.task, row.method), ())) if row.default else ()
+
+
+def _link(cause_id: str) -> str:
+    cause = explanations.CAUSES[cause_id]
+    return f"[{'cause' if cause.measured else 'not explained; what was measured'}: {cause.title}](#{anchor(cause_id)})"
 
 
 def notes(rows: Sequence[Row], task_rows: Sequence[Row]) -> list[str]:
@@ -61,17 +66,17 @@ def notes(rows: Sequence[Row], task_rows: Sequence[Row]) -> list[str]:
     for r, joints in worse_joints(rows):
         if id(r) not in keep:
             continue
-        cause = cause_of(r)
-        why = (MISSING if r.default else OTHER_CONFIGURATION) if cause is None else (
-            f"[{'cause' if explanations.CAUSES[cause].measured else 'not explained; what was measured'}: "
-            f"{explanations.CAUSES[cause].title}](#{anchor(cause)})")
+        ids = causes_of(r)
+        why = "; ".join(_link(c) for c in ids) if ids else (MISSING if r.default else OTHER_CONFIGURATION)
         lines.append(f"- **{r.label}** tracks joint {', '.join(map(str, joints))} worse than pd (final RMSE): {why}.")
     return ["", "Worse than no model on some joint:", "", *lines] if lines else []
 
 
 def section(rows: Sequence[Row]) -> list[str]:
     """The "Causes" section: each cause some row of ``rows`` links to, written once, in the table's order."""
-    used = {cause_of(r) for r, _ in worse_joints(rows)} - {None}
+    order = arm_order(r.task for r in rows)
+    worse = sorted(worse_joints(rows), key=lambda item: order.index(item[0].task))
+    used = {c for r, _ in worse for c in causes_of(r)}
     if not used:
         return []
     lines = ["## Causes", "",
@@ -81,7 +86,7 @@ def section(rows: Sequence[Row]) -> list[str]:
     for cause_id, cause in explanations.CAUSES.items():
         if cause_id not in used:
             continue
-        rows_here = ", ".join(f"{r.label} on {r.task}" for r, _ in worse_joints(rows) if cause_of(r) == cause_id)
+        rows_here = ", ".join(f"{r.label} on {r.task}" for r, _ in worse if cause_id in causes_of(r))
         kind = "" if cause.measured else " (not explained)"
         lines += [f'<a id="{anchor(cause_id)}"></a>', "", f"### {cause.title}{kind}", "", f"Rows: {rows_here}.", "",
                   cause.text, ""]

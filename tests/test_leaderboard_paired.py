@@ -107,3 +107,34 @@ def test_a_seed_independent_best_pairs_with_every_seed(tmp_path):
     assert row[3] == f"{_score(0.002) - _score(0.001):.0f} [{_score(0.002) - _score(0.001):.0f}, " \
                      f"{_score(0.002) - _score(0.001):.0f}], best ahead on 3/3"
     assert _row(text, "slotine-li")[3] == "best" and _row(text, "pd")[3] == "bound"
+
+
+def _put_family(root: Path, method: str, seed: int, rmse: list[float], overrides: dict) -> None:
+    from linn_bench.core import paths
+    from linn_bench.experiment import config
+
+    cfg = config.resolve("two_joint", method, overrides)
+    chash = paths.config_hash(cfg)
+    result = {"task": "two_joint", "method": method, "seed": seed, "status": "ok", "config_hash": chash,
+              "config": cfg, "metrics": {"tracking_rmse_final": rmse},
+              "timing": {"train_s": 1.0, "control_step_us_median": 10.0}}
+    folder = root / "runs" / "two_joint" / method / chash / f"seed{seed}"
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(json.dumps(result))
+
+
+def test_a_family_of_overrides_is_scored_and_compared_within_itself(tmp_path):
+    heavy = {"plant.payload_kg": 1.0}
+    for method, r in (("pd", 0.1), ("oracle", 0.001)):
+        _put_family(tmp_path, method, 0, [r, r], heavy)
+    for seed in range(3):
+        _put_family(tmp_path, "linn", seed, [0.01, 0.01], heavy)
+    text = _board(tmp_path, {"linn-mlp": [0.004, 0.004, 0.004]})  # the defaults: pd 0.05, oracle 0.0005
+    section = text.split("## two_joint")[1].split("\n## ")[0]
+    heavy_pd = next(l for l in section.splitlines() if l.startswith("| pd (") and "payload_kg = 1.0" in l)
+    assert heavy_pd.split(" | ")[2] == "0"  # pd of the same change scores 0 by construction
+    heavy_linn = next(l for l in section.splitlines() if l.startswith("| linn (") and "payload_kg = 1.0" in l)
+    # scored against that family's pd 0.1 and oracle 0.001 (not the defaults'), and the best of its family
+    assert heavy_linn.split(" | ")[2] == "50 [50, 50]" and heavy_linn.split(" | ")[3] == "best"
+    assert _row(text, "linn-mlp")[3] == "best"
+    assert "With plant.payload_kg = 1.0:" not in text  # one learned row in that family: nothing to rank

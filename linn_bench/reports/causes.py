@@ -1,7 +1,7 @@
 """The leaderboard's notes on the rows that track some joint worse than ``pd`` (no model), and the causes.
 
 A row is *worse than pd* when its mean final tracking RMSE exceeds pd's on some joint (pd's row as the
-scores use it: :func:`linn_bench.reports.scores.bound_rows`). The causes live as data in
+scores use it: :func:`linn_bench.reports.scores.bound_for`, the pd of the row's family of overrides). The causes live as data in
 :mod:`baselines.explanations` (a table of cause id → title and text, and ``(task, method)`` → cause
 id); each cause is written once, in the "Causes" section, under an anchor (``#cause-<id>``), and every
 note links to it. A cause that is not a measured one says so and says what was measured and tried.
@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from baselines import explanations
 from linn_bench.reports.board import Row
-from linn_bench.reports.scores import LOWER, UPPER, arm_order, bound_rows
+from linn_bench.reports.scores import LOWER, UPPER, arm_order, bound_for, bound_rows
 
 #: The note of a row of another configuration than the default (the causes were measured on those).
 OTHER_CONFIGURATION = ("not examined: the causes in `baselines/explanations.py` were measured on the default "
@@ -31,14 +31,14 @@ def anchor(cause_id: str) -> str:
 
 def worse_joints(rows: Sequence[Row]) -> list[tuple[Row, list[int]]]:
     """Each row (besides the bounds) that tracks some joint worse than its arm's pd, with those joints (1-based)."""
-    pd = {task: row.stats["tracking_rmse_final"] for (task, method), row in bound_rows(rows).items()
-          if method == LOWER}
+    bounds = bound_rows(rows)
     out = []
     for r in rows:
-        if r.method in (LOWER, UPPER) or r.task not in pd:
+        pd = bound_for(bounds, r.task, r.overrides, LOWER, pair=False)  # the pd of the same change if it ran
+        if r.method in (LOWER, UPPER) or pd is None:
             continue
-        worse = [j + 1 for j, ((m, _, n), (p, _, k)) in enumerate(zip(r.stats["tracking_rmse_final"], pd[r.task]))
-                 if n and k and m > p]
+        pairs = zip(r.stats["tracking_rmse_final"], pd.stats["tracking_rmse_final"])
+        worse = [j + 1 for j, ((m, _, n), (p, _, k)) in enumerate(pairs) if n and k and m > p]
         if worse:
             out.append((r, worse))
     return out

@@ -262,33 +262,48 @@ def _joints(rows: Sequence[Row], task: str) -> int:
     return max((len(r.stats.get("tracking_rmse_final", [])) for r in rows if r.task == task), default=0)
 
 
+def _families(scores: Sequence[MethodScores]) -> list[tuple[str, ...]]:
+    """The configuration families of ``scores`` (their overrides in words), the defaults first."""
+    return sorted({s.overrides for s in scores}, key=lambda f: (f != (), f))
+
+
 def render_arms(scores: Sequence[MethodScores], rows: Sequence[Row]) -> list[str]:
-    """One section per arm: every row's aggregate scores, best tracking score first, each compared
-    with the arm's best seed by seed, then the notes on the rows worse than pd."""
+    """One section per arm: every row's aggregate scores, each compared seed by seed with the best row
+    of its configuration family (the same overrides), best first within each family, then the notes on
+    the rows worse than pd."""
     lines: list[str] = []
     tags = machine_tags(scores)
     for arm in arm_order(s.task for s in scores):
-        here = sorted((s for s in scores if s.task == arm),
-                      key=lambda s: (not math.isfinite(s.tracking.mean), -s.tracking.mean if
-                                     math.isfinite(s.tracking.mean) else 0.0, s.label))
-        best, comparison = paired.best_row(here), paired.versus_best(here)
+        families = _families([s for s in scores if s.task == arm])
         n = _joints(rows, arm)
         lines += [f"## {arm} ({n} joint{'s' if n != 1 else ''})", ""]
+        if len(families) > 1:
+            lines += ["Rows are compared with the best row of their own configuration (the same overrides); "
+                      "the reference's defaults come first.", ""]
         header = ["method", "seeds", "tracking score", "vs best (paired)", "RMSE, geometric mean over joints (rad)",
                   "BFR q̇, one step (%)", "τ nMSE, offline test", "train (s)", "control (µs/step)"]
-        table = []
-        for s in here:
-            seeds = f"{s.n_seeds}, seed-independent" if s.seed_independent else str(s.n_seeds)
-            if s.diverged:
-                seeds += f" ({s.diverged} diverged)"
-            tag = _tag(s, tags)
-            table.append([_marked(s, comparison), seeds, tracking_cell(s.tracking), vs_best_cell(s, comparison, best),
-                          _spread(s.rmse, _fmt, False), _spread(s.bfr, lambda x: f"{x:.1f}", False),
-                          _spread(s.nmse, _fmt, False), _fmt(s.train_s) + (tag if math.isfinite(s.train_s) else ""),
-                          _fmt(s.control_us) + (tag if math.isfinite(s.control_us) else "")])
+        table, findings = [], []
+        for family in families:
+            here = sorted((s for s in scores if s.task == arm and s.overrides == family),
+                          key=lambda s: (not math.isfinite(s.tracking.mean), -s.tracking.mean if
+                                         math.isfinite(s.tracking.mean) else 0.0, s.label))
+            best, comparison = paired.best_row(here), paired.versus_best(here)
+            for s in here:
+                seeds = f"{s.n_seeds}, seed-independent" if s.seed_independent else str(s.n_seeds)
+                if s.diverged:
+                    seeds += f" ({s.diverged} diverged)"
+                tag = _tag(s, tags)
+                table.append([_marked(s, comparison), seeds, tracking_cell(s.tracking),
+                              vs_best_cell(s, comparison, best), _spread(s.rmse, _fmt, False),
+                              _spread(s.bfr, lambda x: f"{x:.1f}", False), _spread(s.nmse, _fmt, False),
+                              _fmt(s.train_s) + (tag if math.isfinite(s.train_s) else ""),
+                              _fmt(s.control_us) + (tag if math.isfinite(s.control_us) else "")])
+            finding = _finding(here)
+            if finding:
+                findings.append(finding if not family else f"With {in_words(family)}: {finding[0].lower()}{finding[1:]}")
         lines += _table(header, table)
-        finding = _finding(here)
-        lines += ["", finding] if finding else []
+        for finding in findings:
+            lines += ["", finding]
         lines += causes.notes(rows, [r for r in rows if r.task == arm])
         lines.append("")
     return lines + causes.section(rows)

@@ -35,7 +35,20 @@ def _leaves(node: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix[:-1]: node}
 
 
+def _short(value: Any) -> Any:
+    """Floats to 4 significant digits, inside lists too (a label, not the stored configuration)."""
+    if isinstance(value, float):
+        return float(f"{value:.4g}")
+    if isinstance(value, list):
+        return [_short(v) for v in value]
+    return value
+
+
 def _value(value: Any) -> str:
+    """A leaf's value for a label: JSON, floats shortened, a list of one repeated value as ``[v] × n``."""
+    value = _short(value)
+    if isinstance(value, list) and len(value) > 2 and all(v == value[0] for v in value):
+        return f"[{json.dumps(value[0], ensure_ascii=False)}] × {len(value)}"
     return json.dumps(value, separators=(", ", ": "), ensure_ascii=False)
 
 

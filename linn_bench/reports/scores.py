@@ -178,39 +178,57 @@ def _row_rmse(row: Row) -> list[float]:
 
 
 def _preference(row: Row) -> tuple[bool, bool]:
-    """Which pd (or oracle) row sets a task's reference: the default configuration first, then the
-    reference's runs before yours."""
+    """Which pd (or oracle) row of a family sets its reference: the default configuration first, then
+    the reference's runs before yours."""
     return row.default, row.origin == "reference"
 
 
-def bound_rows(rows: Iterable[Row]) -> dict[tuple[str, str], Row]:
-    """Each task's pd and oracle row that the scores are measured against (``(task, method)`` →
-    row): the default configuration's, the reference's before yours."""
-    found: dict[tuple[str, str], Row] = {}
+def bound_rows(rows: Iterable[Row]) -> dict[tuple[str, tuple[str, ...], str], Row]:
+    """The pd and oracle rows the scores are measured against, by ``(task, family, method)``: a
+    family is a configuration's overrides in words (:attr:`Row.overrides`, ``()`` for the defaults),
+    so rows that change the same keys (``--set reference.omega=…``) are scored against the pd and
+    oracle of the same change when there are such runs; the reference's rows before yours."""
+    found: dict[tuple[str, tuple[str, ...], str], Row] = {}
     for row in rows:
         if row.method not in (LOWER, UPPER) or not any(math.isfinite(r) for r in _row_rmse(row)):
             continue
-        key = (row.task, row.method)
+        key = (row.task, row.overrides, row.method)
         if key not in found or _preference(row) > _preference(found[key]):
             found[key] = row
     return found
 
 
-def references(rows: Iterable[Row]) -> dict[str, tuple[float, float]]:
-    """Each task's ``(r_pd, r_oracle)``: the joint-aggregated RMSE of pd and of the oracle.
+def bound_for(bounds: dict[tuple[str, tuple[str, ...], str], Row], task: str, family: tuple[str, ...],
+              method: str, pair: bool = True) -> Row | None:
+    """The pd (or oracle) row a row of ``task`` and ``family`` is measured against: its family's when
+    both pd and the oracle ran in it (``pair``; else when ``method`` did), else the defaults', else any
+    (the default configuration's first)."""
+    if (task, family, method) in bounds and (not pair or (task, family, LOWER if method == UPPER else UPPER)
+                                              in bounds):
+        return bounds[(task, family, method)]
+    if (task, (), method) in bounds:
+        return bounds[(task, (), method)]
+    others = sorted((row for (t, _, m), row in bounds.items() if t == task and m == method),
+                    key=_preference, reverse=True)
+    return others[0] if others else None
 
-    The rows of :func:`bound_rows` are used. A task without both, or whose oracle does not track
+
+def references(rows: Iterable[Row]) -> dict[tuple[str, tuple[str, ...]], tuple[float, float]]:
+    """Each ``(task, family)``'s ``(r_pd, r_oracle)``: the joint-aggregated RMSE of pd and of the oracle.
+
+    The rows of :func:`bound_for` are used. A task without both, or whose oracle does not track
     better than pd, has no reference (and no tracking score).
     """
-    found: dict[tuple[str, str], tuple[bool, float]] = {}
-    for key, row in bound_rows(rows).items():
-        found[key] = (row.default, float(np.mean([r for r in _row_rmse(row) if math.isfinite(r)])))
+    rows = list(rows)
+    bounds = bound_rows(rows)
     out = {}
-    for (task, method), (_, lower) in found.items():
-        if method == LOWER and (task, UPPER) in found:
-            upper = found[(task, UPPER)][1]
-            if upper < lower:
-                out[task] = (lower, upper)
+    for task, family in {(r.task, r.overrides) for r in rows}:
+        pair = [bound_for(bounds, task, family, m) for m in (LOWER, UPPER)]
+        if None in pair:
+            continue
+        lower, upper = (float(np.mean([r for r in _row_rmse(b) if math.isfinite(r)])) for b in pair)
+        if upper < lower:
+            out[(task, family)] = (lower, upper)
     return out
 
 
@@ -244,7 +262,7 @@ def score_row(row: Row, reference: tuple[float, float] | None) -> MethodScores:
 def score_rows(rows: Sequence[Row]) -> list[MethodScores]:
     """The scores of every row, in the rows' order."""
     refs = references(rows)
-    return [score_row(row, refs.get(row.task)) for row in rows]
+    return [score_row(row, refs.get((row.task, row.overrides))) for row in rows]
 
 
 def joint_estimates(row: Row, key: str, fixed: bool = False) -> list[Estimate]:

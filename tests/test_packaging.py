@@ -32,7 +32,8 @@ def test_built_wheel_carries_and_finds_the_assets(tmp_path):
     for required in ("linn_bench/_assets/mjcf/two_joint.xml", "linn_bench/_assets/mjcf/three_joint.xml",
                      "tasks/two_joint.py", "baselines/__init__.py", "linn_bench/hyperparams/control.toml",
                      "linn_bench/sweeps/benchmark.toml", "linn_bench/sweeps/robustness.toml",
-                     "linn_bench/data/external/delan_character.npz", "linn_bench/data/external/LICENSE.delan"):
+                     "linn_bench/data/external/delan_character.npz", "linn_bench/data/external/LICENSE.delan",
+                     "linn_bench/viewer/foxglove_layout.json", "linn_bench/sweeps/realism.toml"):
         assert required in names, required
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)

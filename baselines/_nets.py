@@ -397,3 +397,78 @@ def mlp_taylor2_tangent(layers: nn.ModuleList, act: str, x: torch.Tensor, dx: to
         hrr, hv = (rr, v) if hrr is None else (hrr + rr, hv + v)
         delta = (delta * d1s[i]) @ hidden[i].weight
     return out(h)[:, 0], delta, hrr, hv
+
+
+class HessianRows:
+    """The row block ``∂²y/∂u_r∂u_s`` (B, R, R) of a scalar MLP, built on demand from the quantities a
+    :func:`mlp_grad_tangent` pass keeps (see there); call it with or without autograd."""
+
+    def __init__(self, layers: nn.ModuleList, x_rows: torch.Tensor, d1s: list[torch.Tensor],
+                 curvs: list[torch.Tensor]):
+        self._layers, self._x_rows, self._d1s, self._curvs = layers, x_rows, d1s, curvs
+
+    def __call__(self) -> torch.Tensor:
+        """``Σ_l J_l[r] diag(σ''(z_l) ⊙ δ_l) J_l[r]ᵀ``, the rows ``J_l[r]`` carried forward
+        (``J_0[r] = x_rows W_0ᵀ``, ``J_{l+1}[r] = (σ'(z_l) ⊙ J_l[r]) W_{l+1}ᵀ``), each term one batched
+        matrix product."""
+        hrr = None
+        r = None
+        for i, lin in enumerate(self._layers[:-1]):
+            r = self._x_rows @ lin.weight.T if i == 0 else (self._d1s[i - 1].unsqueeze(-2) * r) @ lin.weight.T
+            c = self._curvs[i]
+            if r.dim() == 2:  # rows the same for every sample (the first layer's): (B, w) @ (w, R R)
+                R = r.shape[0]
+                rr = (c @ (r.unsqueeze(1) * r.unsqueeze(0)).reshape(R * R, -1).T).reshape(-1, R, R)
+            else:
+                rr = (r * c.unsqueeze(-2)) @ r.transpose(-1, -2)
+            hrr = rr if hrr is None else hrr + rr
+        return hrr
+
+
+def mlp_grad_tangent(layers: nn.ModuleList, act: str, x: torch.Tensor, dx: torch.Tensor,
+                     x_rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, HessianRows]:
+    """A scalar MLP ``y(x)`` (torch), its input gradient and the gradient's derivative along a tangent,
+    by forward-over-reverse by hand: what :func:`mlp_taylor2_tangent` gives, at a cost that does not
+    grow with the number of rows.
+
+    Args:
+        layers, act: the MLP.
+        x: its input (B, d_in).
+        dx: the input's tangent ``(∂x/∂u) v`` along a direction ``v`` of the coordinates, (B, d_in).
+        x_rows: ``∂x/∂u_r`` for the R "row" coordinates, (R, d_in); they must enter ``x`` linearly and
+            apart from the others (``∂²x/∂u_r∂u = 0``), so that ``Σ_j ∂²y/∂u_r∂u_j v_j`` is
+            ``x_rows`` applied to the derivative of ``∂y/∂x`` along ``dx``.
+
+    Returns:
+        ``y`` (B,); ``g = ∂y/∂x`` (B, d_in); its derivative along the tangent, ``(∂²y/∂x²) dx`` (B, d_in)
+        (``ġ @ x_rowsᵀ`` is the Hessian rows applied to ``v``); and a :class:`HessianRows` that forms
+        the row block ``∂²y/∂u_r∂u_s`` (B, R, R) when called (not before).
+
+    The pass: forward ``z_l = W_l h_{l-1} + b_l``, ``h_l = σ(z_l)`` with the tangent
+    ``ż_l = W_l ḣ_{l-1}``, ``ḣ_l = σ'(z_l) ż_l``; backward from ``δ = w_out`` with the cotangent
+    ``γ_l = σ'(z_l) ⊙ δ_l`` and ``δ_{l-1} = W_lᵀ γ_l``, and its tangent
+    ``γ̇_l = σ'(z_l) ⊙ δ̇_l + σ''(z_l) ⊙ ż_l ⊙ δ_l``, ``δ̇_{l-1} = W_lᵀ γ̇_l``. Every layer is a few
+    (B, width) products: no (B, R, width) tensor, unlike the rows that :func:`mlp_taylor2_tangent`
+    carries. Plain tensor ops: autograd differentiates the results in the weights with one reverse
+    pass.
+    """
+    hidden = layers[:-1]
+    d1s, d2s, tzs = [], [], []
+    h, t = x, dx
+    for lin in hidden:
+        tz = t @ lin.weight.T
+        h, d1, d2 = torch_act2(act, lin(h))
+        t = d1 * tz
+        d1s.append(d1)
+        d2s.append(d2)
+        tzs.append(tz)
+    out = layers[-1]
+    delta: torch.Tensor = out.weight[0]
+    ddelta = None
+    curvs: list[torch.Tensor] = [None] * len(hidden)  # type: ignore[list-item]
+    for i in range(len(hidden) - 1, -1, -1):
+        curvs[i] = delta * d2s[i]  # σ''(z_l) ⊙ δ_l: the layer's curvature weights
+        gdot = curvs[i] * tzs[i] if ddelta is None else ddelta * d1s[i] + curvs[i] * tzs[i]
+        W = hidden[i].weight
+        delta, ddelta = (delta * d1s[i]) @ W, gdot @ W
+    return out(h)[:, 0], delta, ddelta, HessianRows(layers, x_rows, d1s, curvs)

@@ -21,6 +21,17 @@ more reverse pass per joint. :func:`euler_lagrange_terms_func` is the ``vmap(jac
 version, kept as an independent check. (A forward propagation of the full Hessian rows, (B, n, 2n,
 width) per layer, measured no faster than the double backward.)
 
+From :data:`HVP_MIN_JOINTS` joints (the Menagerie arms) the torque loss takes
+:meth:`LNN.torque_terms_hvp` instead: ``A qd + H qdd`` is the derivative of ``∇_qd L`` along the
+tangent ``(qd, qdd)``, computed forward-over-reverse by hand
+(:func:`baselines._nets.mlp_grad_tangent`) at a few (B, width) products per layer whatever n, where
+the rows path carries (B, n, width) per layer; H, which only the penalty needs, is formed from the
+pass's stored activations under ``no_grad`` for the penalty's test and with a graph only on a step
+where the penalty is active (no second forward pass). Same numbers to round-off
+(``tests/test_training_cost.py``); per step at batch 128 on panda's data 1.45x less CPU with the
+penalty active, a whole 30-epoch fit 1.23x (issue 26). The paper arms keep the rows path, so their
+models train bit for bit as committed.
+
 Components. G is not separable from a black-box L; linn-bench takes ``G(q) = −∇_q L(q, 0)``, the
 generalized force of L at rest, and ``c = A qd − ∇_q L + ∇_q L(q, 0)``, so ``c + G`` is exact.
 
@@ -51,6 +62,10 @@ from linn_bench.models.base import Components, DynamicsModel, SingularModelError
 INPUTS = ("cos_sin", "wrap", "none")
 LOSSES = ("torque", "acceleration", "both")
 CONFIGS = ("fair", "reference")
+#: From this many joints the torque loss takes :meth:`LNN.torque_terms_hvp` (cost flat in the joint
+#: count); below it :meth:`LNN.torque_terms`, whose arithmetic the paper arms' models were trained
+#: with (kept bit for bit; the two agree to round-off, ``tests/test_training_cost.py``).
+HVP_MIN_JOINTS = 4
 
 
 class LNN(DynamicsModel):
@@ -180,6 +195,35 @@ class LNN(DynamicsModel):
         grad_q = -s * gx[:, :n] + c * gx[:, n:2 * n] if self._cfg["input"] == "cos_sin" else gx[:, :n]
         return self.l_scale * (hv - grad_q), self.l_scale * hrr
 
+    def torque_terms_hvp(self, q: torch.Tensor, qd: torch.Tensor,
+                         qdd: torch.Tensor) -> tuple[torch.Tensor, Callable[[], torch.Tensor]]:
+        """The inverse dynamics ``tau = H qdd + A qd − ∇_q L`` (B, n) and a function that forms
+        ``H = ∇²_qd L`` (B, n, n) when called, with or without autograd.
+
+        :meth:`torque_terms`'s numbers (to round-off) by forward-over-reverse through the MLP
+        (:func:`baselines._nets.mlp_grad_tangent`): ``A qd + H qdd`` is the derivative of ``∇_qd L``
+        along the tangent ``(qd, qdd)``, at a few (B, width) products per layer whatever the number of
+        joints, where :meth:`torque_terms` carries the n rows of the Jacobian, (B, n, width) per layer.
+        H alone needs the rows; it is formed only when asked (the penalty's test under ``no_grad``,
+        its graph only on a step where the penalty is active), from the pass's stored activations.
+        """
+        q, qd, qdd = self._cast(q, qd, qdd)
+        n = self.n_joints
+        inv_s = 1.0 / self.qd_scale
+        x_rows = torch.zeros(n, self.net[0].in_features, dtype=self.dtype)
+        x_rows[:, -n:] = torch.diag(inv_s)  # ∂x/∂qd: qd / s_qd is the input's last n entries
+        if self._cfg["input"] == "cos_sin":
+            s, c = torch.sin(q), torch.cos(q)
+            x = torch.cat([c, s, qd * inv_s], dim=-1)
+            dx = torch.cat([-s * qd, c * qd, qdd * inv_s], dim=-1)
+        else:
+            x = self.encode(q, qd)
+            dx = torch.cat([qd, qdd * inv_s], dim=-1)
+        _, gx, gdot, hessian = _nets.mlp_grad_tangent(self.net, self._cfg["activation"], x, dx, x_rows)
+        grad_q = -s * gx[:, :n] + c * gx[:, n:2 * n] if self._cfg["input"] == "cos_sin" else gx[:, :n]
+        hv = gdot[:, -n:] * inv_s  # gdot @ x_rowsᵀ
+        return self.l_scale * (hv - grad_q), hessian
+
     def components(self, q: torch.Tensor, qd: torch.Tensor) -> Components:
         q, qd = self._cast(q, qd)
         grad_q, A, H = euler_lagrange_terms(self.lagrangian, q, qd)
@@ -213,24 +257,33 @@ class LNN(DynamicsModel):
     def training_loss(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """The configured loss (torque, acceleration or both) plus the kinetic-Hessian penalty.
 
-        The torque loss with the penalty takes :meth:`torque_terms` (no ``A`` is formed); the penalty is
-        left out of the graph when every eigenvalue of the batch's H is at or above ``h_floor``, where it
-        and its gradient are exactly 0.
+        The torque loss with the penalty takes :meth:`torque_terms` (no ``A`` is formed), or from
+        :data:`HVP_MIN_JOINTS` joints on :meth:`torque_terms_hvp` (no rows carried for the torque); the
+        penalty is left out of the graph when every eigenvalue of the batch's H is at or above
+        ``h_floor``, where it and its gradient are exactly 0.
         """
         cfg = self._cfg
         q, qd, qdd, tau = self._cast(q, qd, qdd, tau)
         loss = q.new_zeros(())
-        if cfg["loss"] == "torque":
+        hessian = None  # the hvp path's H, formed on demand
+        if cfg["loss"] == "torque" and self.n_joints >= HVP_MIN_JOINTS:
+            tau_hat, hessian = self.torque_terms_hvp(q, qd, qdd)
+            H = None
+        elif cfg["loss"] == "torque":
             tau_hat, H = self.torque_terms(q, qd, qdd, hessian_graph=False)
         else:
             grad_q, A, H = self.terms(q, qd)
             tau_hat = (H @ qdd.unsqueeze(-1) + A @ qd.unsqueeze(-1)).squeeze(-1) - grad_q
         if cfg["hessian_reg"] > 0:
             with torch.no_grad():  # every eigenvalue ≥ h_floor ⇔ H − h_floor I has a Cholesky factor
-                eye = torch.eye(self.n_joints, dtype=H.dtype)
-                active = bool(torch.linalg.cholesky_ex(0.5 * (H + H.transpose(-1, -2)) - cfg["h_floor"] * eye).info.any())
+                H_now = self.l_scale * hessian() if hessian is not None else H
+                eye = torch.eye(self.n_joints, dtype=H_now.dtype)
+                active = bool(torch.linalg.cholesky_ex(0.5 * (H_now + H_now.transpose(-1, -2))
+                                                       - cfg["h_floor"] * eye).info.any())
             if active:
-                if H.grad_fn is None and torch.is_grad_enabled():  # the torque path's detached H
+                if hessian is not None:
+                    H = self.l_scale * hessian() if torch.is_grad_enabled() else H_now
+                elif H.grad_fn is None and torch.is_grad_enabled():  # the torque path's detached H
                     H = self.torque_terms(q, qd, qdd)[1]
                 h_unit = self.l_scale / torch.mean(self.qd_scale**2)  # the scaled model's unit of H
                 loss = loss + cfg["hessian_reg"] * hessian_penalty(H, cfg["h_floor"], h_unit)

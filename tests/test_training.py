@@ -14,6 +14,7 @@ from linn_bench.core.errors import UsageError
 from linn_bench.models import analytic
 from linn_bench.models.linn import build
 from linn_bench.training import train as training
+from linn_bench.training.adam import Adam
 from tasks import closed_form
 
 SMALL_MLP = {"variant": "mlp", "features": "eq21", "hidden": [16, 16]}
@@ -153,14 +154,14 @@ def test_step_lr_schedule() -> None:
     data = analytic.random_dataset("two_joint", 100, seed=6)
     model = build("two_joint", 2, SMALL_MLP)
     lrs = []
-    real_step = torch.optim.Adam.step
+    real_step = Adam.step
 
     def step(self, *args, **kwargs):
-        lrs.append(self.param_groups[0]["lr"])
+        lrs.append(self.lr)
         return real_step(self, *args, **kwargs)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(torch.optim.Adam, "step", step)
+        mp.setattr(Adam, "step", step)
         training.fit(model, data, {**FAST_ADAM, "epochs": 4, "patience": 0, "lr": 1.0, "batch_size": 80,
                                    "lr_milestones": [0.5], "lr_gamma": 0.5}, seed=0, progress=False)
     assert lrs == [1.0, 1.0, 0.5, 0.5]

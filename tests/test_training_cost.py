@@ -102,3 +102,56 @@ def test_small_arms_keep_the_rows_path():
     unit = model.l_scale / torch.mean(model.qd_scale**2)
     want = hessian_penalty(H, 10.0, unit) + torch.mean(torch.sum((tau_hat - tau) ** 2 / model.tau_var, dim=-1))
     assert model.training_loss(q, qd, qdd, tau).item() == want.item()  # bit for bit
+
+
+@pytest.mark.parametrize("decoupled,fused,weight_decay", [(False, False, 0.0), (True, False, 1e-5), (False, False, 1e-3),
+                                                          (True, True, 1e-5), (False, True, 0.0), (False, True, 1e-3)])
+def test_the_trainers_adam_is_torch_optims_bit_for_bit(decoupled, fused, weight_decay):
+    """training/adam.py against torch.optim.Adam / AdamW over 60 steps with a step schedule, one
+    parameter without a gradient: the very same weights."""
+    from linn_bench.training.adam import Adam
+
+    def net() -> torch.nn.Module:
+        torch.manual_seed(41)
+        return torch.nn.Sequential(torch.nn.Linear(5, 16, dtype=F64), torch.nn.Tanh(), torch.nn.Linear(16, 3, dtype=F64),
+                                   torch.nn.Linear(3, 1, dtype=F64))
+
+    ours, ref = net(), net()
+    for m in (ours, ref):
+        m[3].bias.requires_grad_(False)  # a frozen parameter
+        m[2].bias.register_hook(lambda g: g)  # no effect: the same gradients
+    rng = np.random.default_rng(42)
+    x, y = torch.as_tensor(rng.normal(size=(60, 32, 5))), torch.as_tensor(rng.normal(size=(60, 32, 1)))
+    a = Adam(list(ours.parameters()), lr=3e-3, weight_decay=weight_decay, decoupled=decoupled, fused=fused)
+    cls = torch.optim.AdamW if decoupled else torch.optim.Adam
+    b = cls(ref.parameters(), lr=3e-3, weight_decay=weight_decay, fused=fused or None)
+    for k in range(60):
+        lr = 3e-3 * (0.1 if k >= 40 else 1.0)
+        a.lr = lr
+        for group in b.param_groups:
+            group["lr"] = lr
+        for model, opt in ((ours, a), (ref, b)):
+            opt.zero_grad()
+            torch.mean((model(x[k]) - y[k]) ** 2).backward()
+            if k % 7 == 3:
+                model[0].bias.grad = None  # a step where one parameter has no gradient
+            opt.step()
+    for p, q in zip(ours.parameters(), ref.parameters()):
+        assert torch.equal(p, q)
+
+
+def test_training_does_not_import_torch_dynamo():
+    """The trainer's Adam spares the ~800-module torch._dynamo import that torch.optim makes (a fresh
+    interpreter: an Adam fit of a small LINN, then the module table)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom linn_bench.models import analytic\nfrom linn_bench.models.linn import build\n"
+            "from linn_bench.training import train\n"
+            "data = analytic.random_dataset('two_joint', 200, seed=0)\n"
+            "model = build('two_joint', 2, {'variant': 'mlp', 'features': 'eq21', 'hidden': [8]})\n"
+            "for fused in (False, True):\n"
+            "    train.fit(model, data, {'epochs': 2, 'fused': fused, 'optimizer': 'adamw'}, seed=0, progress=False)\n"
+            "print('torch._dynamo' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"

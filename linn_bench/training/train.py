@@ -59,6 +59,7 @@ from linn_bench.methods.registry import get_method
 from linn_bench.metrics import identification as metrics
 from linn_bench.models.base import DynamicsModel
 from linn_bench.training import checkpoint
+from linn_bench.training.adam import Adam
 
 SOLVERS = ("lstsq", "adam")
 OPTIMIZERS = ("adam", "adamw")
@@ -210,25 +211,24 @@ def _fit_adam(model: DynamicsModel, data: dict[str, torch.Tensor], cfg: dict, se
     n_fit = n - n_val
     fit_data = {k: v[:n_fit] for k, v in data.items()}
     gen = torch.Generator().manual_seed(seed)
-    optimizer = torch.optim.AdamW if cfg["optimizer"] == "adamw" else torch.optim.Adam
-    # fused: torch's one-kernel Adam step over every parameter (same update, far fewer small ops).
-    opt = optimizer(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"], fused=cfg["fused"] or None)
+    # torch.optim's Adam / AdamW update bit for bit, without its torch._dynamo import (training/adam.py);
+    # fused: torch's one-kernel step over every parameter (same update, far fewer small ops).
+    opt = Adam(list(model.parameters()), lr=cfg["lr"], weight_decay=cfg["weight_decay"],
+               decoupled=cfg["optimizer"] == "adamw", fused=cfg["fused"])
     best, best_state, since_best, epoch = math.inf, copy.deepcopy(model.state_dict()), 0, 0
     params, skipped = [p for p in model.parameters() if p.requires_grad], 0
     t0 = time.perf_counter()
     bar = tqdm(range(cfg["epochs"]), desc=f"train {getattr(model, 'method', '')}", file=sys.stderr,
                disable=not progress, leave=False)
     for epoch in bar:
-        lr = cfg["lr"] * lr_factor(epoch, cfg["epochs"], cfg["lr_milestones"], cfg["lr_gamma"])
-        for group in opt.param_groups:
-            group["lr"] = lr
+        lr = opt.lr = cfg["lr"] * lr_factor(epoch, cfg["epochs"], cfg["lr_milestones"], cfg["lr_gamma"])
         model.train()
         order = torch.randperm(n_fit, generator=gen)
         shuffled = {k: v[order] for k, v in fit_data.items()}  # once per epoch; each batch is then a slice
         losses = []
         for start in range(0, n_fit, cfg["batch_size"]):
             rows = slice(start, start + cfg["batch_size"])
-            opt.zero_grad(set_to_none=True)
+            opt.zero_grad()
             loss = _loss(model, shuffled, rows)
             if not torch.isfinite(loss):  # a non-finite step is skipped, not taken (nor the epoch ended)
                 skipped += 1

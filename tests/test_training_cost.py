@@ -1,5 +1,7 @@
 """The cheaper training paths (issue 26) against independent computations, to round-off.
 
+* The trainer's Adam / AdamW (``linn_bench/training/adam.py``) against ``torch.optim`` bit for bit,
+  and a fit that does not import ``torch._dynamo``.
 * LNN: :meth:`LNN.torque_terms_hvp` (forward-over-reverse through the MLP, the torque loss from
   :data:`baselines.lnn_model.HVP_MIN_JOINTS` joints) against per-sample ``torch.func``
   (``vmap(jacfwd(jacrev))``) and the batched double backward, and the training loss on that path
@@ -8,6 +10,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
@@ -15,6 +20,7 @@ import torch
 from baselines import lnn_model
 from baselines.euler_lagrange import euler_lagrange_terms, euler_lagrange_terms_func, hessian_penalty
 from baselines.lnn_model import LNN
+from linn_bench.training.adam import Adam
 
 torch.set_num_threads(1)
 F64 = torch.float64
@@ -109,8 +115,6 @@ def test_small_arms_keep_the_rows_path():
 def test_the_trainers_adam_is_torch_optims_bit_for_bit(decoupled, fused, weight_decay):
     """training/adam.py against torch.optim.Adam / AdamW over 60 steps with a step schedule, one
     parameter without a gradient: the very same weights."""
-    from linn_bench.training.adam import Adam
-
     def net() -> torch.nn.Module:
         torch.manual_seed(41)
         return torch.nn.Sequential(torch.nn.Linear(5, 16, dtype=F64), torch.nn.Tanh(), torch.nn.Linear(16, 3, dtype=F64),
@@ -143,9 +147,6 @@ def test_the_trainers_adam_is_torch_optims_bit_for_bit(decoupled, fused, weight_
 def test_training_does_not_import_torch_dynamo():
     """The trainer's Adam spares the ~800-module torch._dynamo import that torch.optim makes (a fresh
     interpreter: an Adam fit of a small LINN, then the module table)."""
-    import subprocess
-    import sys
-
     code = ("import sys\nfrom linn_bench.models import analytic\nfrom linn_bench.models.linn import build\n"
             "from linn_bench.training import train\n"
             "data = analytic.random_dataset('two_joint', 200, seed=0)\n"

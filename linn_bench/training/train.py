@@ -17,7 +17,9 @@ Solvers (``train.solver``):
   (decoupled weight decay, torch's ``AdamW``, as optax's ``adamw``). ``lr_milestones``: fractions of
   ``epochs`` after which the learning rate is multiplied by ``lr_gamma`` (a step schedule; empty = a
   constant rate). ``fused = true``: torch's fused Adam/AdamW step (one kernel over all parameters
-  instead of a few small ops per tensor; the same update up to round-off). ``patience = 0`` or
+  instead of a few small ops per tensor; the same update up to round-off). The updates are
+  ``torch.optim``'s bit for bit, done by :mod:`linn_bench.training.adam` (which spares the
+  ``torch._dynamo`` import ``torch.optim`` makes on first use). ``patience = 0`` or
   ``val_fraction = 0`` turns validation off: no split, no early stopping, every epoch trains on the
   whole training part and the final weights are kept.
   A step whose loss or gradient is not finite is skipped (counted in ``skipped_steps``).

@@ -4,6 +4,7 @@ recorded closed-loop episodes, and the reproduce command's plan."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -305,7 +306,7 @@ def test_reproduce_quick_end_to_end_and_resume(tmp_path: Path) -> None:
     text = (tmp_path / "out" / "REPRODUCTION.md").read_text()
     rows = _claim_rows(text)
     assert len(rows) == 14
-    verdicts = [line.split("|")[5].strip().strip("*") for line in rows]
+    verdicts = [re.match(r"\*\*(.+?)\*\*", line.split("|")[5].strip())[1] for line in rows]
     assert set(verdicts) <= {"reproduced", "partly", "not reproduced", "not testable"}
     assert verdicts[0] == "reproduced"  # the oracle's headline BFRs
     summary = json.loads((tmp_path / "out" / "reproduction" / "summary.json").read_text())
@@ -316,8 +317,19 @@ def test_reproduce_quick_end_to_end_and_resume(tmp_path: Path) -> None:
     assert groups["gains"]["reused_within"] >= 1  # the paper-gain point is the paper group's E1 run
     assert groups["refit"]["refits"] == 1 and groups["refit"]["runs"] == 3
     figs = {p.name for p in (tmp_path / "out" / "reproduction").glob("*.png")}
-    assert {"fig3_two_joint_E1_tracking.png", "fig4_two_joint_onestep.png", "fig5_three_joint_tracking.png",
-            "fig6_three_joint_windows.png", "fig_e1_gain_frontier.png", "fig_e4_v_sweep.png"} <= figs
+    assert {"fig3_two_joint_E1_tracking.png", "fig4_two_joint_predictions.png", "fig4_two_joint_predictions_1ms.png",
+            "fig5_three_joint_tracking.png", "fig6_three_joint_windows.png", "fig_horizon_scan.png",
+            "fig_e1_gain_frontier.png", "fig_e4_v_sweep.png"} <= figs
+    # every figure a claim names holds, in its title, the number the claim quotes
+    from linn_bench.reproduction.figbase import png_text
+
+    for line in rows:
+        cells = [x.strip() for x in re.split(r"(?<!\\)\|", line)[1:-1]]
+        for link in cells[6].split("<br>"):
+            if link != "—":
+                name, number = link.split("](reproduction/", 1)[1].split("): ", 1)
+                assert number.strip() in png_text(tmp_path / "out" / "reproduction" / name), (name, number)
+    assert summary["horizons"] and groups["scores"]["horizon_runs_scanned"] >= 1
     # the refit runs start from the refit checkpoint: their config carries its hash
     warm = [r for key, d in summary["runs"].items() if key.startswith("refit-") for r in d.values()]
     assert warm and all(r["status"] in ("ok", "diverged") for r in warm)

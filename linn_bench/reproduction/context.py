@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from linn_bench.reproduction.plan import Plan, default_period_of, period_name
-from linn_bench.reproduction.results import Results, diverged_text, heldout, metric
+from linn_bench.reproduction.results import Results, diverged_text, heldout, metric, msr
 
 
 class Ctx:
@@ -19,10 +19,12 @@ class Ctx:
         res: the results.
         refits: the refits (see :func:`linn_bench.reproduction.stages.refit_stage`).
         heldout: the held-out scores (see :func:`linn_bench.reproduction.stages.heldout_scores`).
+        horizons: the simulated BFR against the horizon (see :func:`linn_bench.reproduction.horizons.horizon_scan`).
     """
 
-    def __init__(self, plan: Plan, res: Results, refits: list[dict], heldout: dict):
+    def __init__(self, plan: Plan, res: Results, refits: list[dict], heldout: dict, horizons: dict | None = None):
         self.plan, self.res, self.refits, self.heldout_scores = plan, res, refits, heldout
+        self.horizons = horizons or {}
 
     def period(self, task: str, method: str) -> float | None:
         """The method's default control period (one of the plan's)."""
@@ -41,6 +43,12 @@ class Ctx:
           ok_only: bool = True) -> np.ndarray:
         """One metric over the seeds (see :func:`linn_bench.reproduction.results.metric`)."""
         return metric(self.get(prefix, task, method, period), key, ok_only=ok_only)
+
+    def f(self, prefix: str, task: str, method: str, key: str, period: float | None = None, ok_only: bool = True,
+          fmt: str = ".3g", cols: slice | None = None) -> str:
+        """One metric over the seeds as text (joints ``cols``), marked where machine-dependent (see
+        :func:`linn_bench.reproduction.results.msr`)."""
+        return msr(self.get(prefix, task, method, period), key, fmt, ok_only, cols=cols)
 
     def cmd(self, prefix: str, task: str, method: str, period: float | None = None) -> str:
         """The command line of the runs."""

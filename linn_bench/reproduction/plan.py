@@ -9,6 +9,7 @@ groups whose runs do not depend on earlier results (all but ``refit``, see
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from typing import Any
 
@@ -52,7 +53,8 @@ GROUPS: dict[str, str] = {
     "vsweep": "E4 (linn-convex) with V = 1, 2, 8; V = 4 is the paper run",
     "gains": "E1 gain study (f, κ, leak, control period)",
     "refit": "refit on the adaptive three_joint episodes; runs from the refit and from the final weights",
-    "scores": "held-out identification scores (and models whose train.json the report reads)",
+    "scores": "held-out identification scores (and models whose train.json the report reads); the simulated BFR "
+              "against the horizon",
     "report": "the report and the figures",
 }
 
@@ -118,8 +120,10 @@ def gain_variant(f: float, kappa: float, leak: str, period: float | None) -> str
     return f"gain-f{f:g}-k{kappa:g}-{leak}-{period_name(period)}"
 
 
+@functools.lru_cache(maxsize=None)
 def default_period_of(task: str, method: str, periods: tuple[float | None, ...]) -> float | None:
-    """The period this method runs at by default (``control.toml``), if it is one of ``periods``."""
+    """The period this method runs at by default (``control.toml``), if it is one of ``periods`` (kept:
+    resolving a configuration builds its model)."""
     value = config.resolve(task, method)["control"].get("period")
     return value if value in periods else periods[0]
 
@@ -192,17 +196,25 @@ def make_plan(quick: bool = False) -> Plan:
     return plan
 
 
-def episode_jobs(plan: Plan) -> list[Job]:
-    """The ``paper`` runs whose recorded episode the reproduction reads.
+def episode_jobs(plan: Plan, group: str = "paper") -> list[Job]:
+    """The runs of ``group`` whose recorded episode the reproduction reads.
 
-    These are the adaptive three_joint runs (the refit), and seed 0 of E1–E4 and of three_joint linn
-    (the figures).
+    These are, in the ``paper`` group, the adaptive three_joint runs (the refit, the horizon scan) and
+    the first seed of E1–E4 and of three_joint linn (the figures, the horizon scan); in the ``period``
+    group, the first seed of E2–E4 at 1 ms (the Fig. 4 analogue at the period claims 6 and 8 are
+    judged at).
     """
     out = []
     first = min(plan.seeds)
-    for job in plan.group("paper"):
-        if job.task == "three_joint" and job.method == "linn":
+    for job in plan.group(group):
+        if group == "paper" and job.task == "three_joint" and job.method == "linn":
             out.append(job)
-        elif job.seed == first and job.task == "two_joint" and job.method in ("linn", "linn-mlp", "linn-aug", "linn-convex"):
+        elif (job.seed == first and job.task == "two_joint" and job.method in ("linn", "linn-mlp", "linn-aug", "linn-convex")
+              and (group == "paper" or (group == "period" and job.sets.get("control.period") == 0.001))):
             out.append(job)
     return out
+
+
+def paper_variants(plan: Plan) -> dict[tuple[str, str], str]:
+    """The ``paper`` variant (at its default control period) of every (task, method) of the paper group."""
+    return {(j.task, j.method): j.variant for j in plan.group("paper")}

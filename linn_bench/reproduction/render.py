@@ -5,36 +5,19 @@ from __future__ import annotations
 import datetime
 from typing import Any
 
-import numpy as np
-
 from linn_bench.reports.render import machine_description
-from linn_bench.reproduction.claims import N, R, T, claims
+from linn_bench.reproduction.claims import claims, summary_lines
+from linn_bench.reproduction.claims_two import metric_check
 from linn_bench.reproduction.context import Ctx
-from linn_bench.reproduction.figures import FIGURE_CAPTIONS
 from linn_bench.reproduction.plan import Plan
-from linn_bench.reproduction.results import Results, metric
+from linn_bench.reproduction.results import Results
 from linn_bench.reproduction.studies import gain_rows
-from linn_bench.reproduction.tables import gain_table, gain_text, groups_table, lstsq_table, period_table, v_table
+from linn_bench.reproduction.tables import gain_table, gain_text, groups_table, horizon_lines, lstsq_table, period_table, \
+    v_table
+from linn_bench.reproduction.verdicts import BREAK, MACHINE_NOTE, thresholds_lines
 
 REPORT = "REPRODUCTION.md"
 FIG_DIR = "reproduction"  # the figures' folder beside the report (and summary.json)
-
-
-def _metric_check_row(c: Ctx) -> str:
-    """Row 0 of the claim table: the true model's headline BFRs, which a sound metric puts at ≥ 99 %."""
-    oracle_rows = []
-    for task in ("two_joint", "three_joint"):
-        for period in c.plan.periods:
-            d = c.get("paper", task, "oracle", period)
-            for key in ("bfr_q_onestep_final", "bfr_qd_onestep_final", "bfr_q_window", "bfr_qd_window"):
-                x = metric(d, key)
-                if x.size:
-                    oracle_rows.append(np.nanmin(x))
-    low = min(oracle_rows) if oracle_rows else float("nan")
-    return (f"| 0 | (metric check) the true model scores ≥ 99 % on every headline BFR, both arms, every period | — | "
-            f"lowest oracle headline BFR {low:.3f} % over {len(oracle_rows)} (arm, period, BFR) cells | "
-            f"**{T if not oracle_rows else R if low >= 99 else N}** | a BFR the true model fails measures "
-            f"the arm, not the model | `linn-bench run two_joint --method oracle` |")
 
 
 def _header(c: Ctx, groups: list[dict[str, Any]], elapsed: float) -> list[str]:
@@ -44,8 +27,6 @@ def _header(c: Ctx, groups: list[dict[str, Any]], elapsed: float) -> list[str]:
     n_runs = res.n_runs()
     reused = sum(g.get("reused_before", 0) for g in groups)
     lines = [
-        "# Reproduction of “Physics-guided and Neural Network Learning-based Sliding Mode Control”",
-        "",
         f"- Made by: `linn-bench reproduce{' --quick' if plan.quick else ''}` ({n_runs} runs, seeds "
         f"{', '.join(map(str, plan.seeds))}, {plan.duration:g} s episodes, {elapsed / 60:.1f} min wall on "
         f"{groups[0].get('workers', 2) if groups else 2} workers; {reused} runs read back from earlier commands, "
@@ -59,10 +40,12 @@ def _header(c: Ctx, groups: list[dict[str, Any]], elapsed: float) -> list[str]:
            "(rerun the same command to finish: finished runs are read back from their run directories)"),
         f"- Control periods: {', '.join(c.pn(p) for p in plan.periods)}; each claim is judged at its experiment's "
         "default period (`linn_bench/hyperparams/control.toml`), the other period is in the tables below.",
-        "- Ours: mean ± sample std over seeds (joints separated by “/”); a diverged run is left out of the means and "
-        "counted. BFR = 100 % · max(1 − ‖x − x̂‖ / ‖x − x̄‖, 0). Headline BFRs are of the *final* (fine-tuned) "
-        "model along the recorded closed-loop episode: one step ahead from every recorded state, and 0.25 s "
-        "open-loop windows restarted from the plant's state; the true model scores ≥ 99 % on both (row 0).",
+        "- Ours: mean ± sample std over seeds (joints separated by “/”); a diverged run is left out of the means of "
+        "tracking and counted (its BFRs count, marked). BFR = 100 % · max(1 − ‖x − x̂‖ / ‖x − x̄‖, 0), of the "
+        "*final* (fine-tuned) model along the recorded closed-loop episode: the **simulated BFR** (0.25 s open-loop "
+        "windows restarted from the plant's state) and the **one-step BFR** (one step ahead from every recorded "
+        "state); the true model scores ≥ 99 % on both (row 0).",
+        f"- {MACHINE_NOTE}",
     ]
     if plan.quick:
         lines += ["- **Quick mode**: one seed, 3 s episodes, 3-epoch training of E2/E4, 30 epochs for the three_joint LINN, no LNN/DeLaN. "
@@ -70,18 +53,24 @@ def _header(c: Ctx, groups: list[dict[str, Any]], elapsed: float) -> list[str]:
     return lines
 
 
-def _claim_table(c: Ctx) -> list[str]:
+def _figure_cell(r: dict[str, Any]) -> str:
+    """A claim's figures: each a link and the number its title quotes."""
+    return BREAK.join(f"[{name}]({FIG_DIR}/{name}): {text}" for name, text in r["figures"]) or "—"
+
+
+def _claim_table(c: Ctx, rows: list[dict[str, Any]]) -> list[str]:
     """The claim table: the metric check (row 0) and one row per claim."""
-    lines = ["| # | claim | paper | ours | verdict | why | command |", "| --- | --- | --- | --- | --- | --- | --- |",
-             _metric_check_row(c)]
-    for i, r in enumerate(claims(c), start=1):
-        cells = [str(i), r["claim"], r["paper"], r["ours"], f"**{r['verdict']}**", r["why"], f"`{r['command']}`"]
+    lines = ["| # | claim | paper | ours | verdict | why | figure | command |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in [metric_check(c), *rows]:
+        cells = [str(r["n"]), r["claim"], r["paper"], r["ours"], r["verdict_cell"], r["why"], _figure_cell(r),
+                 f"`{r['command']}`"]
         lines.append("| " + " | ".join(x.replace("|", "\\|").replace("\n", " ") for x in cells) + " |")
     return lines
 
 
 def render_report(plan: Plan, res: Results, refits: list[dict], heldout: dict, groups: list[dict[str, Any]],
-                  elapsed: float, figs: list[str]) -> str:
+                  elapsed: float, figs: list[tuple[str, str]], horizons: dict | None = None) -> str:
     """The Markdown report (figures already drawn, see :func:`linn_bench.reproduction.figures.make_figures`).
 
     Args:
@@ -91,20 +80,28 @@ def render_report(plan: Plan, res: Results, refits: list[dict], heldout: dict, g
         heldout: the held-out scores (see :func:`linn_bench.reproduction.stages.heldout_scores`).
         groups: the per-group timing entries (see :class:`linn_bench.reproduction.runner.Runner`).
         elapsed: wall time of the whole command (s).
-        figs: the figures' file names, in :data:`FIG_DIR`.
+        figs: the figures' file names (in :data:`FIG_DIR`) and captions.
+        horizons: the horizon scan (see :func:`linn_bench.reproduction.horizons.horizon_scan`).
 
     Returns:
         The report's text.
     """
-    c = Ctx(plan, res, refits, heldout)
+    c = Ctx(plan, res, refits, heldout, horizons)
     gains = gain_rows(c)
-    lines = _header(c, groups, elapsed)
+    rows = claims(c)
+    lines = ["# Reproduction of “Physics-guided and Neural Network Learning-based Sliding Mode Control”", ""]
+    lines += summary_lines(rows)
+    lines += [""] + _header(c, groups, elapsed)
+    lines += ["", "## How the verdicts are reached", ""]
+    lines += thresholds_lines()
     lines += ["", "## Claims", ""]
-    lines += _claim_table(c)
+    lines += _claim_table(c, rows)
     lines += ["", "## Every experiment at both control periods", "",
               "The paper's controller is continuous-time; here the controller and the update law are a zero-order "
               "hold with an explicit Euler step at `control.period` over a 1 ms MuJoCo plant.", ""]
     lines += period_table(c)
+    lines += ["", "## The simulated BFR against the horizon", ""]
+    lines += horizon_lines(c)
     lines += ["", "## three_joint: the paper regime, exact least squares, and the identifiable preset", ""]
     lines += lstsq_table(c)
     lines += ["", "## E4 against V", ""]
@@ -113,7 +110,7 @@ def render_report(plan: Plan, res: Results, refits: list[dict], heldout: dict, g
     lines += gain_text(c, gains)
     lines += gain_table(c, gains)
     lines += ["", "## Figures", ""]
-    lines += [f"- [{name}]({FIG_DIR}/{name}): {FIGURE_CAPTIONS.get(name, '')}" for name in figs]
+    lines += [f"- [{name}]({FIG_DIR}/{name}): {caption}" for name, caption in figs]
     lines += ["", "## How this report was made", "",
               "Every run is an ordinary run directory (`runs/<task>/<method>/<config hash>/seed<k>/`) and every model "
               "an entry of the model cache, so a run whose configuration the benchmark sweep (`linn-bench sweep "
@@ -128,6 +125,6 @@ def render_report(plan: Plan, res: Results, refits: list[dict], heldout: dict, g
               "the preset's training data plus the adaptive run's recorded `/joint_state` and `/command`; the runs "
               "then start from it with `--set control.init_from=<folder>` (the checkpoint's SHA-256 is part of the "
               "run's config). `warm` = the adaptive run's own final weights (`<run dir>/final_model/`).",
-              "- Held-out scores (claims 11, 12) are on the sixth closed-loop trajectory (T = 12 s), not a training period.",
+              "- Held-out scores (claims 4, 11, 12) are on the sixth closed-loop trajectory (T = 12 s), not a training period.",
               "- Raw numbers of every run and the per-group timings: `reproduction/summary.json`."]
     return "\n".join(lines) + "\n"

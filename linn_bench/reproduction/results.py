@@ -15,6 +15,7 @@ import numpy as np
 
 from linn_bench.core import paths
 from linn_bench.reproduction.plan import Job
+from linn_bench.reproduction.verdicts import MACHINE, th
 
 
 class Results:
@@ -137,6 +138,31 @@ def ms(x: np.ndarray, fmt: str = ".3g") -> str:
     return " / ".join(parts)
 
 
+def lost(result: dict) -> bool:
+    """Whether a run that ran to the end lost the reference (final RMSE above the ``lost`` threshold)."""
+    value = (result.get("metrics") or {}).get("tracking_rmse_final")
+    if result.get("status") != "ok" or value is None:
+        return False
+    x = np.asarray(value, dtype=float)
+    return bool(np.isfinite(x).any() and np.nanmax(x) > th("lost"))
+
+
+def chaotic(result: dict) -> bool:
+    """Whether a run's numbers are machine-dependent: it diverged (or failed) or lost the reference."""
+    return result.get("status") != "ok" or lost(result)
+
+
+def msr(results: dict[int, dict], key: str, fmt: str = ".3g", ok_only: bool = True, section: str = "metrics",
+        cols: slice | None = None) -> str:
+    """:func:`ms` of one metric over the runs (its joints ``cols``, all by default), marked machine-dependent
+    (:data:`MACHINE`) when a run it includes diverged or lost the reference."""
+    x = metric(results, key, section, ok_only)
+    text = ms(x if cols is None or x.shape[1] < (cols.stop or 0) else x[:, cols], fmt)
+    used = [r for r in results.values() if (r.get(section) or {}).get(key) is not None
+            and (not ok_only or r.get("status") == "ok")]
+    return text + (MACHINE if text != "—" and any(chaotic(r) for r in used) else "")
+
+
 def n_diverged(results: dict[int, dict]) -> tuple[int, int]:
     """(diverged or failed, total)."""
     return sum(r.get("status") != "ok" for r in results.values()), len(results)
@@ -148,6 +174,6 @@ def diverged_text(results: dict[int, dict]) -> str:
     if not bad:
         return f"0/{len(results)} diverged"
     times = [r.get("diverged_at_s") for r in bad if r.get("diverged_at_s") is not None]
-    when = f" (at {', '.join(f'{t:.2f}' for t in times)} s)" if times else ""
+    when = f" (at {', '.join(f'{t:.2f}' for t in times)} s{MACHINE})" if times else ""
     errors = [r.get("error") for r in bad if r.get("status") == "error"]
     return f"{len(bad)}/{len(results)} diverged{when}" + (f"; error: {errors[0]}" if errors else "")

@@ -19,7 +19,9 @@ processes) group by group, in this order:
 ``gains``    the E1 gain study (f, κ, leak, control period) beyond the paper;
 ``refit``    the offline refit on the adaptive three_joint episodes, and runs from it and from the
              adaptive runs' final weights;
-``scores``   held-out identification scores (and any model whose train.json the report reads);
+``scores``   held-out identification scores (and any model whose train.json the report reads), and the
+             simulated BFR against the horizon along the recorded adaptive episodes
+             (:mod:`~linn_bench.reproduction.horizons`);
 ``report``   the report and its figures.
 
 Each group's wall time, machine load and counts (runs reused from before this command, runs shared
@@ -48,7 +50,8 @@ from pathlib import Path
 from linn_bench.core.errors import UsageError
 from linn_bench.core.fileio import jsonable, write_bytes_atomically
 from linn_bench.reproduction.figures import make_figures
-from linn_bench.reproduction.plan import episode_jobs, make_plan
+from linn_bench.reproduction.horizons import horizon_scan
+from linn_bench.reproduction.plan import episode_jobs, make_plan, paper_variants
 from linn_bench.reproduction.render import FIG_DIR, REPORT, render_report
 from linn_bench.reproduction.runner import Runner
 from linn_bench.reproduction.stages import heldout_scores, refit_stage
@@ -82,9 +85,9 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
     runner = Runner(results_dir, workers, deadline, report_only, progress)
     refits: list[dict] = []
     try:
-        runner.run_group("paper", plan.group("paper"), needs_episode=episode_jobs(plan))
+        runner.run_group("paper", plan.group("paper"), needs_episode=episode_jobs(plan, "paper"))
         for name in ("period", "presets", "vsweep", "gains"):
-            runner.run_group(name, plan.group(name))
+            runner.run_group(name, plan.group(name), needs_episode=episode_jobs(plan, name))
         refits, _ = refit_stage(plan, runner)
         entry = runner.start_group("scores")
         entry["models_trained"] = runner.ensure_models([j for j in plan.jobs if j.group in ("paper", "period", "presets")],
@@ -97,23 +100,34 @@ def reproduce(results_dir: Path = Path("results"), quick: bool = False, workers:
                          f"report; make them with `{make}` (or its paper runs with `linn-bench sweep benchmark`); "
                          "nothing was written")
     heldout = heldout_scores(runner.res, runner.results_dir)
+    fig_dir = out_dir / FIG_DIR
+    horizons = horizon_scan(runner.res, paper_variants(plan), workers, _previous(fig_dir / "summary.json"))
+    entry["horizon_runs_scanned"] = sum(len(d) for d in horizons.values())
     runner.end_group(entry)
 
-    fig_dir = out_dir / FIG_DIR
     fig_dir.mkdir(parents=True, exist_ok=True)
     entry = runner.start_group("report")
-    figs = make_figures(plan, runner.res, refits, heldout, fig_dir)
+    figs = make_figures(plan, runner.res, refits, heldout, fig_dir, horizons)
     runner.end_group(entry)
     elapsed = time.perf_counter() - t_start
-    report = render_report(plan, runner.res, refits, heldout, runner.groups, elapsed, figs)
+    report = render_report(plan, runner.res, refits, heldout, runner.groups, elapsed, figs, horizons)
     summary = {"elapsed_s": elapsed, "quick": quick, "workers": workers, "periods": plan.periods,
                "seeds": plan.seeds, "duration": plan.duration, "groups": runner.groups,
                "runs": {f"{v}|{t}|{m}": {str(s): _slim(r) for s, r in d.items()} for (v, t, m), d in runner.res.by.items()},
-               "heldout": heldout, "refits": refits}
+               "heldout": heldout, "refits": refits, "horizons": horizons}
     write_bytes_atomically(fig_dir / "summary.json", json.dumps(jsonable(summary), indent=1).encode())
     path = out_dir / REPORT
     write_bytes_atomically(path, report.encode())
     return path
+
+
+def _previous(path: Path) -> dict:
+    """The horizon scan of an earlier report (its ``summary.json``), to reuse what has not changed."""
+    try:
+        scan = json.loads(path.read_text()).get("horizons")
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return scan if isinstance(scan, dict) else {}
 
 
 def _slim(result: dict) -> dict:

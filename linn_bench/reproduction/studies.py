@@ -9,10 +9,11 @@ import numpy as np
 from linn_bench.reproduction.context import Ctx
 from linn_bench.reproduction.plan import V_VALUES, gain_variant, period_name
 from linn_bench.reproduction.results import diverged_text, finite_mean, metric
+from linn_bench.reproduction.verdicts import th
 
 #: A gain point whose final RMSE exceeds this (rad) has lost the reference (0.1 rad amplitude): the
 #: update law's discrete loop is unstable there, whatever the runner's status says.
-LOST = 0.1
+LOST = th("lost")
 
 
 def gain_rows(c: Ctx) -> list[dict[str, Any]]:
@@ -27,7 +28,7 @@ def gain_rows(c: Ctx) -> list[dict[str, Any]]:
             ch = metric(d, "chattering")
             bw = metric(d, "bfr_qd_window")
             rmse_mean = finite_mean(rm)
-            out.append({"period": period, "f": f, "kappa": kappa, "leak": leak, "rmse": rm, "chat": ch,
+            out.append({"period": period, "f": f, "kappa": kappa, "leak": leak, "runs": d, "rmse": rm, "chat": ch,
                         "chat_rate": ch / period, "bfr": bw, "div": diverged_text(d), "rmse_mean": rmse_mean,
                         "chat_mean": finite_mean(ch), "chat_rate_mean": finite_mean(ch) / period,
                         "lost": bool(np.isfinite(rmse_mean) and rmse_mean > LOST),
@@ -50,6 +51,6 @@ def v_rows(c: Ctx) -> list[dict[str, Any]]:
              else c.res.get(f"V{V}-{period_name(pV)}", "two_joint", "linn-convex"))
         b, r = metric(d, "bfr_qd_window"), metric(d, "tracking_rmse_final")
         b1 = metric(d, "bfr_qd_onestep_final")
-        out.append({"V": V, "bfr": b, "rmse": r, "bfr1": b1, "bfr_mean": finite_mean(b), "rmse_mean": finite_mean(r),
+        out.append({"V": V, "runs": d, "bfr": b, "rmse": r, "bfr1": b1, "bfr_mean": finite_mean(b), "rmse_mean": finite_mean(r),
                     "bfr1_mean": finite_mean(b1), "div": diverged_text(d) if d else "not run", "n": len(d)})
     return out

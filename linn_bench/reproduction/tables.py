@@ -11,8 +11,10 @@ from typing import Any
 import numpy as np
 
 from linn_bench.reproduction.context import Ctx
+from linn_bench.reproduction.horizons import HORIZONS_S, SCANNED, by_horizon, longest_horizon
 from linn_bench.reproduction.plan import THREE_JOINT_METHODS, TWO_JOINT_METHODS, period_name
-from linn_bench.reproduction.results import diverged_text, finite_mean, metric, ms, train_json_metric
+from linn_bench.reproduction.results import chaotic, diverged_text, finite_mean, metric, ms, msr, train_json_metric
+from linn_bench.reproduction.verdicts import MACHINE, th
 from linn_bench.reproduction.studies import gain_best, v_rows
 
 
@@ -28,8 +30,8 @@ def period_table(c: Ctx) -> list[str]:
                     continue
                 default = " (default)" if period == c.period(task, method) and len(c.plan.periods) > 1 else ""
                 lines.append(f"| {task} | {method} | {c.pn(period)}{default} | {diverged_text(d)} | "
-                             f"{ms(metric(d, 'tracking_rmse_final'))} | {ms(metric(d, 'bfr_qd_onestep_final'))} | "
-                             f"{ms(metric(d, 'bfr_qd_window'))} | {ms(metric(d, 'chattering'))} |")
+                             f"{msr(d, 'tracking_rmse_final')} | {msr(d, 'bfr_qd_onestep_final')} | "
+                             f"{msr(d, 'bfr_qd_window')} | {msr(d, 'chattering')} |")
     return lines
 
 
@@ -48,7 +50,7 @@ def lstsq_table(c: Ctx) -> list[str]:
                        for k in ("train_tau_mse", "H_rel_err", "Cqd_rel_err", "G_rel_err")}
                 lines.append(f"| {label} | {method} | {c.pn(period)} | {fit['train_tau_mse']} | {fit['H_rel_err']} | "
                              f"{fit['Cqd_rel_err']} | {fit['G_rel_err']} | {diverged_text(d)} | "
-                             f"{ms(metric(d, 'tracking_rmse_final'))} |")
+                             f"{msr(d, 'tracking_rmse_final')} |")
     return lines
 
 
@@ -56,8 +58,8 @@ def v_table(c: Ctx) -> list[str]:
     """E4 at V = 1, 2, 4, 8: runs, divergence, BFRs and tracking."""
     lines = ["| V | runs | diverged | BFR q̇ windows (%) | BFR q̇ one step (%) | final RMSE (rad) |",
              "| ---: | ---: | --- | ---: | ---: | ---: |"]
-    lines += [f"| {r['V']}{' (paper)' if r['V'] == 4 else ''} | {r['n']} | {r['div']} | {ms(r['bfr'])} | {ms(r['bfr1'])} | "
-              f"{ms(r['rmse'])} |" for r in v_rows(c)]
+    lines += [f"| {r['V']}{' (paper)' if r['V'] == 4 else ''} | {r['n']} | {r['div']} | {msr(r['runs'], 'bfr_qd_window')} | "
+              f"{msr(r['runs'], 'bfr_qd_onestep_final')} | {msr(r['runs'], 'tracking_rmse_final')} |" for r in v_rows(c)]
     return lines
 
 
@@ -100,8 +102,53 @@ def gain_table(c: Ctx, rows: list[dict[str, Any]]) -> list[str]:
     for r in rows:
         mark = " (paper)" if r["paper"] else ""
         div = r["div"] + ("; reference lost (RMSE > 0.1 rad): unstable discrete update loop" if r["lost"] else "")
-        lines.append(f"| {c.pn(r['period'])} | {r['f']:g}{mark} | {r['kappa']:g} | {r['leak']} | {div} | {ms(r['rmse'])} | "
-                     f"{ms(r['chat'])} | {ms(r['chat_rate'])} | {ms(r['bfr'])} |")
+        m = MACHINE if any(chaotic(x) for x in r["runs"].values() if x.get("status") == "ok") else ""
+        lines.append(f"| {c.pn(r['period'])} | {r['f']:g}{mark} | {r['kappa']:g} | {r['leak']} | {div} | {ms(r['rmse'])}{m} | "
+                     f"{ms(r['chat'])}{m} | {ms(r['chat_rate'])}{m} | {ms(r['bfr'])}{m} |")
+    return lines
+
+
+def _joint_means(x: np.ndarray) -> str:
+    """Per-joint means over seeds as ``99.9 / 99.7`` (``—`` when empty)."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    if not x.size or not np.isfinite(x).any():
+        return "—"
+    with np.errstate(all="ignore"):
+        return " / ".join(f"{v:.3g}" for v in np.nanmean(x, axis=0))
+
+
+def horizon_lines(c: Ctx) -> list[str]:
+    """The simulated BFR q̇ against the window length, of the true model and the fine-tuned one along the
+    adaptive runs' episodes (see :mod:`linn_bench.reproduction.horizons`)."""
+    lines = ["How far the simulated BFR's horizon could go: along each adaptive run's recorded episode, the true model "
+             "(MuJoCo's own mass matrix, bias and friction, as the oracle uses) and the run's final model simulated "
+             "open loop in windows of each length, restarted from the plant's state; BFR q̇ per joint, mean over "
+             "the seeds scanned. **Longest**: the longest window at which the true model still scores "
+             f"≥ {th('oracle_min'):g} % on every joint and seed. The report's simulated BFR uses 0.25 s; the scan leaves "
+             "out each episode's last step (its end state is not recorded), so its 0.25 s column can differ from the "
+             "tables' in the last digits. Two-joint experiments are scanned on seed 0 (the figures' episodes), "
+             "three_joint on every seed.", ""]
+    cols = " | ".join(f"{h:g} s" for h in HORIZONS_S)
+    lines += [f"| arm | method | period | seeds | model | one step | {cols} | longest |",
+              "| --- | --- | --- | ---: | --- | ---: | " + " | ".join("---:" for _ in HORIZONS_S) + " | ---: |"]
+    for task, methods in SCANNED.items():
+        for method in methods:
+            entries = {s_: e for s_, e in c.horizons.get(f"{task}|{method}", {}).items() if "true" in e}
+            if not entries:
+                continue
+            longest = longest_horizon(entries, th("oracle_min"))
+            period = c.pn(next(iter(entries.values()))["period"])
+            for model, label in (("true", "true model"), ("final", f"{method}, final")):
+                one = np.array([e[model]["onestep"] for e in entries.values()])
+                cells = [_joint_means(by_horizon(entries, model, h)) for h in HORIZONS_S]
+                cells = [f"**{x}**" if longest is not None and h == longest else x for h, x in zip(HORIZONS_S, cells)]
+                lines.append(f"| {task} | {method} | {period} | {len(entries)} | {label} | {_joint_means(one)} | "
+                             + " | ".join(cells) + f" | {'—' if longest is None else f'{longest:g} s'} |")
+    errors = [f"{k} seed {s_}: {e['error']}" for k, d in c.horizons.items() for s_, e in d.items() if "error" in e]
+    if errors:
+        lines += ["", "Not scanned: " + "; ".join(errors)]
+    if len(lines) == 4 and not errors:
+        lines += ["| — | no recorded adaptive episode to scan | | | | | " + " | ".join("" for _ in HORIZONS_S) + " | |"]
     return lines
 
 

@@ -1,0 +1,105 @@
+"""What the report's figures share: saving with the title in the file, reading a run's recording and
+final model, and an axis range that a start-up transient or a burst does not set.
+
+matplotlib is imported when a figure is drawn (a heavy dependency the rest of the CLI does not need).
+Every figure is saved with its title and its panels' titles in the PNG's text chunks (``Title``,
+``Description``), so a test (or a reader's tool) can check the numbers a title quotes.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from linn_bench.core.fileio import write_bytes_atomically
+from linn_bench.experiment.run import EPISODE_FILE
+from linn_bench.sim.recording import read_episode
+from linn_bench.training import checkpoint, warmstart
+
+#: The start of an episode left out of an axis range (s): the start-up transient from the initial error.
+T_CUT = 1.0
+
+
+def save(fig: Any, path: Path, title: str) -> Path:
+    """Write a figure as PNG (atomically) with ``title`` and its axes' titles in the file, and close it."""
+    import matplotlib.pyplot as plt
+
+    panels = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Title": title, "Description": "\n".join(panels)})
+    plt.close(fig)
+    return write_bytes_atomically(path, buf.getvalue())
+
+
+def png_text(path: Path) -> str:
+    """The title and panel titles a figure was saved with (:func:`save`)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        text = dict(getattr(im, "text", {}) or {})
+    return text.get("Title", "") + "\n" + text.get("Description", "")
+
+
+def episode(result: dict | None) -> Any:
+    """A run's recorded episode, or None if it has none."""
+    path = Path((result or {}).get("_run_dir", "")) / EPISODE_FILE
+    return read_episode(path) if result and path.is_file() else None
+
+
+def final_control_model(result: dict | None) -> Any:
+    """The control model of a run's final (fine-tuned) weights, or None if it saved none."""
+    final = Path((result or {}).get("_run_dir", "")) / warmstart.FINAL_MODEL_DIR
+    return checkpoint.load(final).control_model() if result and final.is_dir() else None
+
+
+def robust_limits(t: np.ndarray, x: np.ndarray, margin: float = 0.25) -> tuple[float, float]:
+    """A y range for ``x`` that neither the start-up transient (``t < T_CUT``) nor a short burst sets: the
+    0.5–99.5 % range of ``x`` after :data:`T_CUT`, widened by ``margin`` of itself on each side."""
+    x = np.asarray(x, dtype=float)
+    keep = (np.asarray(t) >= T_CUT) & np.isfinite(x)
+    if keep.sum() < 10:
+        keep = np.isfinite(x)
+    if not keep.any():
+        return -1.0, 1.0
+    lo, hi = np.percentile(x[keep], [0.5, 99.5])
+    span = max(hi - lo, 1e-9)
+    return float(lo - margin * span), float(hi + margin * span)
+
+
+def clipped_spans(t: np.ndarray, x: np.ndarray, lo: float, hi: float, gap: float = 0.1) -> list[tuple[float, float]]:
+    """The time spans where ``x`` leaves ``[lo, hi]`` (samples closer than ``gap`` seconds joined)."""
+    out = np.flatnonzero((np.asarray(x) < lo) | (np.asarray(x) > hi))
+    if not len(out):
+        return []
+    t = np.asarray(t)
+    groups = np.split(out, np.flatnonzero(np.diff(t[out]) > gap) + 1)
+    return [(float(t[g[0]]), float(t[g[-1]])) for g in groups]
+
+
+def mark_clipped(ax: Any, t: np.ndarray, series: list[np.ndarray], lo: float, hi: float, unit: str) -> list[tuple[float, float]]:
+    """Set the y range, shade where any of ``series`` leaves it and say by how much; the spans shaded."""
+    ax.set_ylim(lo, hi)
+    spans = sorted(set(s for x in series for s in clipped_spans(t, x, lo, hi)))
+    for a, b in spans:
+        ax.axvspan(a, max(b, a + 0.02), color="0.85", zorder=0)
+    if spans:
+        peak = max(float(np.nanmax(np.abs(x))) for x in series if np.isfinite(x).any())
+        ax.text(0.01, 0.97, f"grey: clipped (peak |·| {peak:.3g} {unit})", transform=ax.transAxes, fontsize=6.5,
+                va="top", ha="left", bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
+    return spans
+
+
+def seed0(c: Any, task: str, method: str, key: str, period: float | None = None, cols: slice | None = None) -> str:
+    """The first seed's value of a metric as ``a / b`` (what a figure draws), ``—`` if missing."""
+    runs = c.get("paper", task, method, period)
+    r = runs.get(min(runs)) if runs else None
+    value = ((r or {}).get("metrics") or {}).get(key)
+    if value is None:
+        return "—"
+    x = np.asarray(value, dtype=float)
+    if cols is not None and x.size >= (cols.stop or 0):
+        x = x[cols]
+    return " / ".join(f"{v:.3g}" for v in x)

@@ -251,22 +251,26 @@ def test_the_horizon_scan_scores_as_the_runs_do_and_finds_the_longest_good_horiz
             return closed_form.two_joint_H(q[None])[0] * self.scale
 
     rng = np.random.default_rng(0)
-    T, dt = 300, 0.01
+    T, dt = 200, 0.002  # 0.4 s; the scan integrates with RK4 at 1 ms, 2 steps a sample, as the truth here
     truth = Arm(1.0)
     q, qd = np.zeros((T + 1, 2)), np.zeros((T + 1, 2))
     q[0] = [0.3, -0.2]
     tau = rng.normal(0, 3, size=(T, 2)) + closed_form.two_joint_G(np.tile(q[0], (T, 1)))
     for k in range(T):
-        sim = simulation.simulate(truth, q[k], qd[k], tau[k:k + 1], dt, 10)
+        sim = simulation.simulate(truth, q[k], qd[k], tau[k:k + 1], dt, simulation.sim_substeps(dt))
         q[k + 1], qd[k + 1] = sim.q[0], sim.qd[0]
     arrays = {"q": q[:-1], "qd": qd[:-1], "tau": tau, "q_next": q[1:], "qd_next": qd[1:]}
-    for model in (truth, Arm(1.3)):
-        s = horizons.scan(model, arrays, dt, (0.05, 0.25, 1.0))
-        ref = {h: episode.headline_bfr(model, q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, h) for h in (0.05, 0.25, 1.0)}
-        for h in (0.05, 0.25, 1.0):
-            np.testing.assert_allclose(s["window"][f"{h:g}"], ref[h]["bfr_qd_window"], rtol=0, atol=1e-9)
-        np.testing.assert_allclose(s["onestep"], ref[0.25]["bfr_qd_onestep_final"], rtol=0, atol=1e-9)
-    assert min(horizons.scan(truth, arrays, dt, (1.0,))["window"]["1"]) > 99.9
+    hs = (0.02, 0.1, 0.4)
+    wrong = {}
+    for model in (truth, Arm(1.5)):
+        s = horizons.scan(model, arrays, dt, hs)
+        for h in hs:
+            ref = episode.headline_bfr(model, q[:-1], qd[:-1], tau, q[1:], qd[1:], dt, h)
+            np.testing.assert_allclose(s["window"][f"{h:g}"], ref["bfr_qd_window"], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(s["onestep"], ref["bfr_qd_onestep_final"], rtol=0, atol=1e-9)
+        wrong = s
+    assert min(horizons.scan(truth, arrays, dt, (0.4,))["window"]["0.4"]) > 99.9
+    assert max(wrong["window"]["0.4"]) < max(wrong["window"]["0.02"]) < 99.9  # a wrong model drifts with the horizon
     # longest: an unbroken run of horizons from the shortest at which every joint of every seed is >= 99 %
     entries = {"0": {"true": {"window": {"0.1": [99.9, 99.5], "0.5": [99.2, 99.0], "1": [98.0, 99.5], "2": [99.9, 99.9]}}},
                "1": {"true": {"window": {"0.1": [99.9, 99.9], "0.5": [99.9, 99.9], "1": [99.9, 99.9], "2": [99.9, 99.9]}}}}

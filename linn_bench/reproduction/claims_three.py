@@ -11,10 +11,11 @@ from linn_bench.reproduction import facts
 from linn_bench.reproduction.context import Ctx
 from linn_bench.reproduction.results import diverged_text, finite_mean, metric, ms, msr, per_joint_mean, train_json_metric
 from linn_bench.reproduction.rows import TH, TJ, jm, pct, row
-from linn_bench.reproduction.verdicts import FIG6, READING_KEYS, Check, SourceOf, bfr_verdict, single, th
+from linn_bench.reproduction.verdicts import FIG6, MACHINE, READING_KEYS, Check, SourceOf, bfr_verdict, single, th
 
 PAPER_BFR = np.array([91.40, 89.40])  # Fig. 6: BFR_q̇ of joints 2 and 3 after fine-tuning
-TRACKS_BETTER = "“tracks better”: a lower mean final RMSE with every seed tracking, or every seed tracking where the other diverges"
+TRACKS_BETTER = ("“tracks better”: a lower mean final RMSE with every seed tracking, or every seed tracking where the "
+                 "other diverges")
 SEC42: SourceOf = (False, "Sec. 4.2: the adaptive SMC “improved the identification results” (those of Fig. 6: “Simulated "
                           "q̂”, a BFR of the solution to (2))")
 SEC42_REFIT: SourceOf = (False, "Sec. 4.2: fine-tuning offline on the closed-loop data “can improve the control and "
@@ -145,9 +146,11 @@ def three_joint_refit(c: Ctx) -> dict[str, Any]:
     ours = (f"offline model refitted on preset data + the adaptive run's episode: in the SMC without adaptation "
             f"RMSE {msr(ref_off, 'tracking_rmse_final')} rad ({diverged_text(ref_off)}) vs the original {ms(t_off)} "
             f"({c.div('paper', TH, 'linn-offline')}); held-out BFR q̇ simulated {ho[(rv, 'linn-offline', 'bfr_qd_window')]} "
-            f"vs {ho[(vname, 'linn-offline', 'bfr_qd_window')]} %, one step {ho[(rv, 'linn-offline', 'bfr_qd_onestep_final')]} "
+            f"vs {ho[(vname, 'linn-offline', 'bfr_qd_window')]} %, one step "
+            f"{ho[(rv, 'linn-offline', 'bfr_qd_onestep_final')]} "
             f"vs {ho[(vname, 'linn-offline', 'bfr_qd_onestep_final')]} %; with adaptation RMSE "
-            f"{msr(ref_ad, 'tracking_rmse_final')} ({diverged_text(ref_ad)}) vs {c.f('paper', TH, 'linn', 'tracking_rmse_final')}, "
+            f"{msr(ref_ad, 'tracking_rmse_final')} ({diverged_text(ref_ad)}) vs "
+            f"{c.f('paper', TH, 'linn', 'tracking_rmse_final')}, "
             f"held-out simulated BFR {ho[(rv, 'linn', 'bfr_qd_window')]} %; warm start from the final weights, no "
             f"adaptation: {diverged_text(warm)}, held-out simulated BFR {ho[(wv, 'linn-offline', 'bfr_qd_window')]} %; "
             f"refit τ MSE on the recorded episode {ms(np.array(mse_rec, dtype=float).reshape(-1, 1))}")
@@ -160,6 +163,15 @@ def three_joint_refit(c: Ctx) -> dict[str, Any]:
 # --- cost ---------------------------------------------------------------------------------------
 
 
+def _train_seconds(d: dict[int, dict], task: str, method: str) -> tuple[float, str]:
+    """The mean training time of runs' models: CPU seconds from their train.json where the model cache has
+    them (a load-independent measure), else the wall seconds their result.json recorded; and which."""
+    cpu = train_json_metric(d, task, method, "timing", "train_cpu_s")
+    if np.isfinite(cpu).all() and cpu.size:
+        return finite_mean(cpu), "CPU s"
+    return finite_mean(metric(d, "train_s", "timing", ok_only=False)), "s wall"
+
+
 def _cost_rows(c: Ctx) -> dict[str, dict[str, dict[str, Any]]]:
     """Training time and median controller time per control step of the paper runs (each method's
     own training protocol; the benchmark sweep's runs)."""
@@ -168,29 +180,37 @@ def _cost_rows(c: Ctx) -> dict[str, dict[str, dict[str, Any]]]:
         out[method] = {}
         for task in (TJ, TH):
             d = c.get("paper", task, method)
-            train = finite_mean(metric(d, "train_s", "timing", ok_only=False))
+            train, unit = _train_seconds(d, task, method)
             step = finite_mean(metric(d, "control_step_us_median", "timing", ok_only=False))
             spe = finite_mean(train_json_metric(d, task, method, "timing", "seconds_per_epoch"))
             epochs = finite_mean(train_json_metric(d, task, method, "training", "epochs"))
             note = (f" ({spe:.3g} s/epoch × {epochs:.0f})" if np.isfinite(spe) and np.isfinite(epochs) and method != "linn"
                     else "")
-            out[method][task] = {"train_s": train, "step_us": step, "note": note,
-                                 "period": c.pn(c.period(task, method))}
+            out[method][task] = {"train_s": train, "unit": unit, "step_us": step, "note": note,
+                                 "period": c.pn(c.period(task, method)),
+                                 "read_back": sum(bool(r.get("_reused")) for r in d.values()), "runs": len(d)}
     return out
 
 
 def cost(c: Ctx) -> dict[str, Any]:
-    """Claim 13: LINN is cheaper to train and to run than LNN and DeLaN."""
+    """Claim 13: LINN is cheaper to train and to run than LNN and DeLaN (by more than the ``cost_ratio``)."""
     rows_ = _cost_rows(c)
     others = [(m, t) for m in ("lnn", "delan") for t in (TJ, TH)]
-    train = all(rows_["linn"][t]["train_s"] < rows_[m][t]["train_s"] for m, t in others)
-    step = all(rows_["linn"][t]["step_us"] < rows_[m][t]["step_us"] for m, t in others)
-    text = "; ".join(f"{m} {t}: train {rows_[m][t]['train_s']:.3g} s{rows_[m][t]['note']}, control "
-                     f"{rows_[m][t]['step_us']:.3g} µs/step at {rows_[m][t]['period']}" for m in ("linn", "lnn", "delan")
-                     for t in (TJ, TH))
-    verdict = single(Check("LINN trains faster than LNN and DeLaN on both arms", train),
-                     Check("LINN's median controller time per control step below LNN's and DeLaN's on both arms", step),
-                     note="the same arm, period and machine; each model trained by its own protocol (the benchmark's runs)")
+    k = th("cost_ratio")
+    train_ratio = min(rows_[m][t]["train_s"] / rows_["linn"][t]["train_s"] for m, t in others)
+    step_ratio = min(rows_[m][t]["step_us"] / rows_["linn"][t]["step_us"] for m, t in others)
+    text = "; ".join(f"{m} {t}: train {rows_[m][t]['train_s']:.3g} {rows_[m][t]['unit']}{MACHINE}{rows_[m][t]['note']}, "
+                     f"control {rows_[m][t]['step_us']:.3g} µs/step{MACHINE} at {rows_[m][t]['period']}"
+                     for m in ("linn", "lnn", "delan") for t in (TJ, TH))
+    read_back = sum(r["read_back"] for m in rows_.values() for r in m.values())
+    runs = sum(r["runs"] for m in rows_.values() for r in m.values())
+    verdict = single(Check(f"LINN trains at least {k:g}× faster than LNN and DeLaN on both arms", train_ratio >= k,
+                           f"smallest ratio {train_ratio:.2g}×"),
+                     Check(f"LINN's median controller time per control step at least {k:g}× below LNN's and DeLaN's on "
+                           "both arms", step_ratio >= k, f"smallest ratio {step_ratio:.2g}×"),
+                     note=f"each model trained by its own protocol (the benchmark's runs); of the {runs} runs timed, "
+                     f"{read_back} were read back from earlier commands (perhaps another machine or load), "
+                     f"{runs - read_back} timed by this one")
     return row(c, 13, "LINN cheaper than LNN and DeLaN",
                "LINN is cheaper to train and to run than LNN (Cranmer) and DeLaN (Lutter)", "Sec. 3.1 (qualitative)",
                text, verdict, "linn-bench sweep benchmark",

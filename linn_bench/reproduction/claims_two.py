@@ -56,9 +56,8 @@ def e1_tracking(c: Ctx) -> dict[str, Any]:
     rmse = c.m("paper", TJ, "linn", "tracking_rmse_final")
     worst = float(np.nanmax(per_joint_mean(rmse))) if np.isfinite(rmse).any() else float("nan")
     best = gain_best(gain_rows(c))
-    note = (f"the gain study tracks to {ms(best['rmse'])} rad with f = {best['f']:g}, κ = {best['kappa']:g} at "
-            f"{c.pn(best['period'])}, so the residual error is the paper's slow adaptation gain, not the model class"
-            if best is not None and best["rmse_mean"] < finite_mean(rmse) / 3 else "")
+    note = (f"the E1 gain study's {facts.gain(c)}, so the residual error is the paper's slow adaptation gain, not the "
+            "model class" if best is not None and best["rmse_mean"] < finite_mean(rmse) / 3 else "")
     verdict = single(Check(f"every joint's final-half RMSE < {th('track_loose'):g} rad (10 % of the reference)",
                            worst < th("track_loose"), f"worst joint {worst:.3g} rad"),
                      Check(f"every joint's final-half RMSE < {th('track_tight'):g} rad (1 % of the reference)",
@@ -101,7 +100,8 @@ def e1_mismatch(c: Ctx) -> dict[str, Any]:
                      Check(f"training MSE within a factor {f:g} of the paper's", 1 / f < mse_ratio < f,
                            f"{mse_ratio:.2g} × the paper's"),
                      note="our PRBS data restart the arm (DESIGN §3), so both depend on data the paper does not specify")
-    return row(c, 3, "E1's ε_max and training MSE", "E1: mismatch bound ε_max = p − p̂ and training MSE of the offline model",
+    return row(c, 3, "E1's ε_max and training MSE",
+               "E1: mismatch bound ε_max = p − p̂ and training MSE of the offline model",
                "ε_max = [40.41, 5.82] N m; MSE 1187.87",
                f"ε_max {ms(eps)} N m (offline model in the loop); training MSE {ms(mse)}", verdict,
                c.cmd("paper", TJ, "linn-offline"), need=[("paper", TJ, "linn-offline")])
@@ -179,7 +179,8 @@ def e3_below_oracle(c: Ctx) -> dict[str, Any]:
                "E3: BFR below 100 % although the augmented features span eq. (20) (effect of data and optimisation)",
                "Fig. 4(c) < 100 %",
                f"E3 {facts.simulated(c, 'linn-aug')}, {facts.one_step(c, 'linn-aug')}; oracle "
-               f"{c.f('paper', TJ, 'oracle', 'bfr_qd_window')} %, one step {c.f('paper', TJ, 'oracle', 'bfr_qd_onestep_final')} %; "
+               f"{c.f('paper', TJ, 'oracle', 'bfr_qd_window')} %, one step "
+               f"{c.f('paper', TJ, 'oracle', 'bfr_qd_onestep_final')} %; "
                f"offline H relative error {ms(h_err)}", bfr_verdict(checks, FIG4, note=note),
                c.cmd("paper", TJ, "linn-aug"), need=[("paper", TJ, "linn-aug"), ("paper", TJ, "oracle")],
                figures=[(facts.FIG4, facts.simulated(c, "linn-aug"))])

@@ -66,7 +66,8 @@ def horizon(c: Ctx, task: str, method: str, cols: slice | None = None) -> tuple[
     if cols is not None and final.shape[1] >= (cols.stop or 0):
         final = final[:, cols]
     seeds = len([e for e in entries.values() if "final" in e])
-    return h, f"true model ≥ 99 % up to {h:g} s; the fine-tuned model there: {ms(final)} % ({seeds} seed{'s' if seeds > 1 else ''})"
+    plural = "s" if seeds > 1 else ""
+    return h, f"true model ≥ 99 % up to {h:g} s; the fine-tuned model there: {ms(final)} % ({seeds} seed{plural})"
 
 
 def gain(c: Ctx) -> str:

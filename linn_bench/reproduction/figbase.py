@@ -57,16 +57,23 @@ def final_control_model(result: dict | None) -> Any:
 
 def robust_limits(t: np.ndarray, x: np.ndarray, margin: float = 0.25) -> tuple[float, float]:
     """A y range for ``x`` that neither the start-up transient (``t < T_CUT``) nor a short burst sets: the
-    0.5–99.5 % range of ``x`` after :data:`T_CUT`, widened by ``margin`` of itself on each side."""
+    0.5–99.5 % range of ``x`` after :data:`T_CUT`, widened by ``margin`` of itself on each side; the
+    whole range of ``x`` when that is less than twice as wide (nothing worth clipping)."""
     x = np.asarray(x, dtype=float)
-    keep = (np.asarray(t) >= T_CUT) & np.isfinite(x)
+    finite = np.isfinite(x)
+    keep = (np.asarray(t) >= T_CUT) & finite
     if keep.sum() < 10:
-        keep = np.isfinite(x)
+        keep = finite
     if not keep.any():
         return -1.0, 1.0
     lo, hi = np.percentile(x[keep], [0.5, 99.5])
     span = max(hi - lo, 1e-9)
-    return float(lo - margin * span), float(hi + margin * span)
+    lo, hi = lo - margin * span, hi + margin * span
+    full_lo, full_hi = float(np.min(x[finite])), float(np.max(x[finite]))
+    if full_hi - full_lo < 2 * (hi - lo):
+        pad = 0.05 * max(full_hi - full_lo, 1e-9)
+        return full_lo - pad, full_hi + pad
+    return float(lo), float(hi)
 
 
 def clipped_spans(t: np.ndarray, x: np.ndarray, lo: float, hi: float, gap: float = 0.1) -> list[tuple[float, float]]:
@@ -79,16 +86,19 @@ def clipped_spans(t: np.ndarray, x: np.ndarray, lo: float, hi: float, gap: float
     return [(float(t[g[0]]), float(t[g[-1]])) for g in groups]
 
 
-def mark_clipped(ax: Any, t: np.ndarray, series: list[np.ndarray], lo: float, hi: float, unit: str) -> list[tuple[float, float]]:
-    """Set the y range, shade where any of ``series`` leaves it and say by how much; the spans shaded."""
+def mark_clipped(ax: Any, t: np.ndarray, series: list[np.ndarray], lo: float, hi: float, label: str,
+                 unit: str) -> list[tuple[float, float]]:
+    """Set the y range and the y label; shade where any of ``series`` leaves the range and give its peak in
+    the label (off the curves); the spans shaded."""
     ax.set_ylim(lo, hi)
     spans = sorted(set(s for x in series for s in clipped_spans(t, x, lo, hi)))
     for a, b in spans:
-        ax.axvspan(a, max(b, a + 0.02), color="0.85", zorder=0)
+        ax.axvspan(a, max(b, a + 0.03), color="tab:red", alpha=0.2, linewidth=0, zorder=3)
     if spans:
         peak = max(float(np.nanmax(np.abs(x))) for x in series if np.isfinite(x).any())
-        ax.text(0.01, 0.97, f"grey: clipped (peak |·| {peak:.3g} {unit})", transform=ax.transAxes, fontsize=6.5,
-                va="top", ha="left", bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
+        ax.set_ylabel(f"{label}\n(red: clipped, peak {peak:.3g} {unit})", fontsize="small")
+    else:
+        ax.set_ylabel(label)
     return spans
 
 

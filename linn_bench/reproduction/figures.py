@@ -10,6 +10,7 @@ episode after its start-up transient, and what leaves it is shaded and its peak 
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,8 @@ FIGURE_CAPTIONS = {
     facts.FIG4: "Fig. 4 analogue, the plant's q̇ and the fine-tuned E1–E4 models' simulated and one-step q̇ (seed 0)",
     facts.FIG4_1MS: "Fig. 4 analogue at 1 ms, E2–E4 (the period claims 6 and 8 are judged at; seed 0)",
     facts.FIG5: "Fig. 5 analogue, three_joint tracking and control inputs (seed 0)",
-    facts.FIG6: "Fig. 6 analogue, the plant's q̇2, q̇3 and the fine-tuned three_joint LINN's simulated and one-step q̇ (seed 0)",
+    facts.FIG6: ("Fig. 6 analogue, the plant's q̇2, q̇3 and the fine-tuned three_joint LINN's simulated and one-step q̇ "
+                 "(seed 0)"),
     facts.FIG_H: "the simulated BFR against the horizon, of the true model and the fine-tuned models",
     facts.FIG_GAIN: "E1 gain study: final tracking RMSE against torque chattering, the frontier and the oracle",
     facts.FIG_V: "E4 against V: simulated and one-step BFR of the final model, and tracking RMSE",
@@ -66,7 +68,12 @@ def burst_note(c: Ctx, task: str, ep: Any, spans: list[tuple[float, float]]) -> 
     h_err = finite_mean(train_json_metric(c.get("paper", task, "linn"), task, "linn", "metrics", "H_rel_err"))
     peak = np.nanmax(np.abs(cmd.applied[inside]), axis=0)
     when = ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in spans)
-    return (f"torque bursts at t = {when} (shaded, clipped): oscillations of the closed loop in which the model term p̂ "
+    p_hat_peak, p_peak = np.nanmax(np.abs(model["p_hat"][inside])), np.nanmax(np.abs(model["p"][inside]))
+    if not p_hat_peak > 2 * p_peak:  # the model's term is not what drives them: a transient or spikes
+        return (f"the start-up transient and short torque spikes at t = {when} are clipped (shaded red); peak |τ| "
+                f"{' / '.join(f'{x:.0f}' for x in peak)} N m, within the arm's stated torque limits "
+                f"{' / '.join(f'{x:g}' for x in limits)} N m ({100 * saturated:.2g} % of the steps saturated)")
+    return (f"torque bursts at t = {when} (shaded red, clipped): oscillations of the closed loop in which the model term p̂ "
             f"reaches {' / '.join(f'{x:.0f}' for x in np.nanmax(np.abs(model['p_hat'][inside]), axis=0))} N m while the "
             f"true p stays within {' / '.join(f'{x:.0f}' for x in np.nanmax(np.abs(model['p'][inside]), axis=0))} N m: "
             f"p̂ = Ĥ(q̈d + Λė) + …, with the offline Ĥ off by {h_err:.2g}× its size (relative error) and Λė carrying "
@@ -96,9 +103,8 @@ def _tracking_figure(c: Ctx, fig_dir: Path, name: str, task: str, label: str, pa
         axes[j, 0].set_ylabel(f"q{j + 1} (rad)")
         axes[j, 1].plot(cmd.t, cmd.applied[:, j], color="tab:green", linewidth=0.8)
         lo, hi = robust_limits(cmd.t, cmd.applied[:, j])
-        spans += mark_clipped(axes[j, 1], cmd.t, [cmd.applied[:, j]], lo, hi, "N m")
-        axes[j, 1].set_ylabel(f"τ{j + 1} (N m)")
-        axes[j, 1].set_title(f"joint {j + 1}: the arm's torque limit ±{limits[j]:g} N m", fontsize=7)
+        spans += mark_clipped(axes[j, 1], cmd.t, [cmd.applied[:, j]], lo, hi, f"τ{j + 1} (N m)", "N m")
+        axes[j, 1].set_title(f"joint {j + 1}: the arm's stated torque limit ±{limits[j]:g} N m", fontsize=7)
         for ax in axes[j]:
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
@@ -111,6 +117,8 @@ def _tracking_figure(c: Ctx, fig_dir: Path, name: str, task: str, label: str, pa
         else:
             joined.append((a, b))
     note = burst_note(c, task, ep, joined)
+    if joined:
+        fig.text(0.5, 0.05, textwrap.fill(note[0].upper() + note[1:] + ".", 200), ha="center", va="bottom", fontsize=6.5)
     title = (f"{label}, seed 0 drawn, control period {c.pn(c.period(task, 'linn'))}: {r.get('status')}\n"
              f"ours (seeds {', '.join(map(str, c.plan.seeds))}): {facts.tracking(c, task)}; seed 0: "
              f"{seed0(c, task, 'linn', 'tracking_rmse_final')} rad; paper: {paper}")
@@ -118,7 +126,7 @@ def _tracking_figure(c: Ctx, fig_dir: Path, name: str, task: str, label: str, pa
     fig.legend([Line2D([], [], color="tab:blue"), Line2D([], [], color="tab:orange", linestyle="--"),
                 Line2D([], [], color="tab:green")], ["q (plant)", "q_d (reference)", "τ applied"], loc="lower center",
                ncol=3, fontsize="small", frameon=False)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.tight_layout(rect=(0, 0.11 if joined else 0.04, 1, 1))
     return save(fig, fig_dir / name, title).name, note
 
 
@@ -164,8 +172,8 @@ def _horizon_figure(c: Ctx, fig_dir: Path) -> str | None:
         ax.set_ylabel("BFR q̇ (%)")
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
-        ax.set_title(f"{task} ({c.pn(next(iter(ok.values()))['period'])}; {'seed 0' if task == TJ else 'seeds ' + ', '.join(ok)})",
-                     fontsize="small")
+        seeds = "seed 0" if task == TJ else "seeds " + ", ".join(ok)
+        ax.set_title(f"{task} ({c.pn(next(iter(ok.values()))['period'])}; {seeds})", fontsize="small")
         ax.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     title = (f"The simulated BFR against the horizon. two_joint E1: {facts.horizon(c, TJ, 'linn')[1]}\n"
              f"three_joint (q̇2, q̇3): {facts.horizon(c, TH, 'linn', cols=facts.J23)[1]}; paper: 91.40 / 89.40 %")

@@ -46,8 +46,7 @@ def _panel(ax: Any, p: dict[str, Any], j: int) -> None:
     ax.plot(t, p["sim"][:, j], "--", color="tab:orange", linewidth=1.0)
     ax.plot(t, p["one"][:, j], ":", color="tab:blue", linewidth=1.0)
     lo, hi = robust_limits(t, p["plant"][:, j])
-    mark_clipped(ax, t, [p["plant"][:, j], p["sim"][:, j], p["one"][:, j]], lo, hi, "rad/s")
-    ax.set_ylabel(f"q̇{j + 1} (rad/s)")
+    mark_clipped(ax, t, [p["plant"][:, j], p["sim"][:, j], p["one"][:, j]], lo, hi, f"q̇{j + 1} (rad/s)", "rad/s")
     ax.grid(alpha=0.3)
 
 
@@ -83,12 +82,12 @@ def predictions_figure(c: Ctx, fig_dir: Path, name: str, panels: tuple[tuple[str
             f"{facts.one_step(c, method, period)}\nseed 0 drawn: simulated "
             f"{seed0(c, TJ, method, 'bfr_qd_window', period)} %, one step "
             f"{seed0(c, TJ, method, 'bfr_qd_onestep_final', period)} %", fontsize=7)
-    title = (f"{heading}: q̇ of the plant and of the fine-tuned LINNs along the closed-loop episode (seed 0 drawn; "
+    title = (f"{heading}: q̇ of the plant and of the fine-tuned LINNs along the closed-loop episode\n(seed 0 drawn; "
              f"BFRs: mean ± std over seeds {', '.join(map(str, c.plan.seeds))}); paper: no number (Fig. 4, "
-             "“Simulated q̂”); y range from t ≥ " f"{T_CUT:g} s")
+             f"“Simulated q̂”); y range set by t ≥ {T_CUT:g} s, what leaves it is shaded red")
     fig.suptitle(title, fontsize="small")
     _legend(fig)
-    fig.tight_layout(rect=(0, 0.04, 1, 0.96))
+    fig.tight_layout(rect=(0, 0.04, 1, 0.95))
     return save(fig, fig_dir / name, title).name
 
 

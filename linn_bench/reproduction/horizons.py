@@ -6,8 +6,10 @@ from the plant's state every 0.25 s, a horizon at which the true model still sco
 scan says how far that horizon could go: along each recorded episode of an adaptive run, the true
 model (MuJoCo's own mass matrix, bias and friction of the run's plant, as the oracle uses) and the
 run's final (fine-tuned) model are simulated in windows of every horizon of :data:`HORIZONS_S`, and
-scored with the run's own headline BFR (:func:`linn_bench.metrics.episode.headline_bfr`). It is a
-computation on recorded files: nothing is trained or run again.
+scored as the runs' headline BFR is (:func:`linn_bench.metrics.episode.headline_bfr`: a failed
+prediction counts as the truth's mean). It is a computation on recorded files: nothing is trained or
+run again, and an entry whose recording and final weights are unchanged is read back from the
+previous report's ``summary.json``.
 
 The recording holds the plant's state at the start of every control step, so the last step (whose
 end state is not recorded) is left out of the scores: a scan's 0.25 s value can differ from the
@@ -42,6 +44,8 @@ HORIZONS_S = (0.05, 0.1, 0.25, 0.5, 1.0, 2.0, 5.0)
 #: on every seed (claim 11 quotes them all), two_joint on its first seed (the figures' episodes).
 SCANNED = {"two_joint": ("linn", "linn-mlp", "linn-aug", "linn-convex"), "three_joint": ("linn",)}
 EVERY_SEED = ("three_joint",)
+#: Part of every entry's key: a change to how the scan computes makes earlier entries stale.
+SCAN_VERSION = "scan-2"
 
 
 def true_model(task: str, cfg: dict) -> MujocoPlantModel:
@@ -82,15 +86,18 @@ def scan(control_model: Any, arrays: dict[str, np.ndarray], dt: float,
     """A model's BFR q̇ along one recorded episode: one step ahead, and in windows of every horizon.
 
     Returns:
-        ``onestep`` (per joint, %) and ``window`` ({horizon: per joint, %}).
+        ``onestep`` (per joint, %), ``window`` ({horizon: per joint, %}) and ``failed`` ({horizon: the
+        fraction of scored samples whose simulation failed}).
     """
     q, qd, tau, qd_next = arrays["q"], arrays["qd"], arrays["tau"], arrays["qd_next"]
+    valid = np.all(np.isfinite(qd_next), axis=1)
     with np.errstate(over="ignore", invalid="ignore"):
         _, qd1 = metrics.onestep_predictions(control_model, q, qd, tau, dt)
-        out: dict[str, Any] = {"onestep": _scored(qd_next, qd1), "window": {}}
+        out: dict[str, Any] = {"onestep": _scored(qd_next, qd1), "window": {}, "failed": {}}
         for h in horizons:
             _, qdw = metrics.windowed_predictions(control_model, q, qd, tau, dt, h)
             out["window"][f"{h:g}"] = _scored(qd_next, qdw)
+            out["failed"][f"{h:g}"] = float(np.mean(~np.all(np.isfinite(qdw[valid]), axis=1))) if valid.any() else 0.0
     return out
 
 
@@ -133,11 +140,11 @@ def _jobs(res: Results, variant_of: dict[tuple[str, str], str], horizons: tuple[
                 run_dir = Path(result.get("_run_dir", ""))
                 final = run_dir / warmstart.FINAL_MODEL_DIR
                 cfg = result.get("config")
-                if (task not in EVERY_SEED and seed != min(runs)) or (result.get("status") != "ok" or not isinstance(cfg, dict) or not final.is_dir()
-                        or not (run_dir / EPISODE_FILE).is_file()):
+                if ((task not in EVERY_SEED and seed != min(runs)) or result.get("status") != "ok"
+                        or not isinstance(cfg, dict) or not final.is_dir() or not (run_dir / EPISODE_FILE).is_file()):
                     continue
                 tensors = sorted(final.glob("*.safetensors"))
-                key = "|".join([_file_digest(run_dir / EPISODE_FILE)] + [_file_digest(p) for p in tensors]
+                key = "|".join([SCAN_VERSION, _file_digest(run_dir / EPISODE_FILE)] + [_file_digest(p) for p in tensors]
                                + [",".join(f"{h:g}" for h in horizons)])
                 jobs.append({"task": task, "method": method, "seed": seed, "run_dir": str(run_dir), "cfg": cfg,
                              "period": float(cfg["control"]["period"]), "horizons": list(horizons), "key": key})

@@ -126,8 +126,10 @@ def horizon_lines(c: Ctx) -> list[str]:
              "the seeds scanned. **Longest**: the longest window at which the true model still scores "
              f"≥ {th('oracle_min'):g} % on every joint and seed. The report's simulated BFR uses 0.25 s; the scan leaves "
              "out each episode's last step (its end state is not recorded), so its 0.25 s column can differ from the "
-             "tables' in the last digits. Two-joint experiments are scanned on seed 0 (the figures' episodes), "
-             "three_joint on every seed.", ""]
+             "tables' in the last digits. A window whose simulation fails (singular Ĥ, blow-up) scores as the truth's "
+             "mean, as in every headline BFR, so a model's BFR need not fall steadily with the horizon (the share of "
+             "samples whose simulation failed is in `summary.json`). Two-joint experiments are scanned on seed 0 (the "
+             "figures' episodes), three_joint on every seed.", ""]
     cols = " | ".join(f"{h:g} s" for h in HORIZONS_S)
     lines += [f"| arm | method | period | seeds | model | one step | {cols} | longest |",
               "| --- | --- | --- | ---: | --- | ---: | " + " | ".join("---:" for _ in HORIZONS_S) + " | ---: |"]

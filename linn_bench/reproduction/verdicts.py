@@ -17,7 +17,7 @@ own words point both ways (:data:`FIG4`) the verdict says so.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 R, P, N, T = "reproduced", "partly", "not reproduced", "not testable"
 VERDICTS = (R, P, N, T)
@@ -30,7 +30,9 @@ MACHINE_NOTE = (f"{MACHINE} machine-dependent: a divergence time, or an error of
                 "(final RMSE above the 0.1 rad reference amplitude). Such runs are chaotic: rerun on another CPU (a "
                 "fresh clone), every verdict and every stable run's number came out the same, but these moved (seed 1 "
                 "of three_joint `linn` at 10 ms diverged at 8.80 s instead of 5.65 s, E2's 10 ms RMSE went 1.39 → "
-                "1.41 rad, the gain study's lost-reference rows moved in the third digit). No verdict rests on them.")
+                "1.41 rad, the gain study's lost-reference rows moved in the third digit). No verdict rests on them. "
+                "Timings (claim 13) are marked too: they are the machine's and its load's, and claim 13 asks for a "
+                "margin (`cost_ratio`) beyond the difference between machines.")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +88,11 @@ THRESHOLDS: dict[str, Threshold] = {
     "factor": Threshold(
         2.0, "×", "a number the paper prints (ε_max, the training MSE) is reproduced within this factor (claim 3)",
         "both depend on data the paper does not fully specify; a factor 2 says “the same order”, not “the same digits”"),
+    "cost_ratio": Threshold(
+        2.0, "×", "“cheaper”: LNN's and DeLaN's training time and controller time per step at least this many times "
+        "LINN's, on both arms (claim 13)",
+        "the runs compared may have been timed by different commands, on different machines (a per-task CPU ratio of "
+        "about 1.7 has been measured between two of them) or under different loads; a factor 2 is beyond that"),
     "lost": Threshold(
         0.1, "rad", "a run whose final RMSE exceeds this has lost the reference: its numbers are marked "
         f"machine-dependent ({MACHINE}) and it counts as not tracking",
@@ -208,7 +215,8 @@ def single(*checks: Check, note: str = "") -> Verdict:
     return Verdict((Reading("", tuple(checks)),), note=note)
 
 
-def bfr_verdict(checks_of: object, source: SourceOf, note: str = "", common: Sequence[Check] = ()) -> Verdict:
+def bfr_verdict(checks_of: Callable[[str], Sequence[Check]], source: SourceOf, note: str = "",
+                common: Sequence[Check] = ()) -> Verdict:
     """The verdict of a BFR claim: ``checks_of(key)`` made on the simulated BFR, then on the one-step BFR.
 
     Args:
@@ -217,7 +225,7 @@ def bfr_verdict(checks_of: object, source: SourceOf, note: str = "", common: Seq
         note: context that is not a check.
         common: checks that do not depend on the reading (e.g. tracking), placed first in both readings.
     """
-    readings = tuple(Reading(name, tuple(common) + tuple(checks_of(key))) for name, key in READING_KEYS.items())  # type: ignore[operator]
+    readings = tuple(Reading(name, tuple(common) + tuple(checks_of(key))) for name, key in READING_KEYS.items())
     return Verdict(readings, source, note)
 
 

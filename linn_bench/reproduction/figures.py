@@ -225,8 +225,9 @@ def _frontier_figure(c: Ctx, gains: list[dict[str, Any]], fig_dir: Path) -> str:
     ax.set_ylabel("final-half tracking RMSE (rad), joint mean")
     ax.legend(fontsize="small", loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
     title = (f"E1 gain study (two_joint linn, seeds {', '.join(map(str, c.plan.seeds))} averaged; o = leak toward the "
-             f"offline weights)\nours: {facts.gain(c)}; the paper's gains: {facts.tracking(c, TJ)}")
-    ax.set_title(title, fontsize="small")
+             f"offline weights)\nours: {facts.gain(c)}\nthe paper's gains (f = 1, κ = 0.1): {facts.tracking(c, TJ)}; "
+             "paper: no gain study")
+    fig.suptitle(title, fontsize="small")
     fig.tight_layout()
     return save(fig, fig_dir / facts.FIG_GAIN, title).name
 

@@ -7,6 +7,13 @@
   the final (fine-tuned) model's one-step and windowed predictions along a recorded trajectory. The
   true model scores >= 99 % on every one of them on both arms.
 
+What happened to the model (issue 23): beside a BFR, the share of its predictions that *blew up*
+(:func:`blown_up`: not finite, or beyond a physical bound — a one-step prediction implying a joint
+acceleration above :data:`BLOWUP_QDD`, a windowed one a joint speed above :data:`BLOWUP_QD`) and the
+*robust* BFR over the predictions that did not, so that a model that fails at a few states reads
+apart from one that predicts nothing; and the share of the recorded states at which the model's
+``Ĥ`` is not positive definite, with its smallest eigenvalue (:func:`mass_matrix_metrics`).
+
 Every simulation here integrates with RK4 at :data:`linn_bench.metrics.simulation.SIM_STEP`.
 
 The torque of every metric is the one the arm got (``log.tau_applied``: the command after the
@@ -26,6 +33,79 @@ from linn_bench.core.failures import FAILURES_KEY, first_failure
 from linn_bench.metrics.scores import bfr
 from linn_bench.metrics.simulation import Simulation, sim_substeps, simulate, simulate_batch
 from linn_bench.models.base import ControlModel
+
+
+#: A one-step prediction blew up when it implies a joint acceleration beyond this (rad/s²): about 50
+#: times the largest the arms' data reach, and 50-70 times the Panda's rated joint accelerations.
+BLOWUP_QDD = 1e3
+#: A windowed (multi-step) prediction blew up when a joint speed passes this (rad/s): 10 times the
+#: speed bound of a run's start on the Menagerie arms, 30-70 times their rated speeds.
+BLOWUP_QD = 1e2
+
+
+def blown_up(qd_hat: np.ndarray, qd_start: np.ndarray | None = None, dt: float | None = None) -> np.ndarray:
+    """Rows (T,) of predictions that blew up: not finite, or beyond the physical bound.
+
+    With ``qd_start`` (the true velocity each one-step prediction starts from) and ``dt`` the bound
+    is on the implied acceleration ``|q̂d − q̇_start| / dt > BLOWUP_QDD``; without, on the speed
+    ``|q̂d| > BLOWUP_QD``.
+    """
+    qd_hat = np.asarray(qd_hat, dtype=float)
+    with np.errstate(invalid="ignore"):
+        if qd_start is None:
+            beyond = np.abs(qd_hat) > BLOWUP_QD
+        else:
+            beyond = np.abs(qd_hat - np.asarray(qd_start, dtype=float)) > BLOWUP_QDD * float(dt)
+    return ~np.isfinite(qd_hat).all(axis=1) | beyond.any(axis=1)
+
+
+def robust_bfr(x: np.ndarray, x_hat: np.ndarray, blown: np.ndarray) -> list[float] | None:
+    """BFR per joint over the rows whose truth is finite and whose prediction did not blow up;
+    None when no row is left."""
+    keep = np.all(np.isfinite(x), axis=1) & ~np.asarray(blown, dtype=bool)
+    if not keep.any():
+        return None
+    return bfr(x[keep], x_hat[keep]).tolist()
+
+
+def blowup_share(x: np.ndarray, blown: np.ndarray) -> float:
+    """The share of the rows with a finite truth whose prediction blew up (0 when there are none)."""
+    valid = np.all(np.isfinite(x), axis=1)
+    return float(np.asarray(blown, dtype=bool)[valid].mean()) if valid.any() else 0.0
+
+
+def mass_matrices(control_model: ControlModel, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """``Ĥ`` of a control model at a batch of states (B, n, n): its batched forward's, where it gives
+    one, else its :meth:`~linn_bench.models.base.ControlModel.mass_matrix` state by state."""
+    q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+    H = None
+    if len(q):
+        with np.errstate(all="ignore"):
+            try:
+                H = control_model.forward_batch(q, qd, np.zeros_like(q))[1]
+            except (TypeError, ValueError, np.linalg.LinAlgError):
+                H = None
+    if H is None:
+        H = np.stack([control_model.mass_matrix(q[i], qd[i]) for i in range(len(q))]) if len(q) else \
+            np.zeros((0, q.shape[1], q.shape[1]))
+    return np.asarray(H, dtype=float)
+
+
+def mass_matrix_metrics(control_model: ControlModel, q: np.ndarray, qd: np.ndarray) -> dict[str, Any]:
+    """``H_not_pd_share``: the share of the states ``(q, qd)`` at which ``Ĥ`` is not positive definite
+    (its symmetric part — ``xᵀ Ĥ x`` is the symmetric part's form — has an eigenvalue ≤ 0, or ``Ĥ`` is
+    not finite); ``H_min_eig``: the smallest eigenvalue of that symmetric part over the states (None
+    when there is no finite one)."""
+    H = mass_matrices(control_model, q, qd)
+    if not len(H):
+        return {"H_not_pd_share": 0.0, "H_min_eig": None}
+    finite = np.isfinite(H).all(axis=(1, 2))
+    lowest = np.full(len(H), -np.inf)
+    if finite.any():
+        sym = 0.5 * (H[finite] + H[finite].transpose(0, 2, 1))
+        lowest[finite] = np.linalg.eigvalsh(sym)[:, 0]
+    return {"H_not_pd_share": float(np.mean(lowest <= 0.0)),
+            "H_min_eig": float(lowest[finite].min()) if finite.any() else None}
 
 
 def _period(log: Any) -> float:
@@ -150,6 +230,10 @@ def episode_metrics(log: Any, sim: Simulation | None, control_model: ControlMode
                 failures[key] = failure.as_json()
             else:
                 out[key] = per_joint(bfr(x[valid], x_hat[valid])) if valid.any() else [0.0] * e.shape[1]
+        blown = blown_up(log.qd_pred[valid], log.qd[valid], _period(log))
+        out["onestep_blowup"] = blowup_share(log.qd_next[valid], blown)
+        out["bfr_q_onestep_robust"] = robust_bfr(log.q_next[valid], log.q_pred[valid], blown)
+        out["bfr_qd_onestep_robust"] = robust_bfr(log.qd_next[valid], log.qd_pred[valid], blown)
         out["sim_window_s"] = window_s
         out[FAILURES_KEY] = failures
     else:
@@ -239,7 +323,11 @@ def headline_bfr(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau
         ``bfr_q_onestep_final``, ``bfr_qd_onestep_final`` (one-sample predictions of the final model
         from every true state), ``bfr_q_window``, ``bfr_qd_window`` (``window_s`` open-loop windows),
         ``onestep_final_failed``, ``window_failed`` (fractions of samples whose prediction failed) and
-        ``window_s``; all keys with ``suffix``.
+        ``window_s``; beside each pair of BFRs the share of its predictions that blew up
+        (``onestep_final_blowup``, ``window_blowup``, :func:`blown_up`) and the BFRs over the rest
+        (``bfr_*_onestep_final_robust``, ``bfr_*_window_robust``); ``H_final_not_pd_share`` and
+        ``H_final_min_eig`` of the model at the states ``(q, qd)`` (:func:`mass_matrix_metrics`);
+        all keys with ``suffix``.
     """
     q, qd, tau = (np.asarray(a, dtype=float) for a in (q, qd, tau))
     q_next, qd_next = np.asarray(q_next, dtype=float), np.asarray(qd_next, dtype=float)
@@ -252,6 +340,16 @@ def headline_bfr(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau
     out["bfr_q_window"], _ = _scored_bfr(q_next, qw)
     out["bfr_qd_window"], out["window_failed"] = _scored_bfr(qd_next, qdw)
     out["window_s"] = float(window_s)
+    blown = blown_up(qd1, qd, dt)
+    out["onestep_final_blowup"] = blowup_share(qd_next, blown)
+    out["bfr_q_onestep_final_robust"] = robust_bfr(q_next, q1, blown)
+    out["bfr_qd_onestep_final_robust"] = robust_bfr(qd_next, qd1, blown)
+    blown = blown_up(qdw)
+    out["window_blowup"] = blowup_share(qd_next, blown)
+    out["bfr_q_window_robust"] = robust_bfr(q_next, qw, blown)
+    out["bfr_qd_window_robust"] = robust_bfr(qd_next, qdw, blown)
+    pd = mass_matrix_metrics(control_model, q, qd)
+    out["H_final_not_pd_share"], out["H_final_min_eig"] = pd["H_not_pd_share"], pd["H_min_eig"]
     return {f"{k}{suffix}": v for k, v in out.items()}
 
 

@@ -13,7 +13,12 @@ Names (every per-joint value is a list, joint order):
   ``sim_failed_at_s`` says when (seconds into the failing segment), else it is None;
 * ``bfr_q_onestep``, ``bfr_qd_onestep`` — BFR of one-sample predictions from every true logged start
   state; ``onestep_failed`` counts the samples whose step failed, and the BFR is over the others
-  (0 when all fail);
+  (0 when all fail); ``onestep_blowup`` is the share of the samples whose prediction failed or blew
+  up (an implied acceleration beyond :data:`linn_bench.metrics.episode.BLOWUP_QDD`), and
+  ``bfr_q_onestep_robust``, ``bfr_qd_onestep_robust`` the BFRs over the others (None when none is left);
+* ``H_not_pd_share``, ``H_min_eig`` — the share of the test states at which the model's ``Ĥ`` is
+  not positive definite, and the smallest eigenvalue of its symmetric part there
+  (:func:`linn_bench.metrics.episode.mass_matrix_metrics`);
 * ``H_rmse``, ``Cqd_rmse``, ``G_rmse`` and ``H_rel_err``, ``Cqd_rel_err``, ``G_rel_err`` — component
   errors against the true arm at the test states: RMS of the (Frobenius) error, and that RMS over the
   RMS of the truth. Truth: the arm's (:func:`true_components`): a closed form (:mod:`linn_bench.models.analytic`)
@@ -33,6 +38,7 @@ import torch
 
 import tasks
 from linn_bench.core.dataset import Dataset
+from linn_bench.metrics.episode import blowup_share, blown_up, mass_matrix_metrics, robust_bfr
 from linn_bench.metrics.scores import bfr, nmse
 from linn_bench.metrics.simulation import DEFAULT_BOUND, DEFAULT_SUBSTEPS, simulate, simulate_batch
 from linn_bench.models.base import ControlModel, DynamicsModel
@@ -109,14 +115,20 @@ def onestep_metrics(control_model: ControlModel, test: Dataset, substeps: int = 
     """
     n = test.n_joints
     if not test.n_samples:
-        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": 0}
+        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": 0, "onestep_blowup": 0.0,
+                "bfr_q_onestep_robust": None, "bfr_qd_onestep_robust": None}
     q_hat, qd_hat, failed = simulate_batch(control_model, test.q0, test.qd0, np.asarray(test.tau)[:, None, :], test.dt,
                                            substeps, bound)
     ok = failed < 0
+    blown = blown_up(qd_hat[:, 0], test.qd0, test.dt) | ~ok
+    robust = {"onestep_blowup": blowup_share(test.qd1, blown),
+              "bfr_q_onestep_robust": robust_bfr(test.q1, q_hat[:, 0], blown),
+              "bfr_qd_onestep_robust": robust_bfr(test.qd1, qd_hat[:, 0], blown)}
     if not ok.any():
-        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": int((~ok).sum())}
+        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": int((~ok).sum()), **robust}
     return {"bfr_q_onestep": bfr(test.q1[ok], q_hat[ok, 0]).tolist(),
-            "bfr_qd_onestep": bfr(test.qd1[ok], qd_hat[ok, 0]).tolist(), "onestep_failed": int((~ok).sum())}
+            "bfr_qd_onestep": bfr(test.qd1[ok], qd_hat[ok, 0]).tolist(), "onestep_failed": int((~ok).sum()),
+            **robust}
 
 
 def true_components(task: str, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -177,6 +189,7 @@ def identification_metrics(model: DynamicsModel, test: Dataset, task: str, subst
         out.update(simulation_metrics(control, test, substeps))
         out.update(onestep_metrics(control, test, substeps))
     out.update(component_metrics(model, test, task))
+    out.update(mass_matrix_metrics(control, test.q, test.qd))
     return out
 
 

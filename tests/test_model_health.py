@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linn_bench.metrics import episode, simulation
+from linn_bench.core.dataset import Dataset
+from linn_bench.metrics import episode, identification, simulation
 from linn_bench.models.base import ControlModel
 from tasks import closed_form
 
@@ -102,3 +103,16 @@ def test_headline_tells_a_model_that_fails_at_a_few_states_from_one_that_predict
     assert truth["onestep_final_blowup"] == 0.0 and truth["window_blowup"] == 0.0
     assert truth["bfr_qd_onestep_final_robust"] == truth["bfr_qd_onestep_final"]
     assert truth["bfr_qd_window_robust"] == truth["bfr_qd_window"]
+
+
+def test_identification_onestep_counts_blowups_and_scores_the_rest():
+    q, qd, tau, dt = _trajectory(T=200, seed=4)
+    data = Dataset(t=np.arange(200) * dt, q=0.5 * (q[:-1] + q[1:]), qd=0.5 * (qd[:-1] + qd[1:]),
+                   qdd=(qd[1:] - qd[:-1]) / dt, tau=tau, q0=q[:-1], qd0=qd[:-1], q1=q[1:], qd1=qd[1:],
+                   segment=np.zeros(200, int), split={"all": [0, 200]}, meta={"dt": dt})
+    threshold = np.quantile(q[:-1, 0], 0.95)
+    out = identification.onestep_metrics(TwoJoint(shrink=1e4, q1_bad=threshold), data, robust=True)
+    assert out["onestep_blowup"] == pytest.approx(np.mean(q[:-1, 0] > threshold))
+    assert min(out["bfr_qd_onestep_robust"]) > 99.0 > min(out["bfr_qd_onestep"])
+    plain = identification.onestep_metrics(TwoJoint(), data)
+    assert set(plain) == {"bfr_q_onestep", "bfr_qd_onestep", "onestep_failed"}  # the keys of before, unchanged

@@ -107,28 +107,34 @@ def _simulate_segments(control_model: ControlModel, test: Dataset, segments: lis
 
 
 def onestep_metrics(control_model: ControlModel, test: Dataset, substeps: int = DEFAULT_SUBSTEPS,
-                    bound: float = DEFAULT_BOUND) -> dict[str, Any]:
+                    bound: float = DEFAULT_BOUND, robust: bool = False) -> dict[str, Any]:
     """``bfr_q_onestep``, ``bfr_qd_onestep``: one-sample predictions from every true start state.
 
     All samples are stepped at once (:func:`simulate_batch`); a sample whose step fails (singular H,
-    non-finite, ``|x| > bound``) counts in ``onestep_failed`` and is left out of the BFR.
+    non-finite, ``|x| > bound``) counts in ``onestep_failed`` and is left out of the BFR. With
+    ``robust``, also ``onestep_blowup`` (the share of samples that failed or blew up,
+    :func:`linn_bench.metrics.episode.blown_up`) and the BFRs over the others,
+    ``bfr_q_onestep_robust``, ``bfr_qd_onestep_robust``.
     """
     n = test.n_joints
     if not test.n_samples:
-        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": 0, "onestep_blowup": 0.0,
-                "bfr_q_onestep_robust": None, "bfr_qd_onestep_robust": None}
+        out = {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": 0}
+        extra = {"onestep_blowup": 0.0, "bfr_q_onestep_robust": None, "bfr_qd_onestep_robust": None}
+        return {**out, **extra} if robust else out
     q_hat, qd_hat, failed = simulate_batch(control_model, test.q0, test.qd0, np.asarray(test.tau)[:, None, :], test.dt,
                                            substeps, bound)
     ok = failed < 0
-    blown = blown_up(qd_hat[:, 0], test.qd0, test.dt) | ~ok
-    robust = {"onestep_blowup": blowup_share(test.qd1, blown),
-              "bfr_q_onestep_robust": robust_bfr(test.q1, q_hat[:, 0], blown),
-              "bfr_qd_onestep_robust": robust_bfr(test.qd1, qd_hat[:, 0], blown)}
     if not ok.any():
-        return {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": int((~ok).sum()), **robust}
-    return {"bfr_q_onestep": bfr(test.q1[ok], q_hat[ok, 0]).tolist(),
-            "bfr_qd_onestep": bfr(test.qd1[ok], qd_hat[ok, 0]).tolist(), "onestep_failed": int((~ok).sum()),
-            **robust}
+        out = {"bfr_q_onestep": [0.0] * n, "bfr_qd_onestep": [0.0] * n, "onestep_failed": int((~ok).sum())}
+    else:
+        out = {"bfr_q_onestep": bfr(test.q1[ok], q_hat[ok, 0]).tolist(),
+               "bfr_qd_onestep": bfr(test.qd1[ok], qd_hat[ok, 0]).tolist(), "onestep_failed": int((~ok).sum())}
+    if robust:
+        blown = blown_up(qd_hat[:, 0], test.qd0, test.dt) | ~ok
+        out.update({"onestep_blowup": blowup_share(test.qd1, blown),
+                    "bfr_q_onestep_robust": robust_bfr(test.q1, q_hat[:, 0], blown),
+                    "bfr_qd_onestep_robust": robust_bfr(test.qd1, qd_hat[:, 0], blown)})
+    return out
 
 
 def true_components(task: str, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,7 +193,7 @@ def identification_metrics(model: DynamicsModel, test: Dataset, task: str, subst
     control = model.control_model()
     if simulate_bfr:
         out.update(simulation_metrics(control, test, substeps))
-        out.update(onestep_metrics(control, test, substeps))
+        out.update(onestep_metrics(control, test, substeps, robust=True))
     out.update(component_metrics(model, test, task))
     out.update(mass_matrix_metrics(control, test.q, test.qd))
     return out

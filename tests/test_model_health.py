@@ -83,6 +83,8 @@ def test_mass_matrix_metrics_against_the_closed_form():
     out = episode.mass_matrix_metrics(Diagonal(), q, np.zeros_like(q))
     assert out["H_not_pd_share"] == pytest.approx(np.mean(np.cos(q1) <= 0))
     assert out["H_min_eig"] == pytest.approx(np.min(np.minimum(1.0, np.cos(q1))))
+    c = np.abs(np.cos(q1))
+    assert out["H_cond_median"] == pytest.approx(np.median(np.maximum(1 / c, c)))  # diag(1, cos): max/min of |.|
     truth = episode.mass_matrix_metrics(TwoJoint(), q, np.zeros_like(q))
     H = closed_form.two_joint_H(q)
     assert truth["H_not_pd_share"] == 0.0

@@ -12,7 +12,8 @@ What happened to the model (issue 23): beside a BFR, the share of its prediction
 acceleration above :data:`BLOWUP_QDD`, a windowed one a joint speed above :data:`BLOWUP_QD`) and the
 *robust* BFR over the predictions that did not, so that a model that fails at a few states reads
 apart from one that predicts nothing; and the share of the recorded states at which the model's
-``Ĥ`` is not positive definite, with its smallest eigenvalue (:func:`mass_matrix_metrics`).
+``Ĥ`` is not positive definite, with its smallest eigenvalue and its median condition number
+(:func:`mass_matrix_metrics`).
 
 Every simulation here integrates with RK4 at :data:`linn_bench.metrics.simulation.SIM_STEP`.
 
@@ -35,8 +36,9 @@ from linn_bench.metrics.simulation import Simulation, sim_substeps, simulate, si
 from linn_bench.models.base import ControlModel
 
 
-#: A one-step prediction blew up when it implies a joint acceleration beyond this (rad/s²): about 50
-#: times the largest the arms' data reach, and 50-70 times the Panda's rated joint accelerations.
+#: A one-step prediction blew up when it implies a joint acceleration beyond this (rad/s²): 3.5 times
+#: the largest any dataset of the suite reaches (285 rad/s², two_joint's PRBS; the Menagerie arms'
+#: data stay under 100), 50-70 times the Panda's rated joint accelerations.
 BLOWUP_QDD = 1e3
 #: A windowed (multi-step) prediction blew up when a joint speed passes this (rad/s): 10 times the
 #: speed bound of a run's start on the Menagerie arms, 30-70 times their rated speeds.
@@ -92,20 +94,29 @@ def mass_matrices(control_model: ControlModel, q: np.ndarray, qd: np.ndarray) ->
 
 
 def mass_matrix_metrics(control_model: ControlModel, q: np.ndarray, qd: np.ndarray) -> dict[str, Any]:
-    """``H_not_pd_share``: the share of the states ``(q, qd)`` at which ``Ĥ`` is not positive definite
-    (its symmetric part — ``xᵀ Ĥ x`` is the symmetric part's form — has an eigenvalue ≤ 0, or ``Ĥ`` is
-    not finite); ``H_min_eig``: the smallest eigenvalue of that symmetric part over the states (None
-    when there is no finite one)."""
+    """How physical ``Ĥ`` is at the states ``(q, qd)``.
+
+    ``H_not_pd_share``: the share of the states at which ``Ĥ`` is not positive definite (its symmetric
+    part — ``xᵀ Ĥ x`` is the symmetric part's form — has an eigenvalue ≤ 0, or ``Ĥ`` is not finite);
+    ``H_min_eig``: the smallest eigenvalue of that symmetric part over the states; ``H_cond_median``:
+    the median 2-norm condition number of ``Ĥ`` itself (what the forward model inverts: an
+    indefinite ``Ĥ`` whose eigenvalues pass near 0 predicts nothing, one that stays far from singular
+    can still predict). None where there is no finite ``Ĥ``.
+    """
     H = mass_matrices(control_model, q, qd)
     if not len(H):
-        return {"H_not_pd_share": 0.0, "H_min_eig": None}
+        return {"H_not_pd_share": 0.0, "H_min_eig": None, "H_cond_median": None}
     finite = np.isfinite(H).all(axis=(1, 2))
     lowest = np.full(len(H), -np.inf)
+    cond = None
     if finite.any():
         sym = 0.5 * (H[finite] + H[finite].transpose(0, 2, 1))
         lowest[finite] = np.linalg.eigvalsh(sym)[:, 0]
+        sv = np.linalg.svd(H[finite], compute_uv=False)
+        with np.errstate(divide="ignore"):
+            cond = float(np.median(np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)))
     return {"H_not_pd_share": float(np.mean(lowest <= 0.0)),
-            "H_min_eig": float(lowest[finite].min()) if finite.any() else None}
+            "H_min_eig": float(lowest[finite].min()) if finite.any() else None, "H_cond_median": cond}
 
 
 def _period(log: Any) -> float:
@@ -326,7 +337,8 @@ def headline_bfr(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau
         ``window_s``; beside each pair of BFRs the share of its predictions that blew up
         (``onestep_final_blowup``, ``window_blowup``, :func:`blown_up`) and the BFRs over the rest
         (``bfr_*_onestep_final_robust``, ``bfr_*_window_robust``); ``H_final_not_pd_share`` and
-        ``H_final_min_eig`` of the model at the states ``(q, qd)`` (:func:`mass_matrix_metrics`);
+        ``H_final_min_eig``, ``H_final_cond_median`` of the model at the states ``(q, qd)``
+        (:func:`mass_matrix_metrics`);
         all keys with ``suffix``.
     """
     q, qd, tau = (np.asarray(a, dtype=float) for a in (q, qd, tau))
@@ -348,8 +360,8 @@ def headline_bfr(control_model: ControlModel, q: np.ndarray, qd: np.ndarray, tau
     out["window_blowup"] = blowup_share(qd_next, blown)
     out["bfr_q_window_robust"] = robust_bfr(q_next, qw, blown)
     out["bfr_qd_window_robust"] = robust_bfr(qd_next, qdw, blown)
-    pd = mass_matrix_metrics(control_model, q, qd)
-    out["H_final_not_pd_share"], out["H_final_min_eig"] = pd["H_not_pd_share"], pd["H_min_eig"]
+    for key, value in mass_matrix_metrics(control_model, q, qd).items():
+        out[key.replace("H_", "H_final_", 1)] = value
     return {f"{k}{suffix}": v for k, v in out.items()}
 
 

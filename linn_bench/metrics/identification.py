@@ -16,9 +16,9 @@ Names (every per-joint value is a list, joint order):
   (0 when all fail); ``onestep_blowup`` is the share of the samples whose prediction failed or blew
   up (an implied acceleration beyond :data:`linn_bench.metrics.episode.BLOWUP_QDD`), and
   ``bfr_q_onestep_robust``, ``bfr_qd_onestep_robust`` the BFRs over the others (None when none is left);
-* ``H_not_pd_share``, ``H_min_eig`` — the share of the test states at which the model's ``Ĥ`` is
-  not positive definite, and the smallest eigenvalue of its symmetric part there
-  (:func:`linn_bench.metrics.episode.mass_matrix_metrics`);
+* ``H_not_pd_share``, ``H_min_eig``, ``H_cond_median`` — the share of the test states at which the
+  model's ``Ĥ`` is not positive definite, the smallest eigenvalue of its symmetric part there, and
+  the median condition number of ``Ĥ`` (:func:`linn_bench.metrics.episode.mass_matrix_metrics`);
 * ``H_rmse``, ``Cqd_rmse``, ``G_rmse`` and ``H_rel_err``, ``Cqd_rel_err``, ``G_rel_err`` — component
   errors against the true arm at the test states: RMS of the (Frobenius) error, and that RMS over the
   RMS of the truth. Truth: the arm's (:func:`true_components`): a closed form (:mod:`linn_bench.models.analytic`)

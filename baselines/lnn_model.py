@@ -169,6 +169,21 @@ class LNN(DynamicsModel):
                                           torch.cat([Wq, Wqd], dim=1), slice(n, 2 * n))
         return self.l_scale * g[:, :n], self.l_scale * hr[:, :, :n], self.l_scale * hr[:, :, n:]
 
+    def _tangent_inputs(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor):
+        """The network input ``x``, its derivative ``dx`` along the tangent ``(qd, qdd)``, the rows
+        ``∂x/∂qd`` (n, d_in), and ``sin q``, ``cos q`` (None unless the input is ``cos_sin``)."""
+        n = self.n_joints
+        inv_s = 1.0 / self.qd_scale
+        x_rows = torch.zeros(n, self.net[0].in_features, dtype=self.dtype)
+        x_rows[:, -n:] = torch.diag(inv_s)  # ∂x/∂qd: qd / s_qd is the input's last n entries
+        if self._cfg["input"] == "cos_sin":
+            s, c = torch.sin(q), torch.cos(q)
+            x = torch.cat([c, s, qd * inv_s], dim=-1)
+            dx = torch.cat([-s * qd, c * qd, qdd * inv_s], dim=-1)
+            return x, dx, x_rows, s, c
+        x = self.encode(q, qd)
+        return x, torch.cat([qd, qdd * inv_s], dim=-1), x_rows, None, None
+
     def torque_terms(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor,
                      hessian_graph: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
         """The inverse dynamics ``tau = H qdd + A qd − ∇_q L`` (B, n) and ``H = ∇²_qd L`` (B, n, n).
@@ -180,16 +195,7 @@ class LNN(DynamicsModel):
         """
         q, qd, qdd = self._cast(q, qd, qdd)
         n = self.n_joints
-        inv_s = 1.0 / self.qd_scale
-        x_rows = torch.zeros(n, self.net[0].in_features, dtype=self.dtype)
-        x_rows[:, -n:] = torch.diag(inv_s)  # ∂x/∂qd: qd / s_qd is the input's last n entries
-        if self._cfg["input"] == "cos_sin":
-            s, c = torch.sin(q), torch.cos(q)
-            x = torch.cat([c, s, qd * inv_s], dim=-1)
-            dx = torch.cat([-s * qd, c * qd, qdd * inv_s], dim=-1)
-        else:
-            x = self.encode(q, qd)
-            dx = torch.cat([qd, qdd * inv_s], dim=-1)
+        x, dx, x_rows, s, c = self._tangent_inputs(q, qd, qdd)
         _, gx, hrr, hv = _nets.mlp_taylor2_tangent(self.net, self._cfg["activation"], x, dx, x_rows,
                                                        hessian_graph)
         grad_q = -s * gx[:, :n] + c * gx[:, n:2 * n] if self._cfg["input"] == "cos_sin" else gx[:, :n]
@@ -209,19 +215,10 @@ class LNN(DynamicsModel):
         """
         q, qd, qdd = self._cast(q, qd, qdd)
         n = self.n_joints
-        inv_s = 1.0 / self.qd_scale
-        x_rows = torch.zeros(n, self.net[0].in_features, dtype=self.dtype)
-        x_rows[:, -n:] = torch.diag(inv_s)  # ∂x/∂qd: qd / s_qd is the input's last n entries
-        if self._cfg["input"] == "cos_sin":
-            s, c = torch.sin(q), torch.cos(q)
-            x = torch.cat([c, s, qd * inv_s], dim=-1)
-            dx = torch.cat([-s * qd, c * qd, qdd * inv_s], dim=-1)
-        else:
-            x = self.encode(q, qd)
-            dx = torch.cat([qd, qdd * inv_s], dim=-1)
+        x, dx, x_rows, s, c = self._tangent_inputs(q, qd, qdd)
         _, gx, gdot, hessian = _nets.mlp_grad_tangent(self.net, self._cfg["activation"], x, dx, x_rows)
         grad_q = -s * gx[:, :n] + c * gx[:, n:2 * n] if self._cfg["input"] == "cos_sin" else gx[:, :n]
-        hv = gdot[:, -n:] * inv_s  # gdot @ x_rowsᵀ
+        hv = gdot[:, -n:] * (1.0 / self.qd_scale)  # gdot @ x_rowsᵀ
         return self.l_scale * (hv - grad_q), hessian
 
     def components(self, q: torch.Tensor, qd: torch.Tensor) -> Components:

@@ -22,7 +22,6 @@ import base64
 import contextlib
 import io
 import json
-import os
 import queue
 import shutil
 import signal
@@ -38,6 +37,7 @@ import pytest
 import rerun.chunk as rc
 
 from linn_bench.sim.recording import EpisodeRecorder
+from proc_tree import descendants
 
 pytestmark = pytest.mark.slow
 
@@ -100,23 +100,6 @@ def _episode(run_dir: Path) -> np.ndarray:
                             "/command": {"tau": 10 * q}, "/sliding": {"e": 0.1 * q, "s": q},
                             "/model": {"p_hat": q, "p": 1.1 * q, "eps": 0.1 * q}})
     return q
-
-
-def _descendants(pid: int) -> list[int]:
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            children.setdefault(int(fields[1]), []).append(int(entry))
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        out.append(p)
-        todo += children.get(p, [])
-    return out
 
 
 def _gone(pid: int) -> bool:
@@ -197,7 +180,7 @@ def test_the_web_viewer_draws_the_arm_and_the_series_in_headless_chromium(tmp_pa
     assert Path(browser_binary).exists()
     _episode(tmp_path)
     server, url = _start_replay(tmp_path)
-    children = [p for p in _descendants(server.pid) if p != server.pid]
+    children = [p for p in descendants(server.pid) if p != server.pid]
     browser = None
     try:
         browser, endpoint = _start_browser(tmp_path / "profile")

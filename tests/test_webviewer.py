@@ -18,6 +18,7 @@ import pytest
 from linn_bench.core.errors import UsageError
 from linn_bench.sim.recording import EpisodeRecorder
 from linn_bench.viewer.webviewer import claim_port, is_loopback
+from proc_tree import descendants
 
 LISTEN = "0A"  # TCP state LISTEN in /proc/net/tcp
 
@@ -28,23 +29,6 @@ def _episode(run_dir: Path) -> Path:
         for k in range(50):
             rec.record("/joint_state", t[k], {"q": np.sin(t[k]) * np.ones(2), "qd": np.ones(2)})
     return run_dir
-
-
-def _descendants(pid: int) -> list[int]:
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            children.setdefault(int(fields[1]), []).append(int(entry))
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        out.append(p)
-        todo += children.get(p, [])
-    return out
 
 
 def _decode(address: str) -> tuple[str, int]:
@@ -98,14 +82,14 @@ def test_web_listens_on_loopback_only(tmp_path: Path) -> None:
                 url = line.split()[1]
         assert url is not None, f"no URL printed: {said} {proc.stderr.read() if proc.poll() is not None else ''}"
         assert url.startswith("http://127.0.0.1:")
-        sockets = [s for pid in _descendants(proc.pid) for s in listening(pid)]
+        sockets = [s for pid in descendants(proc.pid) for s in listening(pid)]
         web_port = int(url.split(":")[2].split("/")[0])
         assert web_port in {port for _, port in sockets}
         assert len(sockets) >= 2, sockets  # the web viewer and its gRPC server
         assert all(is_loopback(host) for host, _ in sockets), sockets
         with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=30) as response:
             assert response.status == 200 and b"<html" in response.read(4096).lower()
-        children = [p for p in _descendants(proc.pid) if p != proc.pid]
+        children = [p for p in descendants(proc.pid) if p != proc.pid]
     finally:
         proc.send_signal(signal.SIGINT)  # Ctrl-C
         try:
